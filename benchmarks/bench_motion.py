@@ -1,0 +1,56 @@
+"""Benchmark: one batched G step (motion model) for 10,000 Model O hypotheses.
+
+Run: ``python benchmarks/bench_motion.py [--particles 10000] [--repeats 21]``
+
+Prints the median wall time of ``MotionModel.step`` over repeated runs (after a warm-up that
+triggers numba compilation), for the numba kernel and the numpy reference, plus the share of
+hypotheses that converged. Hypotheses are random stable grasps, stepped by motor twiddles of
+sigma 0.03 rad as in the estimator.
+"""
+
+from __future__ import annotations
+
+import argparse
+import statistics
+import time
+
+import numpy as np
+
+from underhand_cli.hand import load_hand
+from underhand_cli.motion import MotionModel
+from underhand_cli.sim import sample_grasps
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__)
+    parser.add_argument("--particles", type=int, default=10_000)
+    parser.add_argument("--repeats", type=int, default=21)
+    parser.add_argument("--hand", default="model_o")
+    args = parser.parse_args()
+    hand = load_hand(args.hand)
+    rng = np.random.default_rng(0)
+    model = MotionModel(hand)
+    grasps = sample_grasps(model, 200, rng)
+    base = np.stack([g.config for g in grasps])
+    c = base[rng.integers(0, len(base), args.particles)]
+    c = model.settle(c + rng.normal(0, 0.02, size=c.shape)).c
+    du = rng.normal(0.0, 0.03, size=(args.particles, hand.n_fingers))
+    for backend in ("numba", "numpy"):
+        m = MotionModel(hand, backend=backend)  # type: ignore[arg-type]
+        m.step(c, du)  # warm-up (numba compiles on first use)
+        times = []
+        repeats = args.repeats if backend == "numba" else max(3, args.repeats // 4)
+        for _ in range(repeats):
+            t0 = time.perf_counter()
+            result = m.step(c, du)
+            times.append(time.perf_counter() - t0)
+        print(
+            f"{backend:>5}: median {statistics.median(times) * 1e3:7.2f} ms per G step "
+            f"({args.particles} {args.hand} hypotheses, {repeats} runs, "
+            f"min {min(times) * 1e3:.2f} ms), converged {np.mean(result.ok):.2%}, "
+            f"mean Newton iterations {np.mean(result.iterations):.2f}"
+        )
+
+
+if __name__ == "__main__":
+    main()

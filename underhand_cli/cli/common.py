@@ -1,0 +1,82 @@
+"""Shared plumbing of the command-line layer: the one place errors are caught and printed.
+
+A command body is a function that returns a summary dict. :func:`run` calls it and
+
+* prints the summary as one JSON object on stdout with ``--json`` (human output always
+  goes to stderr, so stdout stays machine-readable);
+* turns an :class:`~underhand_cli.errors.UnderhandError` into one red ``error: ...`` line on
+  stderr (and ``{"error": {...}}`` on stdout with ``--json``) and its exit code: 2 for bad
+  usage or input, 1 for a failed run; ``--debug`` shows the traceback too;
+* turns Ctrl-C into exit code 130 (outputs are written atomically, so nothing is left);
+* lets any other exception through, so a bug shows its traceback.
+"""
+
+from __future__ import annotations
+
+import json
+import sys
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from typing import Any
+
+import typer
+from rich.console import Console
+from rich.markup import escape
+
+from underhand_cli.errors import UnderhandError
+
+__all__ = ["Ctx", "console", "run", "warn"]
+
+#: Human output: stderr, so that stdout carries only the --json object.
+console = Console(stderr=True, highlight=False)
+
+
+@dataclass
+class Ctx:
+    """Per-invocation options shared by every command."""
+
+    debug: bool = False
+    json: bool = False
+    warnings: list[str] = field(default_factory=list)
+
+
+def warn(ctx: Ctx, message: str) -> None:
+    """Print a yellow warning line on stderr and keep it for the JSON summary."""
+    ctx.warnings.append(message)
+    console.print(f"[yellow]warning:[/yellow] {escape(message)}", soft_wrap=True)
+
+
+def _emit_json(obj: dict[str, Any]) -> None:
+    sys.stdout.write(json.dumps(obj, allow_nan=False) + "\n")
+    sys.stdout.flush()
+
+
+def run(ctx: Ctx, body: Callable[[], dict[str, Any]]) -> None:
+    """Run a command body with the error policy of the module docstring."""
+    try:
+        summary = body()
+    except UnderhandError as err:
+        if ctx.debug:
+            console.print_exception()
+        console.print(f"[red]error:[/red] {escape(str(err))}", soft_wrap=True)
+        if ctx.json:
+            _emit_json(
+                {
+                    "error": {
+                        "type": type(err).__name__,
+                        "message": err.message,
+                        "path": err.path,
+                        "exit_code": err.exit_code,
+                    }
+                }
+            )
+        raise typer.Exit(err.exit_code) from None
+    except KeyboardInterrupt:
+        console.print("[red]error:[/red] interrupted; no output was written")
+        if ctx.json:
+            _emit_json({"error": {"type": "KeyboardInterrupt", "message": "interrupted"}})
+        raise typer.Exit(130) from None
+    if ctx.warnings:
+        summary.setdefault("warnings", list(ctx.warnings))
+    if ctx.json:
+        _emit_json(summary)

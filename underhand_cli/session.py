@@ -1,0 +1,433 @@
+"""Sessions: motor commands plus observed POM poses, as simulated, recorded or ingested.
+
+Topics of the common log schema (``docs/schema.md`` has every field):
+
+=====================  ==========================  ======================================
+topic                  schema                      content
+=====================  ==========================  ======================================
+``/hand/actuation``    ``underhand.Actuation``     absolute motor positions, rad
+``/pom/pose``          ``foxglove.PoseInFrame``    observed POM pose, frame ``palm``
+``/pom/gaps``          ``underhand.PoseGap``       a camera frame without a detection
+``/truth/pom``         ``foxglove.PoseInFrame``    noise-free POM (simulated logs only)
+``/truth/config``      ``underhand.HandConfiguration``  true joint angles (simulated only)
+``/hand/transforms``   ``foxglove.FrameTransforms``     true finger links (simulated only)
+``/events``            ``foxglove.Log``            notable events and repairs
+=====================  ==========================  ======================================
+
+Pairing rule (also in ``docs/schema.md``): actuation messages ``A_0 .. A_K`` at log times
+``tau_0 < ... < tau_K`` define the motor state ``k``. The pose *of state k* is the last
+``/pom/pose`` message with ``tau_k < t <= min(tau_{k+1}, tau_k + tolerance)`` (default
+tolerance 1 s, ``--pair-tolerance``); with none, state ``k`` is unobserved and the filter
+treats step ``k`` as predict-only. Step ``k >= 1`` is the motor change
+``du_k = u_k - u_{k-1}`` between states ``k-1`` and ``k``; it is scored against the last
+observed state before it, so a missed detection costs information but breaks nothing.
+Truth messages pair with states by the same rule.
+"""
+
+from __future__ import annotations
+
+import json
+import shlex
+import sys
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import numpy.typing as npt
+
+from underhand_cli import __version__
+from underhand_cli.errors import LogSchemaError, UsageError
+from underhand_cli.hand import HandModel
+from underhand_cli.logio import LogFile, LogWriter, read_log, require_topic
+from underhand_cli.messages import (
+    actuation,
+    configuration,
+    frame_transforms,
+    parse_pose,
+    pose_in_frame,
+)
+from underhand_cli.se3 import Pose
+from underhand_cli.sim import NoiseProfile, SimulatedHand
+
+__all__ = [
+    "TOPIC_ACTUATION",
+    "TOPIC_EVENTS",
+    "TOPIC_GAPS",
+    "TOPIC_POM",
+    "TOPIC_TRANSFORMS",
+    "TOPIC_TRUTH_CONFIG",
+    "TOPIC_TRUTH_POM",
+    "Session",
+    "SimulatedSession",
+    "load_session",
+    "make_metadata",
+    "session_from_log",
+    "simulate_session",
+    "write_simulated_session",
+]
+
+FloatArray = npt.NDArray[np.float64]
+IntArray = npt.NDArray[np.int64]
+
+TOPIC_ACTUATION = "/hand/actuation"
+TOPIC_POM = "/pom/pose"
+TOPIC_GAPS = "/pom/gaps"
+TOPIC_TRUTH_POM = "/truth/pom"
+TOPIC_TRUTH_CONFIG = "/truth/config"
+TOPIC_TRANSFORMS = "/hand/transforms"
+TOPIC_EVENTS = "/events"
+
+#: Simulated timing: one motor command every STEP_NS, the pose observed SETTLE_NS after it.
+STEP_NS = 500_000_000
+SETTLE_NS = 250_000_000
+START_NS = 1_000_000_000
+DEFAULT_PAIR_TOLERANCE_NS = 1_000_000_000
+
+
+def make_metadata(
+    command: str | None,
+    hand: HandModel | None,
+    seed: int | None,
+    noise: str | None,
+    **extra: Any,
+) -> dict[str, str]:
+    """The ``underhand`` metadata record every output carries (all values are strings)."""
+    meta = {
+        "tool": "underhand",
+        "tool_version": __version__,
+        "command": command if command is not None else shlex.join(["underhand", *sys.argv[1:]]),
+        "hand": json.dumps(hand.to_dict()) if hand is not None else "",
+        "hand_name": hand.name if hand is not None else "",
+        "seed": "" if seed is None else str(seed),
+        "noise_profile": noise or "",
+    }
+    for key, value in extra.items():
+        meta[key] = value if isinstance(value, str) else json.dumps(value)
+    return meta
+
+
+@dataclass(frozen=True)
+class Session:
+    """A session, paired into motor states (see the module docstring for the rule).
+
+    Attributes:
+        path: The file it was read from.
+        motor_names: Motor names of ``/hand/actuation``.
+        t_ns: ``(K+1,) int64, ns``: log time of each motor state.
+        motors: ``(K+1, M) float64, rad``: absolute motor positions.
+        observed: ``(K+1,) bool``: whether the state has a POM observation.
+        pom_R: ``(K+1, 3, 3) float64``: observed POM rotation ``R_palm_pom`` (identity where
+            unobserved).
+        pom_t: ``(K+1, 3) float64, m``: observed POM position (zero where unobserved).
+        truth_config: ``(K+1, n) float64, rad`` or None: true joints (simulated logs).
+        truth_observed: ``(K+1,) bool``: states with a truth message.
+        metadata: The ``underhand`` metadata record (empty for foreign files).
+        hand_name: The hand the session was recorded with, if the file says.
+        sigma_position: Perception noise from the metadata, m, or None.
+        sigma_rotation: Perception noise from the metadata, rad, or None.
+        repairs: Human-readable notes on repaired values (renormalised quaternions...).
+        salvaged: A note if the file was cut short and salvaged.
+    """
+
+    path: Path
+    motor_names: tuple[str, ...]
+    t_ns: IntArray
+    motors: FloatArray
+    observed: npt.NDArray[np.bool_]
+    pom_R: FloatArray
+    pom_t: FloatArray
+    truth_config: FloatArray | None
+    truth_observed: npt.NDArray[np.bool_]
+    metadata: dict[str, str]
+    hand_name: str | None
+    sigma_position: float | None
+    sigma_rotation: float | None
+    repairs: list[str] = field(default_factory=list)
+    salvaged: str | None = None
+
+    @property
+    def n_states(self) -> int:
+        """Number of motor states (one more than the number of steps)."""
+        return len(self.t_ns)
+
+    @property
+    def n_observed(self) -> int:
+        """Number of states with a POM observation."""
+        return int(np.count_nonzero(self.observed))
+
+
+def _pair(t_state: IntArray, t_msg: IntArray, tolerance_ns: int) -> IntArray:
+    """Index of the message paired with each state (-1: none), by the module's rule."""
+    out = np.full(len(t_state), -1, dtype=np.int64)
+    upper = np.append(t_state[1:], np.iinfo(np.int64).max)
+    upper = np.minimum(upper, t_state + tolerance_ns)
+    # last message with t <= upper
+    last = np.searchsorted(t_msg, upper, side="right") - 1
+    valid = (last >= 0) & (t_msg[np.maximum(last, 0)] > t_state)
+    out[valid] = last[valid]
+    return out
+
+
+def load_session(
+    path: str | Path,
+    *,
+    strict: bool = False,
+    pair_tolerance_ns: int = DEFAULT_PAIR_TOLERANCE_NS,
+) -> Session:
+    """Read a session log and pair poses with motor states.
+
+    Raises:
+        LogReadError: unreadable, corrupt, or (``strict``) truncated file.
+        LogSchemaError: a missing topic, a wrong schema, a malformed message (the topic,
+            the message index and the field are named), or timestamps that repeat.
+    """
+    log = read_log(path, strict=strict)
+    return session_from_log(log, pair_tolerance_ns=pair_tolerance_ns)
+
+
+def _times(log: LogFile, topic: str, msgs: Sequence[Any]) -> IntArray:
+    t = np.array([m.log_time_ns for m in msgs], dtype=np.int64)
+    dup = np.flatnonzero(np.diff(t) == 0)
+    if len(dup):
+        raise LogSchemaError(
+            f"topic {topic} message {int(dup[0]) + 1}: duplicated log time {int(t[dup[0]])} ns",
+            log.path,
+        )
+    return t
+
+
+def session_from_log(log: LogFile, *, pair_tolerance_ns: int) -> Session:
+    """Build a :class:`Session` from an already-read log (see :func:`load_session`)."""
+    act_msgs = require_topic(log, TOPIC_ACTUATION, "underhand.Actuation")
+    if TOPIC_POM not in log.channels:
+        raise LogSchemaError(f"topic {TOPIC_POM} is missing", log.path)
+    pose_msgs = require_topic(log, TOPIC_POM, "foxglove.PoseInFrame")
+    repairs: list[str] = []
+    names: tuple[str, ...] | None = None
+    motors = []
+    for i, msg in enumerate(act_msgs):
+        where = f"topic {TOPIC_ACTUATION} message {i}"
+        data = msg.data or {}
+        mn = data.get("motor_names")
+        pos = data.get("positions")
+        if not isinstance(mn, list) or not all(isinstance(x, str) for x in mn):
+            raise LogSchemaError(f"{where}: field 'motor_names' must be a list of strings")
+        if not isinstance(pos, list) or len(pos) != len(mn):
+            raise LogSchemaError(
+                f"{where}: field 'positions' must be a list of {len(mn)} numbers", log.path
+            )
+        values = []
+        for j, v in enumerate(pos):
+            if isinstance(v, bool) or not isinstance(v, int | float) or not np.isfinite(v):
+                raise LogSchemaError(f"{where}: field 'positions[{j}]' is {v!r}", log.path)
+            values.append(float(v))
+        if names is None:
+            names = tuple(mn)
+        elif tuple(mn) != names:
+            raise LogSchemaError(
+                f"{where}: field 'motor_names' {mn} differs from the first message {list(names)}",
+                log.path,
+            )
+        motors.append(values)
+    assert names is not None
+    t_act = _times(log, TOPIC_ACTUATION, act_msgs)
+    t_pose = _times(log, TOPIC_POM, pose_msgs)
+    pair = _pair(t_act, t_pose, pair_tolerance_ns)
+    if not np.any(pair >= 0):
+        raise LogSchemaError(
+            f"topic {TOPIC_POM}: no pose follows any actuation message within "
+            f"{pair_tolerance_ns / 1e9:g} s",
+            log.path,
+        )
+    K1 = len(t_act)
+    pom_R = np.tile(np.eye(3), (K1, 1, 1))
+    pom_t = np.zeros((K1, 3))
+    renorm = 0
+    for k, idx in enumerate(pair):
+        if idx < 0:
+            continue
+        data = pose_msgs[idx].data or {}
+        where = f"topic {TOPIC_POM} message {int(idx)}"
+        if data.get("frame_id") not in (None, "palm"):
+            repairs.append(
+                f"{where}: frame_id '{data.get('frame_id')}' taken as the palm frame"
+            )
+        try:
+            R, t, fixed = parse_pose(data.get("pose"), where)
+        except LogSchemaError as err:
+            raise LogSchemaError(err.message, log.path) from err
+        renorm += fixed
+        pom_R[k], pom_t[k] = R, t
+    if renorm:
+        repairs.append(f"topic {TOPIC_POM}: {renorm} non-unit quaternions normalised")
+    truth_config = None
+    truth_observed = np.zeros(K1, dtype=bool)
+    if TOPIC_TRUTH_CONFIG in log.channels and log.messages[TOPIC_TRUTH_CONFIG]:
+        tmsgs = log.messages[TOPIC_TRUTH_CONFIG]
+        tpair = _pair(t_act, _times(log, TOPIC_TRUTH_CONFIG, tmsgs), pair_tolerance_ns)
+        rows = []
+        for idx in tpair:
+            data = tmsgs[idx].data if idx >= 0 else None
+            rows.append(
+                np.asarray((data or {}).get("positions", []), dtype=np.float64)
+                if idx >= 0
+                else None
+            )
+        width = max((len(r) for r in rows if r is not None), default=0)
+        truth_config = np.full((K1, width), np.nan)
+        for k, r in enumerate(rows):
+            if r is not None and len(r) == width:
+                truth_config[k] = r
+                truth_observed[k] = True
+    meta = dict(log.metadata.get("underhand", {}))
+
+    def _float(key: str) -> float | None:
+        try:
+            return float(meta[key]) if meta.get(key) else None
+        except ValueError:
+            return None
+
+    salvaged = None
+    if log.salvage is not None:
+        salvaged = (
+            f"recovered {log.salvage.messages_recovered} messages; "
+            f"the file breaks at byte {log.salvage.valid_bytes}: {log.salvage.reason}"
+        )
+    return Session(
+        path=log.path,
+        motor_names=names,
+        t_ns=t_act,
+        motors=np.asarray(motors, dtype=np.float64),
+        observed=pair >= 0,
+        pom_R=pom_R,
+        pom_t=pom_t,
+        truth_config=truth_config,
+        truth_observed=truth_observed,
+        metadata=meta,
+        hand_name=meta.get("hand_name") or None,
+        sigma_position=_float("sigma_position_m"),
+        sigma_rotation=_float("sigma_rotation_rad"),
+        repairs=repairs,
+        salvaged=salvaged,
+    )
+
+
+@dataclass(frozen=True)
+class SimulatedSession:
+    """What :func:`simulate_session` produced.
+
+    Attributes:
+        motors: ``(K+1, F) rad``: commanded motor positions per state.
+        truth_config: ``(K+1, n) rad``.
+        truth_pom: true POM poses ``(K+1, ...)``.
+        observed_pom: observed POM poses ``(K+1, ...)``.
+        failed_steps: steps the real hand could not execute.
+        hand: the *real* (perturbed) hand.
+    """
+
+    motors: FloatArray
+    truth_config: FloatArray
+    truth_pom: Pose
+    observed_pom: Pose
+    failed_steps: int
+    hand: HandModel
+
+
+def simulate_session(
+    sim: SimulatedHand, steps: int, twiddle_sigma: float, rng: np.random.Generator
+) -> SimulatedSession:
+    """Twiddle the simulated hand around its grasp, as in the paper's estimation phase.
+
+    Motor command ``k`` is ``u_0 + delta_k`` with ``delta_k ~ N(0, twiddle_sigma^2)`` per
+    motor, independently per step, so the object stays near its initial grasp.
+    """
+    if steps < 1:
+        raise UsageError(f"--steps must be at least 1, found {steps}")
+    if not twiddle_sigma > 0:
+        raise UsageError(f"--twiddle must be positive, found {twiddle_sigma}")
+    u0 = sim.motors.copy()
+    commands = [u0.copy()]
+    configs = [sim.config.copy()]
+    truths = [sim.pom()]
+    observations = [sim.observe()]
+    commanded = u0.copy()
+    for _ in range(steps):
+        target = u0 + rng.normal(0.0, twiddle_sigma, size=u0.shape)
+        sim.execute(target - commanded)
+        commanded = target
+        commands.append(commanded.copy())
+        configs.append(sim.config.copy())
+        truths.append(sim.pom())
+        observations.append(sim.observe())
+    return SimulatedSession(
+        motors=np.stack(commands),
+        truth_config=np.stack(configs),
+        truth_pom=Pose(np.stack([p.R for p in truths]), np.stack([p.t for p in truths])),
+        observed_pom=Pose(
+            np.stack([p.R for p in observations]), np.stack([p.t for p in observations])
+        ),
+        failed_steps=sim.failed_steps,
+        hand=sim.real_hand,
+    )
+
+
+def write_simulated_session(
+    path: str | Path,
+    session: SimulatedSession,
+    nominal: HandModel,
+    profile: NoiseProfile,
+    metadata: dict[str, str],
+    *,
+    force: bool = False,
+) -> dict[str, int]:
+    """Write a simulated session in the common schema; returns message counts per topic."""
+    counts: dict[str, int] = {}
+    meta = dict(metadata)
+    meta.update(
+        {
+            "sigma_position_m": repr(profile.sigma_position),
+            "sigma_rotation_rad": repr(profile.sigma_rotation),
+            "real_hand": json.dumps(session.hand.to_dict()),
+            "failed_steps": str(session.failed_steps),
+        }
+    )
+    with LogWriter(path, metadata=meta, force=force) as writer:
+
+        def put(topic: str, schema: str, ns: int, msg: dict[str, Any]) -> None:
+            writer.write(topic, schema, ns, msg)
+            counts[topic] = counts.get(topic, 0) + 1
+
+        for k in range(len(session.motors)):
+            t_cmd = START_NS + k * STEP_NS
+            t_obs = t_cmd + SETTLE_NS
+            put(
+                TOPIC_ACTUATION,
+                "underhand.Actuation",
+                t_cmd,
+                actuation(t_cmd, nominal.motor_names, session.motors[k]),
+            )
+            obs = Pose(session.observed_pom.R[k], session.observed_pom.t[k])
+            truth = Pose(session.truth_pom.R[k], session.truth_pom.t[k])
+            put(TOPIC_POM, "foxglove.PoseInFrame", t_obs, pose_in_frame(t_obs, "palm", obs))
+            put(
+                TOPIC_TRUTH_POM,
+                "foxglove.PoseInFrame",
+                t_obs,
+                pose_in_frame(t_obs, "palm", truth),
+            )
+            put(
+                TOPIC_TRUTH_CONFIG,
+                "underhand.HandConfiguration",
+                t_obs,
+                configuration(t_obs, nominal.joint_names, session.truth_config[k]),
+            )
+            put(
+                TOPIC_TRANSFORMS,
+                "foxglove.FrameTransforms",
+                t_obs,
+                frame_transforms(t_obs, session.hand, session.truth_config[k]),
+            )
+    return counts
+
