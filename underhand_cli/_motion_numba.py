@@ -1,9 +1,24 @@
 """Numba kernel of the motion model G (see :mod:`underhand_cli.motion` for the formulation).
 
-One hypothesis per loop iteration, allocation-free inside the loop (scratch arrays are
-allocated once per thread chunk), parallel over the two cores with ``prange``. The batched
-numpy reference :func:`underhand_cli.motion.solve_numpy` computes the same thing and the
-tests compare the two.
+One hypothesis per loop iteration, allocation-free inside the loop (flat scratch arrays are
+allocated once per thread chunk), parallel over the cores with ``prange``. The batched numpy
+reference :func:`underhand_cli.motion.solve_numpy` computes the same thing and the tests
+compare the two.
+
+Structure exploited (all of it exact; only rounding differs from the dense formulation):
+
+* forward kinematics is evaluated once per Newton iterate; the evaluation at ``c0`` that
+  fixes the rigid distances and the equilibrium is reused by the first Newton iteration;
+* each rigidity row of ``A`` has four nonzeros (two joints of each finger of the pair), so
+  ``A`` is stored as ``(P, 4)`` values; the energy Hessian is 2x2 block diagonal and the
+  Lagrangian Hessian is assembled from per-finger Gram matrices and per-pair blocks;
+* the equilibrium least-squares problem (tensions + multipliers) is reduced analytically:
+  each tendon column acts on one finger only, so eliminating the tension leaves one scalar
+  equation per finger (the joint torque balance perpendicular to the pulley-radius vector)
+  in the ``P`` multipliers: a 3x3 solve for Model O, a 2x1 least squares for the T42;
+* the KKT system ``[H A^T; A 0]`` is solved by the Schur complement: an ``L D L^T``
+  factorisation of ``H`` (``n x n``) and a ``P x P`` solve, with a fallback to a dense
+  pivoted LU of the whole KKT matrix when a pivot of ``H`` is too small.
 """
 
 from __future__ import annotations
@@ -24,13 +39,19 @@ FloatArray = npt.NDArray[np.float64]
 _CACHE = os.environ.get("UNDERHAND_NUMBA_CACHE", "1") != "0"
 
 
-_JIT = {"cache": _CACHE, "error_model": "numpy", "fastmath": True}
+_JIT = {"cache": _CACHE, "error_model": "numpy", "fastmath": True, "boundscheck": False}
+_JIT_INLINE = dict(_JIT, inline="always")
+
+# A pivot of the L D L^T factorisation of H below this fraction of the largest diagonal
+# entry of H sends the KKT solve to the pivoted dense LU (bounds the element growth).
+_LDL_PIVOT = 1e-7
 
 
 @numba.njit(**_JIT)
-def _fk(c, bases, flex, axes, lp, centre, q, J, curvX, curvZ):  # type: ignore[no-untyped-def]
-    """Contact centres q (F,3), their Jacobians J (F,3,2) and in-plane curvatures (F,3)."""
-    F = lp.shape[0]
+def _fingers(c, qc, flex, lp, cx, cy, q, J, kin, gram):  # type: ignore[no-untyped-def]
+    """Per finger: contact centre q (3,), Jacobian columns J (6,: d/dtheta_p, d/dtheta_d),
+    in-plane terms kin = (dX/dtp, dZ/dtp, xt, zt) and the Gram matrix J^T J (3,)."""
+    F = len(lp)
     for f in range(F):
         tp = c[2 * f]
         phi = tp + c[2 * f + 1]
@@ -38,120 +59,249 @@ def _fk(c, bases, flex, axes, lp, centre, q, J, curvX, curvZ):  # type: ignore[n
         cp = math.cos(tp)
         sf = math.sin(phi)
         cf = math.cos(phi)
-        xt = centre[f, 0] * sf + centre[f, 1] * cf
-        zt = centre[f, 0] * cf - centre[f, 1] * sf
-        X = lp[f] * sp + xt
-        Z = lp[f] * cp + zt
-        dXp = lp[f] * cp + zt
-        dZp = -lp[f] * sp - xt
-        curvX[f, 0] = dZp
-        curvX[f, 1] = -xt
-        curvX[f, 2] = -xt
-        curvZ[f, 0] = -dXp
-        curvZ[f, 1] = -zt
-        curvZ[f, 2] = -zt
-        for i in range(2):
-            q[f, i] = bases[f, i] + X * flex[f, i] + centre[f, 2] * axes[f, i]
-            J[f, i, 0] = flex[f, i] * dXp
-            J[f, i, 1] = flex[f, i] * zt
-        q[f, 2] = bases[f, 2] + X * flex[f, 2] + Z + centre[f, 2] * axes[f, 2]
-        J[f, 2, 0] = flex[f, 2] * dXp + dZp
-        J[f, 2, 1] = flex[f, 2] * zt - xt
+        xt = cx[f] * sf + cy[f] * cf
+        zt = cx[f] * cf - cy[f] * sf
+        L = lp[f]
+        X = L * sp + xt
+        Z = L * cp + zt
+        dXp = L * cp + zt
+        dZp = -L * sp - xt
+        fx = flex[3 * f]
+        fy = flex[3 * f + 1]
+        fz = flex[3 * f + 2]
+        q[3 * f] = qc[3 * f] + X * fx
+        q[3 * f + 1] = qc[3 * f + 1] + X * fy
+        q[3 * f + 2] = qc[3 * f + 2] + X * fz + Z
+        j0x = fx * dXp
+        j0y = fy * dXp
+        j0z = fz * dXp + dZp
+        j1x = fx * zt
+        j1y = fy * zt
+        j1z = fz * zt - xt
+        J[6 * f] = j0x
+        J[6 * f + 1] = j0y
+        J[6 * f + 2] = j0z
+        J[6 * f + 3] = j1x
+        J[6 * f + 4] = j1y
+        J[6 * f + 5] = j1z
+        kin[4 * f] = dXp
+        kin[4 * f + 1] = dZp
+        kin[4 * f + 2] = xt
+        kin[4 * f + 3] = zt
+        gram[3 * f] = j0x * j0x + j0y * j0y + j0z * j0z
+        gram[3 * f + 1] = j0x * j1x + j0y * j1y + j0z * j1z
+        gram[3 * f + 2] = j1x * j1x + j1y * j1y + j1z * j1z
 
 
 @numba.njit(**_JIT)
-def _constraints(q, J, pairs, d, h, A):  # type: ignore[no-untyped-def]
-    """Rigidity residuals h (P,), (|q_f - q_g|^2 - d^2) / 2d, and their Jacobian A (P, n)."""
-    P = pairs.shape[0]
-    n = A.shape[1]
+def _pairs(pf, pg, flex, d, q, kin, ab, h, As):  # type: ignore[no-untyped-def]
+    """Rigidity residuals h (P,), (|q_f - q_g|^2 - d^2) / 2d, the nonzeros of their Jacobian
+    As (P, 4: joints 2f, 2f+1, 2g, 2g+1) and ab = (delta.flex_f, delta.flex_g, delta_z)."""
+    P = len(pf)
     for k in range(P):
-        f = pairs[k, 0]
-        g = pairs[k, 1]
+        f = pf[k]
+        g = pg[k]
+        d0 = q[3 * f] - q[3 * g]
+        d1 = q[3 * f + 1] - q[3 * g + 1]
+        d2 = q[3 * f + 2] - q[3 * g + 2]
         dk = d[k]
-        d0 = q[f, 0] - q[g, 0]
-        d1 = q[f, 1] - q[g, 1]
-        d2 = q[f, 2] - q[g, 2]
         h[k] = (d0 * d0 + d1 * d1 + d2 * d2 - dk * dk) / (2.0 * dk)
-        for j in range(n):
-            A[k, j] = 0.0
-        for jj in range(2):
-            A[k, 2 * f + jj] = (d0 * J[f, 0, jj] + d1 * J[f, 1, jj] + d2 * J[f, 2, jj]) / dk
-            A[k, 2 * g + jj] = -(d0 * J[g, 0, jj] + d1 * J[g, 1, jj] + d2 * J[g, 2, jj]) / dk
+        af = d0 * flex[3 * f] + d1 * flex[3 * f + 1] + d2 * flex[3 * f + 2]
+        ag = d0 * flex[3 * g] + d1 * flex[3 * g + 1] + d2 * flex[3 * g + 2]
+        ab[3 * k] = af
+        ab[3 * k + 1] = ag
+        ab[3 * k + 2] = d2
+        As[4 * k] = (af * kin[4 * f] + d2 * kin[4 * f + 1]) / dk
+        As[4 * k + 1] = (af * kin[4 * f + 3] - d2 * kin[4 * f + 2]) / dk
+        As[4 * k + 2] = -(ag * kin[4 * g] + d2 * kin[4 * g + 1]) / dk
+        As[4 * k + 3] = -(ag * kin[4 * g + 3] - d2 * kin[4 * g + 2]) / dk
 
 
 @numba.njit(**_JIT)
-def _lagrangian_hessian(q, J, curvX, curvZ, flex, pairs, d, lam, HE, H):  # type: ignore[no-untyped-def]
-    """H = d2E + sum_k lam_k d2h_k (the exact Lagrangian Hessian)."""
-    n = H.shape[0]
-    P = pairs.shape[0]
-    for i in range(n):
-        for j in range(n):
-            H[i, j] = HE[i, j]
+def _hessian(lp, pf, pg, d, lam, he, J, kin, gram, ab, H):  # type: ignore[no-untyped-def]
+    """Lower triangle of H = d2E + sum_k lam_k d2h_k (the exact Lagrangian Hessian), flat
+    row-major (n, n)."""
+    F = len(lp)
+    P = len(pf)
+    n = 2 * F
+    for i in range(n * n):
+        H[i] = 0.0
+    for f in range(F):
+        i = 2 * f
+        H[i * n + i] = he[0]
+        H[(i + 1) * n + i] = he[1]
+        H[(i + 1) * n + i + 1] = he[2]
     for k in range(P):
-        f = pairs[k, 0]
-        g = pairs[k, 1]
+        f = pf[k]
+        g = pg[k]
         w = lam[k] / d[k]
-        d0 = q[f, 0] - q[g, 0]
-        d1 = q[f, 1] - q[g, 1]
-        d2 = q[f, 2] - q[g, 2]
-        for side in range(2):
-            idx = f if side == 0 else g
-            sign = 1.0 if side == 0 else -1.0
-            a = sign * (d0 * flex[idx, 0] + d1 * flex[idx, 1] + d2 * flex[idx, 2])
-            b = sign * d2
-            for r in range(2):
-                for s in range(2):
-                    v = J[idx, 0, r] * J[idx, 0, s] + J[idx, 1, r] * J[idx, 1, s]
-                    v += J[idx, 2, r] * J[idx, 2, s]
-                    v += a * curvX[idx, r + s] + b * curvZ[idx, r + s]
-                    H[2 * idx + r, 2 * idx + s] += w * v
-        for r in range(2):
-            for s in range(2):
-                v = J[f, 0, r] * J[g, 0, s] + J[f, 1, r] * J[g, 1, s] + J[f, 2, r] * J[g, 2, s]
-                H[2 * f + r, 2 * g + s] -= w * v
-                H[2 * g + s, 2 * f + r] -= w * v
+        af = ab[3 * k]
+        ag = ab[3 * k + 1]
+        b = ab[3 * k + 2]
+        i = 2 * f
+        t = af * kin[4 * f + 2] + b * kin[4 * f + 3]
+        H[i * n + i] += w * (gram[3 * f] + af * kin[4 * f + 1] - b * kin[4 * f])
+        H[(i + 1) * n + i] += w * (gram[3 * f + 1] - t)
+        H[(i + 1) * n + i + 1] += w * (gram[3 * f + 2] - t)
+        j = 2 * g
+        t = ag * kin[4 * g + 2] + b * kin[4 * g + 3]
+        H[j * n + j] += w * (gram[3 * g] - ag * kin[4 * g + 1] + b * kin[4 * g])
+        H[(j + 1) * n + j] += w * (gram[3 * g + 1] + t)
+        H[(j + 1) * n + j + 1] += w * (gram[3 * g + 2] + t)
+        hi = max(f, g)
+        lo = min(f, g)
+        for a in range(2):
+            ja = 6 * hi + 3 * a
+            row = (2 * hi + a) * n + 2 * lo
+            for bb in range(2):
+                jb = 6 * lo + 3 * bb
+                v = J[ja] * J[jb] + J[ja + 1] * J[jb + 1] + J[ja + 2] * J[jb + 2]
+                H[row + bb] -= w * v
 
 
 @numba.njit(**_JIT)
 def _lu_solve(K, rhs, m):  # type: ignore[no-untyped-def]
-    """Solve K x = rhs in place (Gaussian elimination, partial pivoting). False if singular."""
+    """Solve K x = rhs in place, K flat row-major (m, m), Gaussian elimination with partial
+    pivoting. False if singular."""
     for col in range(m):
         piv = col
-        best = abs(K[col, col])
+        best = abs(K[col * m + col])
         for r in range(col + 1, m):
-            v = abs(K[r, col])
+            v = abs(K[r * m + col])
             if v > best:
                 best = v
                 piv = r
         if best < 1e-300:
             return False
         if piv != col:
-            for j in range(m):
-                tmp = K[col, j]
-                K[col, j] = K[piv, j]
-                K[piv, j] = tmp
+            for j in range(col, m):
+                tmp = K[col * m + j]
+                K[col * m + j] = K[piv * m + j]
+                K[piv * m + j] = tmp
             tmp = rhs[col]
             rhs[col] = rhs[piv]
             rhs[piv] = tmp
-        inv = 1.0 / K[col, col]
+        inv = 1.0 / K[col * m + col]
         for r in range(col + 1, m):
-            fac = K[r, col] * inv
-            if fac != 0.0:
-                for j in range(col, m):
-                    K[r, j] -= fac * K[col, j]
-                rhs[r] -= fac * rhs[col]
+            fac = K[r * m + col] * inv
+            for j in range(col + 1, m):
+                K[r * m + j] -= fac * K[col * m + j]
+            rhs[r] -= fac * rhs[col]
     for col in range(m - 1, -1, -1):
         acc = rhs[col]
         for j in range(col + 1, m):
-            acc -= K[col, j] * rhs[j]
-        rhs[col] = acc / K[col, col]
+            acc -= K[col * m + j] * rhs[j]
+        rhs[col] = acc / K[col * m + col]
         if not math.isfinite(rhs[col]):
             return False
     return True
 
 
 @numba.njit(**_JIT)
-def _reduced_hessian_pd(H, A, n, P, R, hscale):  # type: ignore[no-untyped-def]
+def _kkt_solve(lp, pf, pg, H, As, rhs, L, Dv, B, S, t, K):  # type: ignore[no-untyped-def]
+    """Solve [H A^T; A 0] x = rhs in place (rhs (n + P,)). False if singular.
+
+    Schur complement on an L D L^T factorisation of H: with X = H^-1 A^T and
+    x = H^-1 r1, the multiplier step solves (A X) dl = A x - r2 and dc = x - X dl.
+    """
+    n = 2 * len(lp)
+    P = len(pf)
+    m = n + P
+    hmax = 0.0
+    for i in range(n):
+        hmax = max(hmax, abs(H[i * n + i]))
+    tol = _LDL_PIVOT * hmax
+    ldl_ok = hmax > 0.0
+    if ldl_ok:
+        # L D L^T of the lower triangle of H (L unit lower, flat (n, n); D in Dv).
+        for j in range(n):
+            dj = H[j * n + j]
+            for k in range(j):
+                v = L[j * n + k] * Dv[k]
+                t[k] = v
+                dj -= L[j * n + k] * v
+            if abs(dj) <= tol:
+                ldl_ok = False
+                break
+            Dv[j] = dj
+            inv = 1.0 / dj
+            for i in range(j + 1, n):
+                acc = H[i * n + j]
+                for k in range(j):
+                    acc -= L[i * n + k] * t[k]
+                L[i * n + j] = acc * inv
+    if ldl_ok:
+        # Right-hand sides B (n, P + 1): column 0 is r1, column 1 + k is A_k^T.
+        w = P + 1
+        for i in range(n * w):
+            B[i] = 0.0
+        for i in range(n):
+            B[i * w] = rhs[i]
+        for k in range(P):
+            f = pf[k]
+            g = pg[k]
+            B[(2 * f) * w + 1 + k] = As[4 * k]
+            B[(2 * f + 1) * w + 1 + k] = As[4 * k + 1]
+            B[(2 * g) * w + 1 + k] = As[4 * k + 2]
+            B[(2 * g + 1) * w + 1 + k] = As[4 * k + 3]
+        for i in range(n):  # forward: L y = b
+            for k in range(i):
+                lik = L[i * n + k]
+                for c in range(w):
+                    B[i * w + c] -= lik * B[k * w + c]
+        for i in range(n):
+            inv = 1.0 / Dv[i]
+            for c in range(w):
+                B[i * w + c] *= inv
+        for i in range(n - 1, -1, -1):  # backward: L^T x = z
+            for k in range(i + 1, n):
+                lki = L[k * n + i]
+                for c in range(w):
+                    B[i * w + c] -= lki * B[k * w + c]
+        # Schur complement S = A X (P, P) and its right-hand side A x - r2.
+        for k in range(P):
+            i0 = (2 * pf[k]) * w
+            i1 = i0 + w
+            j0 = (2 * pg[k]) * w
+            j1 = j0 + w
+            a0 = As[4 * k]
+            a1 = As[4 * k + 1]
+            a2 = As[4 * k + 2]
+            a3 = As[4 * k + 3]
+            for c in range(P):
+                S[k * P + c] = a0 * B[i0 + 1 + c] + a1 * B[i1 + 1 + c] + a2 * B[j0 + 1 + c] + (
+                    a3 * B[j1 + 1 + c]
+                )
+            t[k] = a0 * B[i0] + a1 * B[i1] + a2 * B[j0] + a3 * B[j1] - rhs[n + k]
+        if _lu_solve(S, t, P):
+            for i in range(n):
+                acc = B[i * w]
+                for c in range(P):
+                    acc -= B[i * w + 1 + c] * t[c]
+                rhs[i] = acc
+            for k in range(P):
+                rhs[n + k] = t[k]
+            return True
+    # Fallback: the dense KKT matrix, pivoted LU.
+    for i in range(m * m):
+        K[i] = 0.0
+    for i in range(n):
+        for j in range(i + 1):
+            K[i * m + j] = H[i * n + j]
+            K[j * m + i] = H[i * n + j]
+    for k in range(P):
+        f = pf[k]
+        g = pg[k]
+        for jj in range(2):
+            K[(n + k) * m + 2 * f + jj] = As[4 * k + jj]
+            K[(2 * f + jj) * m + n + k] = As[4 * k + jj]
+            K[(n + k) * m + 2 * g + jj] = As[4 * k + 2 + jj]
+            K[(2 * g + jj) * m + n + k] = As[4 * k + 2 + jj]
+    return _lu_solve(K, rhs, m)
+
+
+@numba.njit(**_JIT)
+def _reduced_hessian_pd(lp, pf, pg, H, As, R, hscale):  # type: ignore[no-untyped-def]
     """True if the reduced Hessian Z^T H Z (Z spanning the null space of A) is PD.
 
     Debreu's lemma: Z^T H Z is positive definite iff H + rho A^T A is for all large rho.
@@ -160,112 +310,187 @@ def _reduced_hessian_pd(H, A, n, P, R, hscale):  # type: ignore[no-untyped-def]
     chosen 1e5 times above the energy-Hessian scale so that it does not reject genuine minima
     with a small positive reduced curvature.
     """
+    n = 2 * len(lp)
+    P = len(pf)
     amax = 0.0
     for k in range(P):
         acc = 0.0
-        for i in range(n):
-            acc += A[k, i] * A[k, i]
+        for jj in range(4):
+            acc += As[4 * k + jj] * As[4 * k + jj]
         amax = max(amax, acc)
     if amax <= 0.0:
         return False
     rho = 1e5 * hscale / amax
-    for i in range(n):
-        for j in range(i + 1):
-            acc = H[i, j]
-            for k in range(P):
-                acc += rho * A[k, i] * A[k, j]
-            R[i, j] = acc
+    for i in range(n * n):
+        R[i] = H[i]
+    for k in range(P):
+        f = pf[k]
+        g = pg[k]
+        for u in range(4):
+            iu = 2 * f + u if u < 2 else 2 * g + u - 2
+            vu = rho * As[4 * k + u]
+            for v in range(4):
+                iv = 2 * f + v if v < 2 else 2 * g + v - 2
+                if iv <= iu:
+                    R[iu * n + iv] += vu * As[4 * k + v]
     tol = 1e-13 * rho * amax
     for j in range(n):
-        s = R[j, j]
+        s = R[j * n + j]
         for k in range(j):
-            s -= R[j, k] * R[j, k]
+            s -= R[j * n + k] * R[j * n + k]
         if s <= tol:
             return False
         s = math.sqrt(s)
-        R[j, j] = s
+        R[j * n + j] = s
+        inv = 1.0 / s
         for i in range(j + 1, n):
-            t = R[i, j]
+            t = R[i * n + j]
             for k in range(j):
-                t -= R[i, k] * R[j, k]
-            R[i, j] = t / s
+                t -= R[i * n + k] * R[j * n + k]
+            R[i * n + j] = t * inv
+    return True
+
+
+@numba.njit(**_JIT)
+def _equilibrium(  # type: ignore[no-untyped-def]
+    c0, lp, pf, pg, As, r0, r1, kp, kd, kt, lam0, s0, E, e, G, gv
+):
+    """Tendon stretch s0 (F,) and multipliers lam0 (P,) that make c0 stationary:
+    ``dE/dc + A^T lam = 0`` with ``dE/dc = K c - k_t s r`` per finger, least squares.
+
+    The tension of finger f enters only that finger's two equations, along the radius
+    vector r; eliminating it leaves, per finger, the balance perpendicular to r,
+    ``p.(A^T lam)_f = p.(-K c)_f`` (p = unit vector perpendicular to r): F equations in P
+    unknowns (solved directly when F == P, by normal equations when F > P), after which
+    the tension is the r-component of the residual. Returns False if singular.
+    """
+    F = len(lp)
+    P = len(pf)
+    rr = r0 * r0 + r1 * r1
+    rn = math.sqrt(rr)
+    p0 = -r1 / rn
+    p1 = r0 / rn
+    if F >= P:
+        # E (F, P), e (F,): the reduced system.
+        for i in range(F * P):
+            E[i] = 0.0
+        for f in range(F):
+            e[f] = -(p0 * kp * c0[2 * f] + p1 * kd * c0[2 * f + 1])
+        for k in range(P):
+            E[pf[k] * P + k] += p0 * As[4 * k] + p1 * As[4 * k + 1]
+            E[pg[k] * P + k] += p0 * As[4 * k + 2] + p1 * As[4 * k + 3]
+        if F == P:
+            for i in range(P * P):
+                G[i] = E[i]
+            for k in range(P):
+                lam0[k] = e[k]
+        else:
+            for a in range(P):
+                for b in range(P):
+                    acc = 0.0
+                    for f in range(F):
+                        acc += E[f * P + a] * E[f * P + b]
+                    G[a * P + b] = acc
+                acc = 0.0
+                for f in range(F):
+                    acc += E[f * P + a] * e[f]
+                lam0[a] = acc
+        if not _lu_solve(G, lam0, P):
+            return False
+    else:
+        # More distances than fingers: the full column-scaled normal equations (as the
+        # numpy reference), unknowns y = (tensions, multipliers); E is (n, F + P).
+        n = 2 * F
+        nu = F + P
+        for i in range(n * nu):
+            E[i] = 0.0
+        for f in range(F):
+            E[(2 * f) * nu + f] = -r0
+            E[(2 * f + 1) * nu + f] = -r1
+        for k in range(P):
+            E[(2 * pf[k]) * nu + F + k] = As[4 * k]
+            E[(2 * pf[k] + 1) * nu + F + k] = As[4 * k + 1]
+            E[(2 * pg[k]) * nu + F + k] = As[4 * k + 2]
+            E[(2 * pg[k] + 1) * nu + F + k] = As[4 * k + 3]
+        for j in range(nu):
+            acc = 0.0
+            for i in range(n):
+                acc += E[i * nu + j] * E[i * nu + j]
+            sc = math.sqrt(acc)
+            if sc < 1e-300:
+                return False
+            e[j] = sc
+            for i in range(n):
+                E[i * nu + j] /= sc
+        for a in range(nu):
+            for b in range(nu):
+                acc = 0.0
+                for i in range(n):
+                    acc += E[i * nu + a] * E[i * nu + b]
+                G[a * nu + b] = acc + (1e-14 if a == b else 0.0)
+            acc = 0.0
+            for i in range(n):
+                acc += E[i * nu + a] * (-(kp if i % 2 == 0 else kd) * c0[i])
+            gv[a] = acc
+        if not _lu_solve(G, gv, nu):
+            return False
+        for f in range(F):
+            s0[f] = gv[f] / e[f] / kt
+        for k in range(P):
+            lam0[k] = gv[F + k] / e[F + k]
+        return True
+    # Tensions: the r-component of the torque balance, r.((A^T lam)_f + K c_f) / |r|^2.
+    for f in range(F):
+        gv[2 * f] = kp * c0[2 * f]
+        gv[2 * f + 1] = kd * c0[2 * f + 1]
+    for k in range(P):
+        gv[2 * pf[k]] += As[4 * k] * lam0[k]
+        gv[2 * pf[k] + 1] += As[4 * k + 1] * lam0[k]
+        gv[2 * pg[k]] += As[4 * k + 2] * lam0[k]
+        gv[2 * pg[k] + 1] += As[4 * k + 3] * lam0[k]
+    for f in range(F):
+        s0[f] = (r0 * gv[2 * f] + r1 * gv[2 * f + 1]) / rr / kt
     return True
 
 
 @numba.njit(**_JIT)
 def _solve_one(  # type: ignore[no-untyped-def]
-    c0, du, bases, flex, axes, lp, centre, pairs, radii, stiff, kt, rm,
+    c0, du, qc, flex, lp, cx, cy, pf, pg, r0, r1, kp, kd, kt, rm,
     max_iter, tol_h, tol_g, max_step, substeps, jump_check,
-    c, lam, lam0, s0, d, q, J, curvX, curvZ, h, A, K, rhs, M, MtM, y, R, HE, H,
+    c, lam, lam0, s0, tens, d, q, J, kin, gram, ab, h, As, he, H, L, Dv, B, S, t, K, R, rhs,
+    E, e, G, gv,
 ):
-    """Solve one hypothesis. Returns (ok, iterations); result in c, tensions in s0."""
-    F = lp.shape[0]
-    P = pairs.shape[0]
+    """Solve one hypothesis. Returns (ok, iterations); result in c, tensions in tens."""
+    F = len(lp)
+    P = len(pf)
     n = 2 * F
-    m = n + P
+    for i in range(n):
+        c[i] = c0[i]
+    for f in range(F):
+        tens[f] = 0.0
     # Distances at c0: the rigid grasp of this hypothesis.
-    _fk(c0, bases, flex, axes, lp, centre, q, J, curvX, curvZ)
+    _fingers(c0, qc, flex, lp, cx, cy, q, J, kin, gram)
     for k in range(P):
-        f = pairs[k, 0]
-        g = pairs[k, 1]
+        f = pf[k]
+        g = pg[k]
         acc = 0.0
         for i in range(3):
-            diff = q[f, i] - q[g, i]
+            diff = q[3 * f + i] - q[3 * g + i]
             acc += diff * diff
         d[k] = math.sqrt(acc)
         if d[k] < 1e-9:
             return False, 0
-    _constraints(q, J, pairs, d, h, A)
-    # Equilibrium at c0: M y = b, y = (tensions, multipliers), least squares with column
-    # scaling (square for Model O, overdetermined for the T42).
-    nu = F + P
-    for i in range(n):
-        for j in range(nu):
-            M[i, j] = 0.0
-    for f in range(F):
-        M[2 * f, f] = -radii[0]
-        M[2 * f + 1, f] = -radii[1]
-    for k in range(P):
-        for i in range(n):
-            M[i, F + k] = A[k, i]
-    for j in range(nu):
-        acc = 0.0
-        for i in range(n):
-            acc += M[i, j] * M[i, j]
-        sc = math.sqrt(acc)
-        if sc < 1e-300:
-            return False, 0
-        y[j] = sc
-        for i in range(n):
-            M[i, j] /= sc
-    for a in range(nu):
-        for b in range(nu):
-            acc = 0.0
-            for i in range(n):
-                acc += M[i, a] * M[i, b]
-            MtM[a, b] = acc + (1e-14 if a == b else 0.0)
-    for a in range(nu):
-        acc = 0.0
-        for i in range(n):
-            acc += M[i, a] * (-stiff[i % 2] * c0[i])
-        rhs[a] = acc
-    if not _lu_solve(MtM, rhs, nu):
+    _pairs(pf, pg, flex, d, q, kin, ab, h, As)
+    # Equilibrium at c0 (the state at c0 is reused by the first Newton iteration).
+    if not _equilibrium(c0, lp, pf, pg, As, r0, r1, kp, kd, kt, lam0, s0, E, e, G, gv):
         return False, 0
     for f in range(F):
-        s0[f] = rhs[f] / y[f] / kt
-    for k in range(P):
-        lam0[k] = rhs[F + k] / y[F + k]
-    # Constant energy Hessian, block diagonal.
-    for i in range(n):
-        for j in range(n):
-            HE[i, j] = 0.0
-    for f in range(F):
-        for r in range(2):
-            for s in range(2):
-                HE[2 * f + r, 2 * f + s] = kt * radii[r] * radii[s] + (stiff[r] if r == s else 0.0)
-    hscale = 0.0
-    for i in range(n):
-        hscale = max(hscale, abs(HE[i, i]))
+        tens[f] = kt * s0[f]
+    # Constant energy Hessian, the same 2x2 block for every finger.
+    he[0] = kt * r0 * r0 + kp
+    he[1] = kt * r0 * r1
+    he[2] = kt * r1 * r1 + kd
+    hscale = max(abs(he[0]), abs(he[2]))
     total = 0
     for attempt in range(2):
         nsub = 1 if attempt == 0 else substeps
@@ -279,40 +504,37 @@ def _solve_one(  # type: ignore[no-untyped-def]
         for sub in range(nsub):
             frac = (sub + 1.0) / nsub
             converged = False
-            for _ in range(max_iter):
-                _fk(c, bases, flex, axes, lp, centre, q, J, curvX, curvZ)
-                _constraints(q, J, pairs, d, h, A)
+            for it in range(max_iter):
+                if attempt > 0 or sub > 0 or it > 0:
+                    _fingers(c, qc, flex, lp, cx, cy, q, J, kin, gram)
+                    _pairs(pf, pg, flex, d, q, kin, ab, h, As)
                 worst_h = 0.0
                 for k in range(P):
                     worst_h = max(worst_h, abs(h[k]))
-                worst_g = 0.0
+                    rhs[n + k] = -h[k]
                 for f in range(F):
                     s = s0[f] + rm * du[f] * frac
-                    s -= radii[0] * (c[2 * f] - c0[2 * f]) + radii[1] * (c[2 * f + 1] - c0[2 * f + 1])
-                    for r in range(2):
-                        i = 2 * f + r
-                        g = stiff[r] * c[i] - kt * s * radii[r]
-                        for k in range(P):
-                            g += A[k, i] * lam[k]
-                        rhs[i] = -g
-                        worst_g = max(worst_g, abs(g))
+                    s -= r0 * (c[2 * f] - c0[2 * f]) + r1 * (c[2 * f + 1] - c0[2 * f + 1])
+                    rhs[2 * f] = kp * c[2 * f] - kt * s * r0
+                    rhs[2 * f + 1] = kd * c[2 * f + 1] - kt * s * r1
                 for k in range(P):
-                    rhs[n + k] = -h[k]
+                    f = pf[k]
+                    g = pg[k]
+                    lk = lam[k]
+                    rhs[2 * f] += As[4 * k] * lk
+                    rhs[2 * f + 1] += As[4 * k + 1] * lk
+                    rhs[2 * g] += As[4 * k + 2] * lk
+                    rhs[2 * g + 1] += As[4 * k + 3] * lk
+                worst_g = 0.0
+                for i in range(n):
+                    worst_g = max(worst_g, abs(rhs[i]))
+                    rhs[i] = -rhs[i]
                 if worst_h < tol_h and worst_g < tol_g:
                     converged = True
                     break
                 total += 1
-                _lagrangian_hessian(q, J, curvX, curvZ, flex, pairs, d, lam, HE, H)
-                for i in range(n):
-                    for j in range(n):
-                        K[i, j] = H[i, j]
-                    for k in range(P):
-                        K[i, n + k] = A[k, i]
-                        K[n + k, i] = A[k, i]
-                for k in range(P):
-                    for kk in range(P):
-                        K[n + k, n + kk] = 0.0
-                if not _lu_solve(K, rhs, m):
+                _hessian(lp, pf, pg, d, lam, he, J, kin, gram, ab, H)
+                if not _kkt_solve(lp, pf, pg, H, As, rhs, L, Dv, B, S, t, K):
                     break
                 big = 0.0
                 for i in range(n):
@@ -332,31 +554,30 @@ def _solve_one(  # type: ignore[no-untyped-def]
             if attempt == 0 and change > jump_check and substeps > 1:
                 continue  # a large change: confirm it by following the path in sub-steps
             # A true minimum: the reduced Hessian of the Lagrangian is positive definite.
-            _lagrangian_hessian(q, J, curvX, curvZ, flex, pairs, d, lam, HE, H)
-            if _reduced_hessian_pd(H, A, n, P, R, hscale):
+            _hessian(lp, pf, pg, d, lam, he, J, kin, gram, ab, H)
+            if _reduced_hessian_pd(lp, pf, pg, H, As, R, hscale):
                 for f in range(F):
                     s = s0[f] + rm * du[f]
-                    s -= radii[0] * (c[2 * f] - c0[2 * f]) + radii[1] * (c[2 * f + 1] - c0[2 * f + 1])
-                    s0[f] = kt * s
+                    s -= r0 * (c[2 * f] - c0[2 * f]) + r1 * (c[2 * f + 1] - c0[2 * f + 1])
+                    tens[f] = kt * s
                 return True, total
     for i in range(n):
         c[i] = c0[i]
-    for f in range(F):
-        s0[f] = kt * s0[f]
     return False, total
 
 
 @numba.njit(parallel=True, **_JIT)
 def _solve_batch(  # type: ignore[no-untyped-def]
-    c0s, dus, bases, flex, axes, lp, centre, pairs, radii, stiff, kt, rm,
+    c0s, dus, qc, flex, lp, cx, cy, pf, pg, r0, r1, kp, kd, kt, rm,
     max_iter, tol_h, tol_g, max_step, substeps, jump_check, out_c, out_ok, out_it, out_t, n_chunks,
 ):
     N = c0s.shape[0]
-    F = lp.shape[0]
-    P = pairs.shape[0]
+    F = len(lp)
+    P = len(pf)
     n = 2 * F
     m = n + P
     nu = F + P
+    ne = max(F * P, n * nu)
     for chunk in numba.prange(n_chunks):
         start = chunk * N // n_chunks
         stop = (chunk + 1) * N // n_chunks
@@ -364,58 +585,82 @@ def _solve_batch(  # type: ignore[no-untyped-def]
         lam = np.empty(P)
         lam0 = np.empty(P)
         s0 = np.empty(F)
+        tens = np.empty(F)
         d = np.empty(P)
-        q = np.empty((F, 3))
-        J = np.empty((F, 3, 2))
-        curvX = np.empty((F, 3))
-        curvZ = np.empty((F, 3))
+        q = np.empty(3 * F)
+        J = np.empty(6 * F)
+        kin = np.empty(4 * F)
+        gram = np.empty(3 * F)
+        ab = np.empty(3 * P)
         h = np.empty(P)
-        A = np.empty((P, n))
-        K = np.empty((m, m))
+        As = np.empty(4 * P)
+        he = np.empty(3)
+        H = np.empty(n * n)
+        L = np.empty(n * n)
+        Dv = np.empty(n)
+        B = np.empty(n * (P + 1))
+        S = np.empty(P * P)
+        t = np.empty(max(n, P))
+        K = np.empty(m * m)
+        R = np.empty(n * n)
         rhs = np.empty(m)
-        M = np.empty((n, nu))
-        MtM = np.empty((nu, nu))
-        y = np.empty(nu)
-        R = np.empty((n, n))
-        HE = np.empty((n, n))
-        H = np.empty((n, n))
+        E = np.empty(ne)
+        e = np.empty(max(F, nu))
+        G = np.empty(max(P * P, nu * nu))
+        gv = np.empty(max(n, nu))
         for p in range(start, stop):
             ok, it = _solve_one(
-                c0s[p], dus[p], bases, flex, axes, lp, centre, pairs, radii, stiff, kt, rm,
+                c0s[p], dus[p], qc, flex, lp, cx, cy, pf, pg, r0, r1, kp, kd, kt, rm,
                 max_iter, tol_h, tol_g, max_step, substeps, jump_check,
-                c, lam, lam0, s0, d, q, J, curvX, curvZ, h, A, K, rhs, M, MtM, y, R, HE, H,
+                c, lam, lam0, s0, tens, d, q, J, kin, gram, ab, h, As, he, H, L, Dv, B, S, t,
+                K, R, rhs, E, e, G, gv,
             )
             out_ok[p] = ok
             out_it[p] = it
             for i in range(n):
                 out_c[p, i] = c[i]
             for f in range(F):
-                out_t[p, f] = s0[f]
+                out_t[p, f] = tens[f]
+
+
+def _floats(x: npt.ArrayLike) -> tuple[float, ...]:
+    return tuple(float(v) for v in np.asarray(x, dtype=np.float64).ravel())
 
 
 def solve_numba(arrays: HandArrays, c0: FloatArray, du: FloatArray, settings: object) -> object:
-    """Numba implementation of G; same contract as :func:`underhand_cli.motion.solve_numpy`."""
+    """Numba implementation of G; same contract as :func:`underhand_cli.motion.solve_numpy`.
+
+    A hypothesis whose rigid distances or equilibrium are degenerate (coincident contact
+    centres, a singular equilibrium system) is returned unchanged with ``ok = False`` and
+    zero tension.
+    """
     from underhand_cli.motion import MotionResult, SolverSettings
 
     assert isinstance(settings, SolverSettings)
     N, n = c0.shape
     F = len(arrays.lp)
+    c0 = np.ascontiguousarray(c0, dtype=np.float64)
+    du = np.ascontiguousarray(du, dtype=np.float64)
     out_c = np.empty((N, n))
     out_ok = np.zeros(N, dtype=np.bool_)
     out_it = np.zeros(N, dtype=np.int64)
     out_t = np.zeros((N, F))
     n_chunks = max(1, min(N, 4 * numba.get_num_threads()))
+    qc = arrays.bases + arrays.centre_local[:, 2, None] * arrays.axes
     _solve_batch(
         c0,
         du,
-        arrays.bases,
-        arrays.flex,
-        arrays.axes,
-        arrays.lp,
-        arrays.centre_local,
-        arrays.pairs,
-        arrays.radii,
-        arrays.stiffness,
+        _floats(qc),
+        _floats(arrays.flex),
+        _floats(arrays.lp),
+        _floats(arrays.centre_local[:, 0]),
+        _floats(arrays.centre_local[:, 1]),
+        tuple(int(i) for i in arrays.pairs[:, 0]),
+        tuple(int(i) for i in arrays.pairs[:, 1]),
+        float(arrays.radii[0]),
+        float(arrays.radii[1]),
+        float(arrays.stiffness[0]),
+        float(arrays.stiffness[1]),
         float(arrays.k_tendon),
         float(arrays.spool_radius),
         settings.max_iterations,

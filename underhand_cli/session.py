@@ -65,6 +65,8 @@ __all__ = [
     "make_metadata",
     "session_from_log",
     "simulate_session",
+    "real_hand_from_metadata",
+    "real_hand_parameters",
     "write_simulated_session",
 ]
 
@@ -373,6 +375,37 @@ def simulate_session(
     )
 
 
+def real_hand_parameters(nominal: HandModel, real: HandModel) -> dict[str, Any]:
+    """How a simulated real hand differs from the nominal one (JSON-able)."""
+    offsets = np.concatenate([f.contacts_local for f in real.fingers]) - np.concatenate(
+        [f.contacts_local for f in nominal.fingers]
+    )
+    return {
+        "k_proximal": real.k_proximal,
+        "k_distal": real.k_distal,
+        "k_tendon": real.k_tendon,
+        "contact_offsets_m": offsets.tolist(),
+    }
+
+
+def real_hand_from_metadata(nominal: HandModel, metadata: dict[str, str]) -> HandModel | None:
+    """Rebuild a simulated real hand from ``real_hand_parameters`` (None if absent)."""
+    text = metadata.get("real_hand_parameters")
+    if not text:
+        return None
+    try:
+        p = json.loads(text)
+        offsets = np.asarray(p["contact_offsets_m"], dtype=np.float64)
+        hand = nominal.with_parameters(
+            k_proximal=float(p["k_proximal"]),
+            k_distal=float(p["k_distal"]),
+            k_tendon=float(p["k_tendon"]),
+        )
+        return hand.with_contact_offsets(offsets.reshape(nominal.n_contacts, 3))
+    except (ValueError, KeyError, TypeError) as err:
+        raise LogSchemaError(f"metadata 'real_hand_parameters' is malformed: {err}") from err
+
+
 def write_simulated_session(
     path: str | Path,
     session: SimulatedSession,
@@ -389,7 +422,7 @@ def write_simulated_session(
         {
             "sigma_position_m": repr(profile.sigma_position),
             "sigma_rotation_rad": repr(profile.sigma_rotation),
-            "real_hand": json.dumps(session.hand.to_dict()),
+            "real_hand_parameters": json.dumps(real_hand_parameters(nominal, session.hand)),
             "failed_steps": str(session.failed_steps),
         }
     )

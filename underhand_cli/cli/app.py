@@ -16,7 +16,8 @@ from rich.table import Table
 from underhand_cli import __version__
 from underhand_cli.cli.common import Ctx, console, run, warn
 from underhand_cli.errors import UsageError
-from underhand_cli.hand import SHIPPED_HANDS, load_hand
+from underhand_cli.atomic import check_output_path
+from underhand_cli.hand import SHIPPED_HANDS, HandModel, load_hand
 from underhand_cli.logio import summarize
 
 __all__ = ["app", "main"]
@@ -249,6 +250,185 @@ def info(
         return out
 
     run(c, body)
+
+
+# ---------------------------------------------------------------------------------------
+# estimate
+# ---------------------------------------------------------------------------------------
+
+
+def _resolve_hand(hand: str | None, session_hand: str | None, path: Path) -> HandModel:
+    if hand is not None:
+        return load_hand(hand)
+    if session_hand in SHIPPED_HANDS:
+        return load_hand(session_hand)
+    if session_hand:
+        raise UsageError(f"{path}: recorded with hand '{session_hand}'; pass --hand PATH.toml")
+    return load_hand("model_o")
+
+
+@app.command()
+def estimate(
+    ctx: typer.Context,
+    log_file: Annotated[Path, typer.Argument(help="Session MCAP (motor commands + POM poses).")],
+    output: Annotated[
+        Path | None, typer.Option("-o", "--output", help="Output MCAP (default: none).")
+    ] = None,
+    hand: Annotated[
+        str | None,
+        typer.Option("--hand", help="model_o | t42 | PATH.toml (default: the log's hand)."),
+    ] = None,
+    particles: Annotated[int, typer.Option("--particles", help="Particles (paper: 10^4).")] = 10_000,
+    tracking_particles: Annotated[
+        int, typer.Option("--tracking-particles", help="Particles kept after convergence.")
+    ] = 100,
+    seed: SeedOpt = 0,
+    sigma_position: Annotated[
+        float | None,
+        typer.Option("--sigma-position", help="POM position noise, m (default: log, 0.0005)."),
+    ] = None,
+    sigma_rotation: Annotated[
+        float | None,
+        typer.Option("--sigma-rotation", help="POM rotation noise, rad (default: log, 0.01)."),
+    ] = None,
+    refine: Annotated[
+        bool, typer.Option("--refine/--no-refine", help="Batch least-squares refinement.")
+    ] = True,
+    pair_tolerance: Annotated[
+        float, typer.Option("--pair-tolerance", help="Pose-to-actuation pairing window, s.")
+    ] = 1.0,
+    plot: Annotated[Path | None, typer.Option("--plot", help="Write a Fig. 8-style PNG.")] = None,
+    strict: Annotated[bool, typer.Option("--strict", help="Refuse a truncated log.")] = False,
+    force: ForceOpt = False,
+    json_mode: JsonOpt = False,
+) -> None:
+    """Estimate the hidden joint configuration from motor inputs and observed POM motion."""
+    c = _ctx(ctx, json_mode)
+
+    def body() -> dict[str, Any]:
+        from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
+
+        from underhand_cli.estimate_output import estimate_summary, plot_estimate, write_estimate
+        from underhand_cli.estimator import EstimatorSettings, run_estimator
+        from underhand_cli.logio import read_log
+        from underhand_cli.motion import MotionModel
+        from underhand_cli.session import make_metadata, session_from_log
+
+        if particles < 1:
+            raise UsageError(f"--particles must be a positive count, found {particles}")
+        _positive("--pair-tolerance", pair_tolerance)
+        for path in (output, plot):
+            if path is not None:
+                check_output_path(path, [log_file], force=force)
+        log = read_log(log_file, strict=strict)
+        session = session_from_log(log, pair_tolerance_ns=int(pair_tolerance * 1e9))
+        if session.salvaged:
+            warn(c, f"{log_file}: the file is not whole: {session.salvaged}")
+        for note in session.repairs:
+            warn(c, f"{log_file}: repaired: {note}")
+        model_hand = _resolve_hand(hand, session.hand_name, log_file)
+        sp = sigma_position if sigma_position is not None else (session.sigma_position or 5e-4)
+        sr = sigma_rotation if sigma_rotation is not None else (session.sigma_rotation or 0.01)
+        settings = EstimatorSettings(
+            particles=particles,
+            tracking_particles=tracking_particles,
+            sigma_position=max(sp, 1e-5),
+            sigma_rotation=max(sr, 1e-4),
+            refine=refine,
+        )
+        settings.validate()
+        model = MotionModel(model_hand)
+        rng = np.random.default_rng(seed)
+        with Progress(
+            TextColumn("[bold]estimate[/bold]"),
+            BarColumn(),
+            TextColumn("step {task.completed}/{task.total} {task.fields[info]}"),
+            TimeElapsedColumn(),
+            console=console,
+            transient=True,
+            disable=c.json,
+        ) as progress:
+            task = progress.add_task("estimate", total=session.n_states - 1, info="")
+
+            def on_step(report: Any, total: int) -> None:
+                progress.update(
+                    task,
+                    completed=report.state,
+                    info=f"it {report.iteration} spread {float(np.max(report.spread)):.3f} rad"
+                    f" {'converged' if report.converged else ''}",
+                )
+
+            result = run_estimator(model, session, settings, rng, on_step=on_step)
+        summary = estimate_summary(result, session, model_hand, output)
+        if output is not None:
+            meta = make_metadata(
+                None,
+                model_hand,
+                seed,
+                session.metadata.get("noise_profile"),
+                input=str(log_file),
+                estimator_settings=result.settings_dict(),
+                failed_solves=str(result.failed_solves),
+            )
+            summary["messages"] = write_estimate(
+                output, log, session, result, model_hand, meta, force=force
+            )
+        if plot is not None:
+            plot_estimate(plot, result, session, model_hand, force=force)
+            summary["plot"] = str(plot)
+        for k, e in result.events:
+            warn(c, e)
+        if not c.json:
+            _print_estimate(summary, model_hand)
+        return summary
+
+    run(c, body)
+
+
+def _print_estimate(summary: dict[str, Any], hand: HandModel) -> None:
+    conv = summary["iterations_to_converge"]
+    console.print(
+        f"[bold]{summary['input']}[/bold]: {summary['steps']} steps, "
+        f"{summary['observed_states']} observed, {summary['particles']} particles; "
+        + (
+            f"converged after [bold]{conv}[/bold] iterations"
+            if summary["converged"]
+            else "[yellow]did not converge[/yellow]"
+        )
+    )
+    table = Table(title="final configuration (rad)")
+    table.add_column("joint")
+    table.add_column("filter")
+    table.add_column("spread")
+    has_refined = summary["refined_config"] is not None
+    if has_refined:
+        table.add_column("refined")
+    has_truth = "true_final_config" in summary
+    if has_truth:
+        table.add_column("true")
+        table.add_column("error (filter)")
+        if has_refined:
+            table.add_column("error (refined)")
+    for j, name in enumerate(hand.joint_names):
+        row = [
+            name,
+            f"{summary['filter_config'][j]:+.4f}",
+            f"{summary['final_spread'][j]:.4f}",
+        ]
+        if has_refined:
+            row.append(f"{summary['refined_config'][j]:+.4f}")
+        if has_truth:
+            row.append(f"{summary['true_final_config'][j]:+.4f}")
+            row.append(f"{summary['filter_joint_error_rad'][j]:.4f}")
+            if has_refined:
+                row.append(f"{summary['refined_joint_error_rad'][j]:.4f}")
+        table.add_row(*row)
+    console.print(table)
+    if has_truth:
+        console.print(f"max joint error: {summary['max_joint_error_rad']:.4f} rad")
+    spi = summary["seconds_per_iteration"]
+    if spi is not None:
+        console.print(f"median time per filter iteration: {spi * 1e3:.1f} ms")
 
 
 def _positive(name: str, value: float) -> None:

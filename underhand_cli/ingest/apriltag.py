@@ -313,7 +313,7 @@ class TagDetector:
             return []
         gray_f = gray.astype(np.float32)
         out: list[TagDetection] = []
-        for quad, tag_id in zip(corners, id_list):
+        for quad, tag_id in zip(corners, id_list, strict=True):
             cv_corners = np.asarray(quad, dtype=np.float64).reshape(4, 2)
             refined = False
             if self.params.refinement is CornerRefinement.APRILTAG:
@@ -411,7 +411,9 @@ def refine_quad_edges(
     return quad
 
 
-def _refit_once(gray_f: npt.NDArray[np.float32], quad: FloatArray, half_range: float) -> FloatArray | None:
+def _refit_once(
+    gray_f: npt.NDArray[np.float32], quad: FloatArray, half_range: float
+) -> FloatArray | None:
     import cv2
 
     a = quad
@@ -461,9 +463,7 @@ def _refit_once(gray_f: npt.NDArray[np.float32], quad: FloatArray, half_range: f
     return np.asarray(p0 + lam[:, None] * d0, dtype=np.float64)
 
 
-def _fit_lines(
-    points: FloatArray, weights: FloatArray
-) -> tuple[FloatArray, FloatArray] | None:
+def _fit_lines(points: FloatArray, weights: FloatArray) -> tuple[FloatArray, FloatArray] | None:
     """Weighted total-least-squares lines through ``(4, S, 2)`` points, one per edge.
 
     Fitted once, then again without the points more than 3 MAD (at least 0.2 px) from the
@@ -514,7 +514,9 @@ def _is_convex(quad: FloatArray) -> bool:
 # Decision margin
 
 
-def decision_margin(gray_f: npt.NDArray[np.float32], corners_cv: FloatArray, bits: UInt8Array) -> float:
+def decision_margin(
+    gray_f: npt.NDArray[np.float32], corners_cv: FloatArray, bits: UInt8Array
+) -> float:
     """The AprilTag C library's decision margin, computed from the image.
 
     The tag's cells are sampled through the homography of the corners: the black border ring
@@ -623,7 +625,9 @@ class TagPoseEstimator:
             return None
         rvec = np.array(rvecs[0], dtype=np.float64).reshape(3, 1)
         tvec = np.array(tvecs[0], dtype=np.float64).reshape(3, 1)
-        rvec, tvec = cv2.solvePnPRefineLM(self._object_points, normalised, eye, None, rvec, tvec)
+        refined = cv2.solvePnPRefineLM(self._object_points, normalised, eye, None, rvec, tvec)
+        rvec = np.asarray(refined[0], dtype=np.float64).reshape(3, 1)
+        tvec = np.asarray(refined[1], dtype=np.float64).reshape(3, 1)
         if not (np.all(np.isfinite(rvec)) and np.all(np.isfinite(tvec))) or tvec[2, 0] <= 0:
             return None
         projected, _ = cv2.projectPoints(self._object_points, rvec, tvec, K, dist)

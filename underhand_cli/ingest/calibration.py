@@ -156,7 +156,13 @@ class CameraIntrinsics:
 
     @classmethod
     def pinhole(
-        cls, f_px: float, width: int, height: int, *, cx: float | None = None, cy: float | None = None
+        cls,
+        f_px: float,
+        width: int,
+        height: int,
+        *,
+        cx: float | None = None,
+        cy: float | None = None,
     ) -> CameraIntrinsics:
         """A distortion-free camera with square pixels, principal point at the image centre."""
         cx = (width - 1) / 2.0 if cx is None else cx
@@ -223,7 +229,7 @@ class _YamlLoader:
         if cls.loader is None:
             import yaml
 
-            class Loader(yaml.SafeLoader):  # type: ignore[misc]
+            class Loader(yaml.SafeLoader):
                 pass
 
             def mapping(loader: Any, node: Any) -> Any:
@@ -244,7 +250,9 @@ def _load_yaml(text: str, path: Path) -> Any:
 
     text = _OPENCV_DIRECTIVE.sub("", text, count=1)
     try:
-        documents = [doc for doc in yaml.load_all(text, Loader=_YamlLoader.get()) if doc is not None]
+        documents = [
+            doc for doc in yaml.load_all(text, Loader=_YamlLoader.get()) if doc is not None
+        ]
     except yaml.MarkedYAMLError as err:
         mark = err.problem_mark
         where = f"line {mark.line + 1}: " if mark is not None else ""
@@ -385,7 +393,10 @@ def parse_extrinsic_string(text: str) -> Pose:
             f"found {len(parts)} in {text!r}"
         )
     names = ("x", "y", "z", "qx", "qy", "qz", "qw")
-    values = [_number(p.strip(), f"inline extrinsic, field {n!r}") for p, n in zip(parts, names)]
+    values = [
+        _number(p.strip(), f"inline extrinsic, field {n!r}")
+        for p, n in zip(parts, names, strict=True)
+    ]
     return _pose(values[:3], values[3:], "inline extrinsic")
 
 
@@ -478,8 +489,8 @@ def write_extrinsic(path: str | Path, T_palm_camera: Pose) -> None:
         body = {
             "parent_frame": "palm",
             "child_frame": "camera",
-            "translation": dict(zip("xyz", t)),
-            "rotation": dict(zip("xyzw", q)),
+            "translation": dict(zip("xyz", t, strict=True)),
+            "rotation": dict(zip("xyzw", q, strict=True)),
         }
         text = json.dumps(body, indent=2) + "\n"
     else:

@@ -97,7 +97,7 @@ class RenderSettings:
 def tag_in_camera(
     pom_in_palm: Pose, T_palm_camera: Pose = DEFAULT_T_PALM_CAMERA, T_pom_tag: Pose | None = None
 ) -> Pose:
-    """``T_camera_tag = inv(T_palm_camera) · T_palm_pom · T_pom_tag`` (identity offset by default)."""
+    """``T_camera_tag = inv(T_palm_camera) · T_palm_pom · T_pom_tag`` (offset: identity)."""
     T_camera_pom = compose(invert(T_palm_camera), pom_in_palm)
     return T_camera_pom if T_pom_tag is None else compose(T_camera_pom, T_pom_tag)
 
@@ -116,7 +116,7 @@ def _pattern(settings: RenderSettings, cell_px: int) -> npt.NDArray[np.float32]:
     marker = cv2.aruco.generateImageMarker(dictionary, settings.tag_id, cells * cell_px)
     marker = np.rot90(marker, 2)  # OpenCV's pattern is the official one turned by 180°
     levels = np.where(marker > 127, settings.white, settings.black).astype(np.float32)
-    quiet = int(round(settings.quiet_zone_cells * cell_px))
+    quiet = round(settings.quiet_zone_cells * cell_px)
     return np.pad(levels, quiet, constant_values=settings.white)
 
 
@@ -149,9 +149,10 @@ def render_frame(
     if facing and t[2] > 0:
         _draw_tag(image, R, t, intrinsics, settings)
     if settings.blur_sigma_px > 0:
-        image = cv2.GaussianBlur(image, (0, 0), settings.blur_sigma_px)
+        image = np.asarray(cv2.GaussianBlur(image, (0, 0), settings.blur_sigma_px), np.float32)
     if settings.noise_sigma > 0:
-        image = image + rng.normal(0.0, settings.noise_sigma, size=image.shape).astype(np.float32)
+        noise = rng.normal(0.0, settings.noise_sigma, size=image.shape)
+        image = np.asarray(image + noise, dtype=np.float32)
     return np.asarray(np.clip(np.rint(image), 0, 255), dtype=np.uint8)
 
 
@@ -184,15 +185,17 @@ def _draw_tag(
     H_full = H_plane @ A  # pattern pixel -> image pixel
     # Bounding box of the pattern in the image, clipped to the image.
     n = pattern.shape[0]
-    outline = np.array([[-0.5, -0.5, 1], [n - 0.5, -0.5, 1], [n - 0.5, n - 0.5, 1], [-0.5, n - 0.5, 1]])
+    outline = np.array(
+        [[-0.5, -0.5, 1], [n - 0.5, -0.5, 1], [n - 0.5, n - 0.5, 1], [-0.5, n - 0.5, 1]]
+    )
     projected = (H_full @ outline.T).T
     if np.any(projected[:, 2] <= 0):
         return
     xy = projected[:, :2] / projected[:, 2:]
-    x0 = max(int(math.floor(xy[:, 0].min())) - 2, 0)
-    y0 = max(int(math.floor(xy[:, 1].min())) - 2, 0)
-    x1 = min(int(math.ceil(xy[:, 0].max())) + 3, W_img)
-    y1 = min(int(math.ceil(xy[:, 1].max())) + 3, H_img)
+    x0 = max(math.floor(xy[:, 0].min()) - 2, 0)
+    y0 = max(math.floor(xy[:, 1].min()) - 2, 0)
+    x1 = min(math.ceil(xy[:, 0].max()) + 3, W_img)
+    y1 = min(math.ceil(xy[:, 1].max()) + 3, H_img)
     if x1 <= x0 or y1 <= y0:
         return
     f = settings.supersample

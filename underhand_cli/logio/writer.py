@@ -30,6 +30,7 @@ from mcap.well_known import MessageEncoding, SchemaEncoding
 from mcap.writer import LIBRARY_IDENTIFIER, CompressionType, Writer
 
 from underhand_cli import __version__
+from underhand_cli.atomic import check_output_path
 from underhand_cli.errors import LogWriteError
 from underhand_cli.logio.schemas import schema_bytes
 
@@ -88,26 +89,7 @@ class LogWriter:
         self.message_count = 0
 
     def _check_output(self, inputs: list[Path]) -> None:
-        for source in inputs:
-            same = source.resolve() == self._target
-            if not same and source.exists() and self._target.exists():
-                same = os.path.samefile(source, self._target)
-            if same:
-                raise LogWriteError(
-                    f"the output is also an input ({source}); write to another path",
-                    self.path,
-                )
-        if self._target.is_dir():
-            raise LogWriteError("is a directory, expected an output file path", self.path)
-        if self._target.exists() and not self._force:
-            raise LogWriteError("already exists (pass --force to overwrite)", self.path)
-        folder = self._target.parent
-        if not folder.exists():
-            raise LogWriteError(f"directory {folder} does not exist", self.path)
-        if not folder.is_dir():
-            raise LogWriteError(f"{folder} is not a directory", self.path)
-        if not os.access(folder, os.W_OK | os.X_OK):
-            raise LogWriteError(f"directory {folder} is not writable", self.path)
+        check_output_path(self.path, inputs, force=self._force)
 
     def __enter__(self) -> LogWriter:
         if self._file is not None or self._tmp is not None:

@@ -1,0 +1,241 @@
+"""Benchmark of ``underhand ingest``'s frame pipeline: speed, synthetic accuracy, real photos.
+
+Run::
+
+    .venv/bin/python benchmarks/bench_ingest.py            # all three sections
+    .venv/bin/python benchmarks/bench_ingest.py --frames 600 --markdown
+
+1. **Speed.** ``--frames`` synthetic 640×480 frames with one 36h11 tag (f = 500 px, a
+   25 mm tag at 0.16-0.22 m, random tilt), written as PNG files and as an MJPG video into
+   a temporary folder, then run through :func:`underhand_cli.ingest.detect_frames` (decode,
+   detect, refine, pose) with 1 and 2 worker threads. Goal: >= 100 frames/s with 2 workers.
+2. **Synthetic accuracy** at the default render (1280×720, f = 900 px, 25 mm tag at about
+   0.25 m near :data:`~underhand_cli.ingest.render.DEFAULT_T_PALM_CAMERA`): median and 95th
+   percentile position (mm) and rotation (rad) error against the truth, per corner
+   refinement. Goal: median <= 0.5 mm and <= 0.01 rad.
+3. **Real photos** in ``shared/data/apriltag-photos``: yaw error on the Duckietown rotation
+   set (goal <= 4° on every image) and the AprilTags.jl centres (goal <= 0.5 px).
+
+Prints plain tables (``--markdown``: Markdown tables for ``docs/results.md``).
+"""
+
+from __future__ import annotations
+
+import argparse
+import re
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+from underhand_cli.ingest import (  # noqa: E402
+    DEFAULT_T_PALM_CAMERA,
+    CameraIntrinsics,
+    CornerRefinement,
+    DetectorParams,
+    RenderSettings,
+    TagDetector,
+    TagPoseEstimator,
+    default_intrinsics,
+    detect_frames,
+    open_frames,
+    render_frame,
+    tag_in_camera,
+)
+from underhand_cli.se3 import Pose, geodesic_angle, matrix_from_rotvec  # noqa: E402
+
+PHOTOS = ROOT.parent / "shared" / "data" / "apriltag-photos"
+DUCKIETOWN_K = [329.8729619143081, 0.0, 528.0, 0.0, 332.94611303946357, 396.0, 0.0, 0.0, 1.0]
+JL_REFERENCE_ROW_COL = {5: (404.5, 176.1), 6: (134.0, 216.1), 9: (412.0, 130.1)}
+
+
+def _table(title: str, header: list[str], rows: list[list[str]], markdown: bool) -> None:
+    print()
+    if markdown:
+        print(f"### {title}\n")
+        print("| " + " | ".join(header) + " |")
+        print("|" + "|".join("---" for _ in header) + "|")
+        for row in rows:
+            print("| " + " | ".join(row) + " |")
+        return
+    print(title)
+    widths = [max(len(h), *(len(r[i]) for r in rows)) for i, h in enumerate(header)]
+    print("  ".join(h.ljust(w) for h, w in zip(header, widths, strict=True)))
+    for row in rows:
+        print("  ".join(c.ljust(w) for c, w in zip(row, widths, strict=True)))
+
+
+def _speed_frames(folder: Path, n: int, rng: np.random.Generator) -> None:
+    import cv2
+
+    camera = CameraIntrinsics.pinhole(500.0, 640, 480)
+    video = cv2.VideoWriter(
+        str(folder / "video.avi"), cv2.VideoWriter_fourcc(*"MJPG"), 30, (640, 480), False
+    )
+    images = folder / "png"
+    images.mkdir()
+    for i in range(n):
+        R = matrix_from_rotvec(rng.uniform(-0.4, 0.4, 3))
+        t = np.array([rng.uniform(-0.03, 0.03), rng.uniform(-0.02, 0.02), rng.uniform(0.16, 0.22)])
+        T = Pose(R, t)
+        image = render_frame(
+            T, camera, rng, RenderSettings(tag_id=i % 20, background=float(rng.uniform(60, 160)))
+        )
+        cv2.imwrite(str(images / f"frame_{i:06d}.png"), image)
+        video.write(image)
+    video.release()
+
+
+def bench_speed(n_frames: int, markdown: bool) -> None:
+    rng = np.random.default_rng(11)
+    camera = CameraIntrinsics.pinhole(500.0, 640, 480)
+    estimator = TagPoseEstimator(camera, 0.025)
+    rows = []
+    with tempfile.TemporaryDirectory() as tmp:
+        folder = Path(tmp)
+        _speed_frames(folder, n_frames, rng)
+        for label, path in (("PNG folder", folder / "png"), ("MJPG video", folder / "video.avi")):
+            for workers in (1, 2):
+                source = open_frames(path, fps=30.0)
+                start = time.perf_counter()
+                found = sum(
+                    bool(r.detections) for r in detect_frames(source, estimator, workers=workers)
+                )
+                elapsed = time.perf_counter() - start
+                rows.append(
+                    [label, str(workers), str(n_frames), str(found), f"{n_frames / elapsed:.0f}"]
+                )
+    _table(
+        "Speed: 640x480 frames, one tag36h11, decode + detect + refine + pose",
+        ["input", "workers", "frames", "with tag", "frames/s"],
+        rows,
+        markdown,
+    )
+
+
+def bench_synthetic(n: int, markdown: bool) -> None:
+    intrinsics = default_intrinsics()
+    rows = []
+    for refinement in (CornerRefinement.EDGES, CornerRefinement.APRILTAG, CornerRefinement.NONE):
+        rng = np.random.default_rng(5)
+        detector = TagDetector(DetectorParams(refinement=refinement))
+        estimator = TagPoseEstimator(intrinsics, 0.025)
+        pos, rot, missed = [], [], 0
+        for _ in range(n):
+            pom = Pose(
+                matrix_from_rotvec(rng.uniform(-0.3, 0.3, 3)) @ DEFAULT_T_PALM_CAMERA.R,
+                np.array(
+                    [rng.uniform(-0.02, 0.02), rng.uniform(-0.02, 0.02), rng.uniform(0.13, 0.17)]
+                ),
+            )
+            truth = tag_in_camera(pom)
+            image = render_frame(truth, intrinsics, rng)
+            found = detector.detect(image)
+            pose = estimator.estimate(found[0]) if found else None
+            if pose is None:
+                missed += 1
+                continue
+            pos.append(1000 * float(np.linalg.norm(pose.T_camera_tag.t - truth.t)))
+            rot.append(float(geodesic_angle(pose.T_camera_tag.R, truth.R)))
+        rows.append(
+            [
+                refinement.value,
+                f"{n - missed}/{n}",
+                f"{np.median(pos):.3f}",
+                f"{np.percentile(pos, 95):.3f}",
+                f"{np.median(rot):.4f}",
+                f"{np.percentile(rot, 95):.4f}",
+            ]
+        )
+    _table(
+        "Synthetic accuracy: 1280x720, f = 900 px, 25 mm tag at ~0.25 m, blur 0.7 px, noise 2",
+        ["refinement", "found", "pos median mm", "pos p95 mm", "rot median rad", "rot p95 rad"],
+        rows,
+        markdown,
+    )
+
+
+def bench_photos(markdown: bool) -> None:
+    import cv2
+
+    if not PHOTOS.is_dir():
+        print(f"\n(real photos not found at {PHOTOS}; skipped)")
+        return
+    K = np.array(DUCKIETOWN_K).reshape(3, 3)
+    camera = CameraIntrinsics(K=K, dist=np.zeros(5), width=1056, height=792)
+    estimator = TagPoseEstimator(camera, 0.065)
+    files = sorted(
+        (PHOTOS / "duckietown").glob("test_image_rotation_*.png"),
+        key=lambda p: int(re.search(r"_(-?\d+)\.png$", p.name).group(1)),  # type: ignore[union-attr]
+    )
+    rows = []
+    for refinement in (CornerRefinement.EDGES, CornerRefinement.APRILTAG, CornerRefinement.NONE):
+        detector = TagDetector(DetectorParams(refinement=refinement))
+        errors = []
+        for f in files:
+            nominal = int(re.search(r"_(-?\d+)\.png$", f.name).group(1))  # type: ignore[union-attr]
+            found = detector.detect(cv2.imread(str(f), cv2.IMREAD_GRAYSCALE))
+            pose = estimator.estimate(found[0]) if found else None
+            if pose is None:
+                errors.append(float("nan"))
+                continue
+            n = pose.T_camera_tag.R[:, 2]
+            errors.append(-np.degrees(np.arctan2(n[0], n[2])) - nominal)
+        jl = cv2.imread(str(PHOTOS / "apriltags-jl" / "tagtest.jpg"), cv2.IMREAD_GRAYSCALE)
+        centres = {d.tag_id: d.center_px for d in detector.detect(jl)}
+        centre_err = [
+            float(np.hypot(centres[i][0] - col, centres[i][1] - row))
+            if i in centres
+            else float("nan")
+            for i, (row, col) in JL_REFERENCE_ROW_COL.items()
+        ]
+        rows.append(
+            [refinement.value]
+            + [f"{e:+.2f}" for e in errors]
+            + [f"{np.nanmean(np.abs(errors)):.2f}", f"{np.nanmax(np.abs(errors)):.2f}"]
+            + [f"{sum(np.isfinite(centre_err))}/3", f"{np.nanmax(centre_err):.2f}"]
+        )
+    degs = [re.search(r"_(-?\d+)\.png$", f.name).group(1) for f in files]  # type: ignore[union-attr]
+    _table(
+        "Real photos: Duckietown yaw error (deg) per nominal yaw; AprilTags.jl centres",
+        [
+            "refinement",
+            *[f"{d}°" for d in degs],
+            "mean |err|",
+            "max |err|",
+            "jl found",
+            "jl max px",
+        ],
+        rows,
+        markdown,
+    )
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--frames", type=int, default=400, help="frames for the speed test")
+    parser.add_argument("--synthetic", type=int, default=100, help="renders for the accuracy test")
+    parser.add_argument("--markdown", action="store_true", help="print Markdown tables")
+    parser.add_argument("--only", choices=["speed", "synthetic", "photos"], default=None)
+    args = parser.parse_args()
+    import cv2
+
+    print(
+        f"OpenCV {cv2.__version__}, {cv2.getNumberOfCPUs()} CPUs, "
+        f"{cv2.getNumThreads()} OpenCV threads"
+    )
+    if args.only in (None, "speed"):
+        bench_speed(args.frames, args.markdown)
+    if args.only in (None, "synthetic"):
+        bench_synthetic(args.synthetic, args.markdown)
+    if args.only in (None, "photos"):
+        bench_photos(args.markdown)
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,69 @@
+"""All-or-nothing output files.
+
+Every output of underhand (MCAP logs, PNG plots, rendered frames) is written to a hidden
+temporary file beside its destination and renamed into place only on success, so a failed
+or interrupted run (Ctrl-C included) leaves nothing under the output name.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import os
+import secrets
+from collections.abc import Iterator, Sequence
+from pathlib import Path
+
+from underhand_cli.errors import LogWriteError
+
+__all__ = ["atomic_path", "check_output_path"]
+
+
+def check_output_path(
+    path: Path, inputs: Sequence[str | os.PathLike[str]] = (), *, force: bool = False
+) -> None:
+    """Refuse an output that is an input, exists (without ``force``) or cannot be written.
+
+    Raises:
+        LogWriteError: naming the path and what is wrong.
+    """
+    target = path.resolve()
+    for source in (Path(p) for p in inputs):
+        same = source.resolve() == target
+        if not same and source.exists() and target.exists():
+            same = os.path.samefile(source, target)
+        if same:
+            raise LogWriteError(
+                f"the output is also an input ({source}); write to another path", path
+            )
+    if target.is_dir():
+        raise LogWriteError("is a directory, expected an output file path", path)
+    if target.exists() and not force:
+        raise LogWriteError("already exists (pass --force to overwrite)", path)
+    folder = target.parent
+    if not folder.exists():
+        raise LogWriteError(f"directory {folder} does not exist", path)
+    if not folder.is_dir():
+        raise LogWriteError(f"{folder} is not a directory", path)
+    if not os.access(folder, os.W_OK | os.X_OK):
+        raise LogWriteError(f"directory {folder} is not writable", path)
+
+
+@contextlib.contextmanager
+def atomic_path(
+    path: str | os.PathLike[str],
+    inputs: Sequence[str | os.PathLike[str]] = (),
+    *,
+    force: bool = False,
+) -> Iterator[Path]:
+    """Yield a temporary path beside ``path``; rename it into place if the block succeeds."""
+    final = Path(path)
+    check_output_path(final, inputs, force=force)
+    tmp = final.resolve().parent / f".{final.name}.{secrets.token_hex(4)}.tmp"
+    try:
+        yield tmp
+        if not tmp.exists():
+            raise LogWriteError("nothing was written", final)
+        os.replace(tmp, final)
+    finally:
+        with contextlib.suppress(FileNotFoundError):
+            tmp.unlink()

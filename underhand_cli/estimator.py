@@ -1,0 +1,554 @@
+"""Hand-configuration estimation: the particle filter of Algorithm 2, plus offline refinement.
+
+The filter (:class:`ParticleFilter`) is an iterator: each ``next()`` processes one motor step
+of the session and returns a :class:`StepReport`; :func:`run_estimator` drains it and then
+refines the result by batch least squares (:mod:`underhand_cli.refine`).
+
+One step (paper Algorithm 2, with the changes measured in ``shared/docs/modeling-notes.md``
+sec. 4 and documented in ``docs/estimator.md``):
+
+1. **Propagate.** ``c_t = G(c_{t-1}, du_t)`` for every particle (eq. 7). The motion noise of
+   eq. (10) is *not* added after the solve, which would break each hypothesis' rigidity; the
+   hypotheses are instead roughened after resampling (step 5), before their grasp distances
+   and grasp frames are computed. A failed solve gives the particle weight 0 (``lw = -inf``).
+2. **Weight** (eq. 11), only if the state is observed. Each particle predicts the POM from
+   the last observed pose ``f_a`` and its own grasp frame ``G_a`` at that time:
+   ``f_t = G(c_t) inv(G_a) f_a`` (eq. 8; with no gap ``a = t-1``). The log-likelihood is
+   ``-1/2 (|dp|^2 / sigma_p^2 + theta^2 / sigma_r^2)`` with ``theta`` the geodesic angle.
+3. **Temper.** The likelihood is very peaked; it is raised to the largest ``beta <= 1`` that
+   keeps ``ESS >= temper_target * N`` (bisection in log space), so one update never
+   collapses the particle set.
+4. **Resample** systematically when ``ESS < ess_resample * N``.
+5. **Roughen**: add ``N(0, (roughening * std_j * N^(-1/d))^2)`` per joint ``j`` (``d`` the
+   number of joints), clip to the joint limits and, for hands whose equilibria do not fill
+   the configuration space (the T42), project back onto them with ``G(c, 0)``.
+
+**Convergence.** The paper stops "once the variance of all particles is below 0.01 rad".
+We use: the largest per-joint *weighted standard deviation* of the particles after the
+weight update (before resampling and roughening) is below ``convergence_spread``
+(default 0.01 rad). After convergence the set is downsampled by weight to
+``tracking_particles`` (100, as in the paper) and the configuration is tracked to the end of
+the log.
+
+**Degenerate weights.** If every particle failed, or the observation is farther than
+``outlier_sigma`` standard deviations from every prediction (e.g. a pose 10 cm off), the
+observation is not used (the step is predict-only) and a warning event is logged; after
+``respread_after`` such observations in a row, the particles are re-spread over the prior
+around the current observation. Weights never become NaN.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Iterator
+from dataclasses import asdict, dataclass, field
+from typing import Any
+
+import numpy as np
+import numpy.typing as npt
+
+from underhand_cli.errors import EstimationError, UsageError
+from underhand_cli.motion import MotionModel
+from underhand_cli.resampling import ess, normalise, systematic
+from underhand_cli.se3 import Pose, compose, geodesic_angle, invert
+from underhand_cli.session import Session
+
+__all__ = [
+    "EstimateResult",
+    "EstimatorSettings",
+    "ParticleFilter",
+    "StepReport",
+    "run_estimator",
+]
+
+FloatArray = npt.NDArray[np.float64]
+
+
+@dataclass(frozen=True)
+class EstimatorSettings:
+    """Parameters of the estimator; all are recorded in the output metadata.
+
+    Attributes:
+        particles: Particles of the estimation phase (paper: 10^4 Model O, 10^3 T42).
+        tracking_particles: Particles kept for tracking after convergence (paper: 100).
+        sigma_position: Perception noise of the POM position, m.
+        sigma_rotation: Perception noise of the POM orientation, rad.
+        ess_resample: Resample when ESS < this fraction of the particle count. It is above
+            ``temper_target`` so that every tempered update (which ends at ESS =
+            ``temper_target * N``) is followed by a resample.
+        temper_target: Tempering keeps ESS >= this fraction after each update.
+        roughening: Roughening factor kappa (std = kappa * std_j * N^(-1/d)).
+        roughening_floor: Minimum roughening std, rad.
+        convergence_spread: Stop rule: max per-joint weighted std below this, rad.
+        outlier_sigma: An observation farther than this (in sigma units, combined) from
+            every prediction is rejected as degenerate.
+        respread_after: Re-spread the particles after this many rejected observations.
+        max_stages: Most tempering stages per observation (each costs one G step).
+        prior_low: ``(n,)`` lower bounds of the uniform prior, rad (None: the hand's).
+        prior_high: ``(n,)`` upper bounds of the uniform prior, rad (None: the hand's).
+        refine: Run the batch least-squares refinement after the filter.
+        refine_candidates: Distinct particle modes refined; the best fit wins.
+    """
+
+    particles: int = 10_000
+    tracking_particles: int = 100
+    sigma_position: float = 0.5e-3
+    sigma_rotation: float = 0.01
+    ess_resample: float = 0.6
+    temper_target: float = 0.5
+    roughening: float = 0.2
+    roughening_floor: float = 1e-4
+    convergence_spread: float = 0.01
+    outlier_sigma: float = 200.0
+    respread_after: int = 3
+    max_stages: int = 12
+    prior_low: tuple[float, ...] | None = None
+    prior_high: tuple[float, ...] | None = None
+    refine: bool = True
+    refine_candidates: int = 5
+
+    def validate(self) -> None:
+        """Raise :class:`UsageError` for settings that cannot work."""
+        if self.particles < 1:
+            raise UsageError(f"--particles must be a positive count, found {self.particles}")
+        if not 1 <= self.tracking_particles:
+            raise UsageError(
+                f"--tracking-particles must be positive, found {self.tracking_particles}"
+            )
+        for name in ("sigma_position", "sigma_rotation", "convergence_spread"):
+            value = getattr(self, name)
+            if not (np.isfinite(value) and value > 0):
+                raise UsageError(f"{name.replace('_', '-')} must be positive, found {value}")
+        for name in ("ess_resample", "temper_target"):
+            value = getattr(self, name)
+            if not 0 < value <= 1:
+                raise UsageError(f"{name} must be in (0, 1], found {value}")
+
+
+@dataclass(frozen=True)
+class StepReport:
+    """What one filter step did.
+
+    Attributes:
+        state: Index of the motor state reached.
+        iteration: Filter iterations (observed updates) so far.
+        observed: Whether the state had a usable observation.
+        phase: ``"estimate"`` or ``"track"``.
+        mean: ``(n,) rad``: weighted mean configuration.
+        map: ``(n,) rad``: the highest-weight particle.
+        spread: ``(n,) rad``: per-joint weighted standard deviation (before resampling).
+        ess: Effective sample size after the update.
+        beta: Tempering exponent reached (1 = full likelihood; 0 for predict-only steps).
+        stages: Tempering stages used to assimilate the observation.
+        converged: The stop rule holds (at or after this step).
+        failed_solves: Particles whose motion solve failed in this step.
+        resampled: Whether the set was resampled.
+        particles: Particle count during the step.
+        events: Warnings raised in this step.
+        contacts_mean: ``(C, 3) m``: contact points of the weighted mean.
+        contacts_sample: ``(S, C, 3) m``: contact points of a subsample of particles.
+    """
+
+    state: int
+    iteration: int
+    observed: bool
+    phase: str
+    mean: FloatArray
+    map: FloatArray
+    spread: FloatArray
+    ess: float
+    beta: float
+    stages: int
+    converged: bool
+    failed_solves: int
+    resampled: bool
+    particles: int
+    events: tuple[str, ...]
+    contacts_mean: FloatArray
+    contacts_sample: FloatArray
+
+
+def _temper(lw: FloatArray, ll: FloatArray, target: float) -> float:
+    """Largest beta in (0, 1] with ESS(lw + beta ll) >= target * N (bisection)."""
+    N = len(lw)
+    if ess(lw + ll) >= target * N:
+        return 1.0
+    lo, hi = 0.0, 1.0
+    for _ in range(40):
+        mid = 0.5 * (lo + hi)
+        if ess(lw + mid * ll) >= target * N:
+            lo = mid
+        else:
+            hi = mid
+    return max(lo, 1e-12)
+
+
+class ParticleFilter(Iterator[StepReport]):
+    """Algorithm 2 over a recorded session, one motor step per ``next()``.
+
+    Args:
+        model: The motion model of the nominal hand.
+        session: The paired session (motors and observed POM poses).
+        settings: Estimator settings.
+        rng: The only source of randomness.
+    """
+
+    def __init__(
+        self,
+        model: MotionModel,
+        session: Session,
+        settings: EstimatorSettings,
+        rng: np.random.Generator,
+    ) -> None:
+        settings.validate()
+        hand = model.hand
+        if len(session.motor_names) != hand.n_fingers:
+            raise EstimationError(
+                f"the session has {len(session.motor_names)} motors {list(session.motor_names)}"
+                f", hand '{hand.name}' has {hand.n_fingers} {list(hand.motor_names)}",
+                session.path,
+            )
+        self.model = model
+        self.session = session
+        self.settings = settings
+        self.rng = rng
+        self.n = hand.n_joints
+        box = hand.prior_ranges
+        self.prior_low = np.asarray(settings.prior_low or box[:, 0], dtype=np.float64)
+        self.prior_high = np.asarray(settings.prior_high or box[:, 1], dtype=np.float64)
+        if self.prior_low.shape != (self.n,) or self.prior_high.shape != (self.n,):
+            raise UsageError(f"the prior bounds must have {self.n} values each")
+        if not np.all(self.prior_low < self.prior_high):
+            raise UsageError("every prior lower bound must be below its upper bound")
+        self.limits = hand.joint_limits
+        # Hands whose equilibria do not fill the configuration space need a projection.
+        self._project = hand.n_joints > hand.n_fingers + len(model.arrays.pairs)
+        self.k = 0
+        self.iteration = 0
+        self.converged = False
+        self.converged_at: int | None = None
+        self.converged_state: int | None = None
+        self.failed_solves = 0
+        self.rejected_in_row = 0
+        self.events: list[tuple[int, str]] = []
+        self.c = self._sample_prior(settings.particles)
+        self.lw = np.zeros(len(self.c))
+        self.anchor: Pose | None = None  # per-particle grasp frame at the last observation
+        self.anchor_obs: Pose | None = None
+        self.anchor_state = -1
+        if session.observed[0]:
+            self._set_anchor(0)
+
+    # -- helpers ---------------------------------------------------------------------
+
+    def _sample_prior(self, N: int) -> FloatArray:
+        c = self.rng.uniform(self.prior_low, self.prior_high, size=(N, self.n))
+        if self._project:
+            settled = self.model.settle(c)
+            c = np.where(settled.ok[:, None], settled.c, c)
+        return c
+
+    def _obs(self, k: int) -> Pose:
+        return Pose(self.session.pom_R[k], self.session.pom_t[k])
+
+    def _set_anchor(self, k: int) -> None:
+        self.anchor = self.model.grasp_frames(self.c)
+        self.anchor_obs = self._obs(k)
+        self.anchor_state = k
+
+    def _log_likelihood(self, k: int, ok: npt.NDArray[np.bool_]) -> tuple[FloatArray, FloatArray]:
+        assert self.anchor is not None and self.anchor_obs is not None
+        g = self.model.grasp_frames(self.c)
+        pred = compose(compose(g, invert(self.anchor)), self.anchor_obs)
+        obs = self._obs(k)
+        dp = np.linalg.norm(pred.t - obs.t, axis=-1)
+        dr = geodesic_angle(pred.R, obs.R)
+        chi2 = (dp / self.settings.sigma_position) ** 2 + (dr / self.settings.sigma_rotation) ** 2
+        chi2 = np.where(ok & np.isfinite(chi2), chi2, np.inf)
+        return -0.5 * chi2, chi2
+
+    def _roughened(self, c: FloatArray) -> FloatArray:
+        """Roughening of resampled hypotheses (module docstring, step 5)."""
+        s = self.settings
+        N = len(c)
+        std = np.std(c, axis=0)
+        scale = np.maximum(s.roughening * std * N ** (-1.0 / self.n), s.roughening_floor)
+        out = c + self.rng.normal(0.0, 1.0, size=c.shape) * scale
+        out = np.clip(out, self.limits[:, 0], self.limits[:, 1])
+        if self._project:
+            settled = self.model.settle(out)
+            out = np.where(settled.ok[:, None], settled.c, c)
+        return np.asarray(out, dtype=np.float64)
+
+    def _summary(self, W: FloatArray) -> tuple[FloatArray, FloatArray, FloatArray]:
+        if not np.any(W > 0):
+            W = np.full(len(self.c), 1.0 / len(self.c))
+        mean = W @ self.c
+        spread = np.sqrt(np.maximum(W @ (self.c - mean) ** 2, 0.0))
+        return mean, self.c[int(np.argmax(W))], spread
+
+    def _contacts(self, mean: FloatArray, W: FloatArray) -> tuple[FloatArray, FloatArray]:
+        from underhand_cli.kinematics import contact_points
+
+        S = min(200, len(self.c))
+        if np.any(W > 0):
+            pick = systematic(W, np.random.default_rng(self.k), S)
+        else:
+            pick = np.arange(S)
+        pts = contact_points(self.model.arrays, self.c[pick])
+        return contact_points(self.model.arrays, mean[None])[0], pts
+
+    # -- iteration -------------------------------------------------------------------
+
+    @property
+    def done(self) -> bool:
+        """Whether every step of the session has been processed."""
+        return self.k >= self.session.n_states - 1
+
+    def _assimilate(
+        self, k: int, du: FloatArray, c_prev: FloatArray, ok: npt.NDArray[np.bool_], ll: FloatArray
+    ) -> tuple[float, int, int]:
+        """Tempered assimilation of observation ``k``, in stages (annealed SMC).
+
+        Stage: the largest increment of beta that keeps ESS >= ``temper_target * N`` is
+        applied; while beta < 1 the set is resampled, roughened at state ``k - 1`` (before
+        its grasp distances and grasp frame are computed, so each hypothesis stays rigid)
+        and propagated again, and the remaining likelihood is applied in the next stage.
+        Returns ``(beta, stages, extra_failed_solves)``.
+        """
+        s = self.settings
+        beta = 0.0
+        stages = 0
+        extra_failed = 0
+        gap = self.anchor_state != k - 1
+        while True:
+            stages += 1
+            remaining = 1.0 - beta
+            inc = _temper(self.lw, remaining * ll, s.temper_target) * remaining
+            self.lw = self.lw + inc * ll
+            beta += inc
+            if beta >= 1.0 - 1e-12 or stages >= s.max_stages or gap:
+                return min(beta, 1.0), stages, extra_failed
+            idx = systematic(normalise(self.lw), self.rng, len(self.lw))
+            c_prev = self._roughened(c_prev[idx])
+            self.lw = np.zeros(len(idx))
+            self.anchor = self.model.grasp_frames(c_prev)
+            result = self.model.step(c_prev, du)
+            extra_failed += result.failed
+            self.c = result.c
+            self.lw = np.where(result.ok, self.lw, -np.inf)
+            ll, _ = self._log_likelihood(k, result.ok)
+
+    def __next__(self) -> StepReport:
+        if self.done:
+            raise StopIteration
+        s = self.settings
+        k = self.k + 1
+        du = self.session.motors[k] - self.session.motors[k - 1]
+        c_prev = self.c
+        result = self.model.step(c_prev, du)
+        self.c = result.c
+        failed = result.failed
+        self.lw = np.where(result.ok, self.lw, -np.inf)
+        events: list[str] = []
+        beta = 0.0
+        stages = 0
+        resampled = False
+        observed = bool(self.session.observed[k])
+        used = False
+        if observed and self.anchor is None:
+            self._set_anchor(k)
+        elif observed:
+            ll, chi2 = self._log_likelihood(k, result.ok)
+            best = float(np.min(chi2))
+            if not np.isfinite(best) or best > s.outlier_sigma**2:
+                self.rejected_in_row += 1
+                why = (
+                    "every hypothesis failed its motion solve"
+                    if not np.isfinite(best)
+                    else f"the observation is {np.sqrt(best):.0f} sigma from every hypothesis"
+                )
+                if self.rejected_in_row >= s.respread_after or not np.any(np.isfinite(self.lw)):
+                    events.append(f"state {k}: degenerate weights ({why}); particles re-spread")
+                    self.c = self._sample_prior(len(self.c))
+                    self.lw = np.zeros(len(self.c))
+                    self._set_anchor(k)
+                    self.rejected_in_row = 0
+                    self.converged = False
+                else:
+                    events.append(f"state {k}: observation rejected ({why}); predict-only")
+            else:
+                self.rejected_in_row = 0
+                beta, stages, extra = self._assimilate(k, du, c_prev, result.ok, ll)
+                failed += extra
+                self.iteration += 1
+                used = True
+        self.failed_solves += failed
+        W = normalise(self.lw)
+        if not np.any(W > 0):  # every particle failed: re-spread (never NaN)
+            events.append(f"state {k}: every particle failed; particles re-spread")
+            self.c = self._sample_prior(len(self.c))
+            self.lw = np.zeros(len(self.c))
+            W = normalise(self.lw)
+            if observed:
+                self._set_anchor(k)
+        mean, best_particle, spread = self._summary(W)
+        current_ess = ess(self.lw)
+        contacts_mean, contacts_sample = self._contacts(mean, W)
+        phase = "track" if self.converged else "estimate"
+        if used:
+            if not self.converged and float(np.max(spread)) < s.convergence_spread:
+                self.converged = True
+                self.converged_at = self.iteration
+                self.converged_state = k
+                idx = systematic(W, self.rng, s.tracking_particles)
+                self.c = self._roughened(self.c[idx])
+                self.lw = np.zeros(len(self.c))
+                resampled = True
+            elif current_ess < s.ess_resample * len(self.c):
+                idx = systematic(W, self.rng, len(self.c))
+                self.c = self._roughened(self.c[idx])
+                self.lw = np.zeros(len(self.c))
+                resampled = True
+            self._set_anchor(k)
+        for e in events:
+            self.events.append((k, e))
+        self.k = k
+        return StepReport(
+            state=k,
+            iteration=self.iteration,
+            observed=used,
+            phase=phase,
+            mean=mean,
+            map=best_particle,
+            spread=spread,
+            ess=current_ess,
+            beta=beta,
+            stages=stages,
+            converged=self.converged,
+            failed_solves=failed,
+            resampled=resampled,
+            particles=len(W),
+            events=tuple(events),
+            contacts_mean=contacts_mean,
+            contacts_sample=contacts_sample,
+        )
+
+    def estimate(self) -> tuple[FloatArray, FloatArray]:
+        """Current weighted mean and per-joint spread."""
+        mean, _, spread = self._summary(normalise(self.lw))
+        return mean, spread
+
+    def modes(self, count: int) -> FloatArray:
+        """Up to ``count`` distinct high-weight particles ``(m, n)``, best first."""
+        W = normalise(self.lw)
+        order = np.argsort(-W)
+        picked: list[FloatArray] = []
+        for i in order:
+            if W[i] <= 0 and picked:
+                break
+            ci = self.c[i]
+            if all(np.max(np.abs(ci - p)) > 0.05 for p in picked):
+                picked.append(ci)
+            if len(picked) >= count:
+                break
+        mean, _ = self.estimate()
+        return np.stack([mean, *picked])
+
+
+@dataclass(frozen=True)
+class EstimateResult:
+    """Everything an estimation run produced.
+
+    Attributes:
+        reports: One :class:`StepReport` per motor step.
+        converged: Whether the stop rule was met.
+        iterations_to_converge: Filter iterations until convergence (None if never).
+        converged_state: Motor state at convergence.
+        filter_config: ``(n,) rad``: filter estimate at the final state.
+        filter_spread: ``(n,) rad``: its spread.
+        refined_config: ``(n,) rad`` or None: refined estimate at the final state.
+        refined_trajectory: ``(K+1, n) rad`` or None: refined estimate at every state.
+        refine_cost: Final least-squares cost (sum of squared normalised residuals).
+        refine_rms: RMS normalised residual of the refined fit.
+        failed_solves: Motion-model solves that failed, over the whole run.
+        seconds_per_iteration: Median wall time of a filter step during estimation, s.
+        seconds_per_tracking_step: Median wall time of a tracking step, s.
+        events: ``(state, message)`` warnings.
+        settings: The settings used.
+    """
+
+    reports: list[StepReport]
+    converged: bool
+    iterations_to_converge: int | None
+    converged_state: int | None
+    filter_config: FloatArray
+    filter_spread: FloatArray
+    refined_config: FloatArray | None
+    refined_trajectory: FloatArray | None
+    refine_cost: float | None
+    refine_rms: float | None
+    failed_solves: int
+    seconds_per_iteration: float | None
+    seconds_per_tracking_step: float | None
+    events: list[tuple[int, str]]
+    settings: EstimatorSettings
+    extra: dict[str, Any] = field(default_factory=dict)
+
+    def settings_dict(self) -> dict[str, Any]:
+        """The settings as plain data."""
+        return asdict(self.settings)
+
+
+def run_estimator(
+    model: MotionModel,
+    session: Session,
+    settings: EstimatorSettings,
+    rng: np.random.Generator,
+    *,
+    on_step: Any = None,
+) -> EstimateResult:
+    """Run the filter over the whole session, then refine (see the module docstring).
+
+    Args:
+        on_step: Optional callback ``on_step(report, n_steps)`` (progress bars).
+    """
+    pf = ParticleFilter(model, session, settings, rng)
+    reports: list[StepReport] = []
+    est_times: list[float] = []
+    track_times: list[float] = []
+    total = session.n_states - 1
+    while not pf.done:
+        t0 = time.perf_counter()
+        report = next(pf)
+        dt = time.perf_counter() - t0
+        (track_times if report.phase == "track" else est_times).append(dt)
+        reports.append(report)
+        if on_step is not None:
+            on_step(report, total)
+    mean, spread = pf.estimate()
+    refined_config = refined_traj = cost = rms = None
+    if settings.refine and session.n_observed >= 2:
+        from underhand_cli.refine import refine_configuration
+
+        fit = refine_configuration(model, session, pf.modes(settings.refine_candidates), settings)
+        if fit is not None:
+            refined_traj, cost, rms = fit.trajectory, fit.cost, fit.rms
+            refined_config = refined_traj[-1]
+    return EstimateResult(
+        reports=reports,
+        converged=pf.converged_at is not None,
+        iterations_to_converge=pf.converged_at,
+        converged_state=pf.converged_state,
+        filter_config=mean,
+        filter_spread=spread,
+        refined_config=refined_config,
+        refined_trajectory=refined_traj,
+        refine_cost=cost,
+        refine_rms=rms,
+        failed_solves=pf.failed_solves,
+        seconds_per_iteration=float(np.median(est_times)) if est_times else None,
+        seconds_per_tracking_step=float(np.median(track_times)) if track_times else None,
+        events=pf.events,
+        settings=settings,
+    )

@@ -1,0 +1,306 @@
+"""Pose logs (TUM, CSV, JSONL) read into a :class:`PoseSeries`.
+
+Each line is one pose of the point of manipulation (POM): a time, a position in metres and an
+orientation as a quaternion in **scalar-last** ``(qx, qy, qz, qw)`` order.
+
+Formats
+-------
+``tum``
+    The TUM RGB-D trajectory format used by evo and others: whitespace-separated
+    ``t tx ty tz qx qy qz qw`` with ``t`` in seconds; ``#`` starts a comment that runs to the
+    end of the line; blank lines are skipped.
+``csv``
+    Comma-separated with a header row. The time column is exactly one of ``t`` or
+    ``timestamp`` (seconds) or ``timestamp_ns`` (integer nanoseconds); the pose columns are
+    ``x, y, z`` (m) and ``qx, qy, qz, qw``. Column names are matched after stripping spaces
+    and lower-casing; other columns are ignored; the order is free. Lines starting with ``#``
+    and blank lines are skipped.
+``jsonl``
+    One JSON object per line with the same keys as the CSV columns, numbers as JSON
+    numbers. Blank lines are skipped.
+
+Times given in seconds are converted exactly from their decimal text (no float rounding),
+to integer nanoseconds; times must be >= 0.
+
+Repairs and refusals
+--------------------
+* A quaternion whose norm differs from 1 by more than 1e-6 is normalised, and the repair is
+  reported in :attr:`PoseSeries.repairs`; every quaternion is normalised exactly.
+* Samples out of time order are sorted (stably), and the count is reported.
+* Refused with :class:`~underhand_cli.errors.InputFormatError` naming the file, the line and
+  the field: a value that is not a number, NaN or Inf, a zero-norm quaternion, two samples
+  with the same time, a missing column, a short line, and a file without poses.
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass
+from decimal import Decimal
+from enum import Enum
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import numpy.typing as npt
+
+from underhand_cli.errors import InputFormatError
+from underhand_cli.ingest import _text
+
+__all__ = [
+    "PoseFormat",
+    "PoseSeries",
+    "read_pose_log",
+    "read_pose_log_text",
+]
+
+FloatArray = npt.NDArray[np.float64]
+IntArray = npt.NDArray[np.int64]
+
+_POSE_FIELDS = ("x", "y", "z", "qx", "qy", "qz", "qw")
+_UNIT_TOLERANCE = 1e-6
+_ZERO_NORM = 1e-12
+
+
+class PoseFormat(str, Enum):
+    """Pose-log formats (module docstring)."""
+
+    TUM = "tum"
+    CSV = "csv"
+    JSONL = "jsonl"
+
+
+@dataclass(frozen=True)
+class PoseSeries:
+    """A time series of POM poses.
+
+    Attributes:
+        t_ns: ``(N,) int64``, ns: strictly increasing times.
+        position: ``(N, 3) float64``, m.
+        quat_xyzw: ``(N, 4) float64``: unit quaternions, scalar-last ``(x, y, z, w)``.
+        repairs: One line per repair applied while reading (normalised quaternions, sorted
+            samples); empty if none.
+        lines: ``(N,) int64``: the 1-based source line of each sample (0 if not from text).
+
+    The arrays are made read-only.
+    """
+
+    t_ns: IntArray
+    position: FloatArray
+    quat_xyzw: FloatArray
+    repairs: tuple[str, ...] = ()
+    lines: IntArray | None = None
+
+    def __post_init__(self) -> None:
+        t = np.array(self.t_ns, dtype=np.int64).reshape(-1)
+        n = t.size
+        p = np.array(self.position, dtype=np.float64).reshape(n, 3)
+        q = np.array(self.quat_xyzw, dtype=np.float64).reshape(n, 4)
+        lines = (
+            np.zeros(n, dtype=np.int64)
+            if self.lines is None
+            else np.array(self.lines, dtype=np.int64)
+        )
+        if np.any(np.diff(t) <= 0):
+            raise ValueError("PoseSeries.t_ns must be strictly increasing")
+        for name, arr in (("t_ns", t), ("position", p), ("quat_xyzw", q), ("lines", lines)):
+            arr.setflags(write=False)
+            object.__setattr__(self, name, arr)
+        object.__setattr__(self, "repairs", tuple(self.repairs))
+
+    def __len__(self) -> int:
+        return int(self.t_ns.size)
+
+
+def read_pose_log(path: str | Path, fmt: str | PoseFormat) -> PoseSeries:
+    """Read a pose log in ``fmt`` (``tum``, ``csv`` or ``jsonl``; module docstring).
+
+    Raises:
+        InputFormatError: The file is unreadable or malformed; the message names the file,
+            the line and the field.
+    """
+    path = Path(path)
+    return read_pose_log_text(_text.read_text(path), fmt, path=path)
+
+
+def read_pose_log_text(
+    text: str, fmt: str | PoseFormat, *, path: str | Path | None = None
+) -> PoseSeries:
+    """Parse pose-log ``text`` in ``fmt``; ``path`` only names the source in errors."""
+    try:
+        kind = PoseFormat(str(fmt.value if isinstance(fmt, PoseFormat) else fmt).lower())
+    except ValueError:
+        known = ", ".join(f.value for f in PoseFormat)
+        raise InputFormatError(f"unknown pose-log format {fmt!r}; known formats: {known}") from None
+    try:
+        if kind is PoseFormat.TUM:
+            rows = _rows_tum(text)
+        elif kind is PoseFormat.CSV:
+            rows = _rows_csv(text)
+        else:
+            rows = _rows_jsonl(text)
+        return _series(rows)
+    except InputFormatError as err:
+        raise InputFormatError(err.message, path) from None
+
+
+# A parsed row: (line, t_ns, [x, y, z, qx, qy, qz, qw]).
+_Row = tuple[int, int, list[float]]
+
+
+def _rows_tum(text: str) -> list[_Row]:
+    rows: list[_Row] = []
+    names = ("t", "tx", "ty", "tz", "qx", "qy", "qz", "qw")
+    for line, content in _text.content_lines(text, "#"):
+        fields = content.split()
+        if len(fields) != 8:
+            raise InputFormatError(
+                f"line {line}: TUM lines must have 8 whitespace-separated fields "
+                f"'t tx ty tz qx qy qz qw', found {len(fields)}"
+            )
+        t = _text.seconds_to_ns(fields[0], line, "t")
+        values = [_text.parse_float(f, line, n) for f, n in zip(fields[1:], names[1:], strict=True)]
+        rows.append((line, t, values))
+    return rows
+
+
+def _rows_csv(text: str) -> list[_Row]:
+    lines = _text.content_lines(text, None)
+    header: list[str] | None = None
+    header_line = 0
+    rows: list[_Row] = []
+    columns: list[int] = []
+    t_index = 0
+    t_is_ns = False
+    for line, content in lines:
+        if content.startswith("#"):
+            continue
+        fields = _text.split_csv(content)
+        if header is None:
+            header = [f.lower() for f in fields]
+            header_line = line
+            _text.check_header(header, line)
+            t_index, t_is_ns = _text.time_column(header, line)
+            missing = [f for f in _POSE_FIELDS if f not in header]
+            if missing:
+                raise InputFormatError(
+                    f"line {line}: header lacks the column(s) {', '.join(missing)}; pose CSVs "
+                    f"need a time column (t, timestamp or timestamp_ns) and x, y, z, qx, qy, "
+                    f"qz, qw; found {', '.join(repr(h) for h in header)}"
+                )
+            columns = [header.index(f) for f in _POSE_FIELDS]
+            continue
+        if len(fields) != len(header):
+            raise InputFormatError(
+                f"line {line}: expected {len(header)} comma-separated fields as in the header "
+                f"(line {header_line}), found {len(fields)}"
+            )
+        name = header[t_index]
+        t = (_text.parse_ns if t_is_ns else _text.seconds_to_ns)(fields[t_index], line, name)
+        values = [
+            _text.parse_float(fields[c], line, f)
+            for c, f in zip(columns, _POSE_FIELDS, strict=True)
+        ]
+        rows.append((line, t, values))
+    if header is None:
+        raise InputFormatError(
+            "no header row; pose CSVs start with a header such as t,x,y,z,qx,qy,qz,qw"
+        )
+    return rows
+
+
+def _rows_jsonl(text: str) -> list[_Row]:
+    rows: list[_Row] = []
+    for line, content in _text.content_lines(text, None):
+        try:
+            obj = json.loads(content, parse_float=Decimal)
+        except (json.JSONDecodeError, ValueError, RecursionError) as err:
+            raise InputFormatError(f"line {line}: not a JSON object ({err})") from None
+        if not isinstance(obj, dict):
+            raise InputFormatError(
+                f"line {line}: expected a JSON object, found {type(obj).__name__}"
+            )
+        time_keys = [k for k in ("t", "timestamp", "timestamp_ns") if k in obj]
+        if len(time_keys) != 1:
+            raise InputFormatError(
+                f"line {line}: expected exactly one time key of 't', 'timestamp' (s) or "
+                f"'timestamp_ns' (ns), found {time_keys or 'none'}"
+            )
+        key = time_keys[0]
+        t = _json_time(obj[key], line, key)
+        missing = [f for f in _POSE_FIELDS if f not in obj]
+        if missing:
+            raise InputFormatError(f"line {line}: missing key(s) {', '.join(missing)}")
+        values = [_json_number(obj[f], line, f) for f in _POSE_FIELDS]
+        rows.append((line, t, values))
+    return rows
+
+
+def _json_time(value: Any, line: int, key: str) -> int:
+    if isinstance(value, bool) or not isinstance(value, (int, Decimal)):
+        raise InputFormatError(f"{_text.where(line, key)}: expected a number, found {value!r}")
+    if key == "timestamp_ns":
+        if not isinstance(value, int):
+            raise InputFormatError(f"{_text.where(line, key)}: expected an integer, found {value}")
+        return _text.parse_ns(value, line, key)
+    return _text.seconds_to_ns(value, line, key)
+
+
+def _json_number(value: Any, line: int, key: str) -> float:
+    if isinstance(value, bool) or not isinstance(value, (int, Decimal)):
+        raise InputFormatError(f"{_text.where(line, key)}: expected a number, found {value!r}")
+    if isinstance(value, Decimal) and not value.is_finite():
+        raise InputFormatError(f"{_text.where(line, key)}: expected a finite number, found {value}")
+    try:
+        out = float(value)
+    except OverflowError:
+        out = float("inf")
+    if not np.isfinite(out):
+        raise InputFormatError(f"{_text.where(line, key)}: expected a finite number, found {value}")
+    return out
+
+
+def _series(rows: list[_Row]) -> PoseSeries:
+    if not rows:
+        raise InputFormatError("no poses found")
+    lines = np.array([r[0] for r in rows], dtype=np.int64)
+    t = np.array([r[1] for r in rows], dtype=np.int64)
+    values = np.array([r[2] for r in rows], dtype=np.float64)
+    position, quat = values[:, :3], values[:, 3:]
+    quat, repairs = normalise_quaternions(quat, lines)
+    order, order_repairs = _text.order_by_time(t, lines, "poses")
+    return PoseSeries(
+        t_ns=t[order],
+        position=position[order],
+        quat_xyzw=quat[order],
+        repairs=tuple(repairs + order_repairs),
+        lines=lines[order],
+    )
+
+
+def normalise_quaternions(
+    quat: FloatArray, lines: IntArray, label: str = "line"
+) -> tuple[FloatArray, list[str]]:
+    """Unit quaternions, with a repair note for those off by more than 1e-6; a zero-norm one
+    raises InputFormatError naming its ``label`` (``line`` or ``message``) number."""
+    scale = np.max(np.abs(quat), axis=1)
+    safe = np.where(scale > 0, scale, 1.0)
+    unit_norm = np.linalg.norm(quat / safe[:, None], axis=1)  # no overflow for huge entries
+    with np.errstate(over="ignore"):
+        norm = scale * unit_norm
+    bad = np.flatnonzero(norm < _ZERO_NORM)
+    if bad.size:
+        i = int(bad[0])
+        raise InputFormatError(
+            f"{label} {int(lines[i])}, fields 'qx, qy, qz, qw': the quaternion has norm "
+            f"{float(norm[i]):.3g}; a rotation needs a non-zero quaternion"
+        )
+    off = np.abs(norm - 1.0) > _UNIT_TOLERANCE
+    repairs = []
+    if np.any(off):
+        worst = int(np.argmax(np.abs(norm - 1.0)))
+        repairs.append(
+            f"normalised {int(off.sum())} quaternion(s) whose norm was not 1 "
+            f"(furthest: {float(norm[worst]):.6g} on {label} {int(lines[worst])})"
+        )
+    return (quat / safe[:, None]) / unit_norm[:, None], repairs

@@ -1,0 +1,272 @@
+"""ROS 2 bags recorded as MCAP (CDR messages, ``ros2msg`` schemas), read into pose and
+motor series.
+
+Needs the optional package ``mcap-ros2-support`` (extra ``ros``:
+``pip install 'underhand[ros]'``).
+
+* ``pose_topic`` must carry ``geometry_msgs/msg/PoseStamped``: the POM pose, position in m,
+  orientation a quaternion (x, y, z, w). ``header.frame_id`` is reported as the poses' frame.
+* ``motor_topic`` (optional) must carry ``sensor_msgs/msg/JointState``: ``name`` and
+  ``position`` (rad) are used, velocity and effort ignored. The motor names are those of the
+  first message; later messages must name the same joints (in any order; they are put in
+  the first message's order).
+* A message's time is its ``header.stamp``; a zero stamp (never set) falls back to the
+  bag's log time.
+* Values get the pose logs' repairs and refusals (:mod:`underhand_cli.ingest.poselogs`):
+  quaternions are normalised, messages out of time order sorted, both reported; NaN/Inf,
+  zero quaternions and duplicate times are refused, naming the topic, the message index
+  (0-based, in file order) and the field.
+
+The file is read with the MCAP stream reader, so bags without an index or footer (a
+recorder that crashed) are read up to their last complete record.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from underhand_cli.errors import InputFormatError, LogReadError, UsageError
+from underhand_cli.ingest.motors import MotorSeries
+from underhand_cli.ingest.poselogs import PoseSeries, normalise_quaternions
+
+__all__ = ["JOINT_STATE", "POSE_STAMPED", "RosbagContents", "read_rosbag"]
+
+POSE_STAMPED = "geometry_msgs/msg/PoseStamped"
+JOINT_STATE = "sensor_msgs/msg/JointState"
+_MAX_NS = 2**63 - 1
+
+
+@dataclass(frozen=True)
+class RosbagContents:
+    """What :func:`read_rosbag` found.
+
+    Attributes:
+        poses: The POM poses.
+        motors: The motor samples, or None without ``motor_topic``.
+        pose_frame_id: The ``header.frame_id`` of the first pose message.
+        topics: Every topic in the bag and its schema name.
+        recovered_partial: True if the file ended inside a record (read up to there).
+    """
+
+    poses: PoseSeries
+    motors: MotorSeries | None
+    pose_frame_id: str
+    topics: dict[str, str]
+    recovered_partial: bool = False
+
+
+def _require_ros_support() -> Any:
+    try:
+        from mcap_ros2.decoder import DecoderFactory
+    except ImportError:
+        raise UsageError(
+            "reading ROS 2 bags needs the optional package mcap-ros2-support; install it "
+            "with: pip install 'underhand[ros]'"
+        ) from None
+    return DecoderFactory
+
+
+def read_rosbag(
+    path: str | Path, pose_topic: str, motor_topic: str | None = None
+) -> RosbagContents:
+    """Read POM poses (and motor positions) from a ROS 2 MCAP bag (module docstring).
+
+    Raises:
+        UsageError: mcap-ros2-support is not installed.
+        LogReadError: The file is missing or not an MCAP file.
+        InputFormatError: A topic is missing (the message lists the bag's topics), has the
+            wrong type, or a message holds a bad value.
+    """
+    factory_type = _require_ros_support()
+    from mcap.exceptions import McapError
+    from mcap.records import Channel, Message, Schema
+    from mcap.stream_reader import StreamReader
+
+    path = Path(path)
+    if not path.is_file():
+        raise LogReadError("file not found" if not path.exists() else "not a file", path)
+    schemas: dict[int, Schema] = {}
+    channels: dict[int, Channel] = {}
+    wanted = {pose_topic: POSE_STAMPED}
+    if motor_topic is not None:
+        wanted[motor_topic] = JOINT_STATE
+    raw: dict[str, list[Message]] = {topic: [] for topic in wanted}
+    partial = False
+    try:
+        with path.open("rb") as stream:
+            try:
+                for record in StreamReader(stream, validate_crcs=True).records:
+                    if isinstance(record, Schema):
+                        schemas[record.id] = record
+                    elif isinstance(record, Channel):
+                        channels[record.id] = record
+                    elif isinstance(record, Message):
+                        channel = channels.get(record.channel_id)
+                        if channel is not None and channel.topic in raw:
+                            raw[channel.topic].append(record)
+            except McapError as err:
+                if not raw[pose_topic] and not channels:
+                    raise LogReadError(f"not a readable MCAP file ({err})", path) from None
+                partial = True
+            except (ValueError, KeyError, EOFError, OSError) as err:
+                if not channels:
+                    raise LogReadError(f"not a readable MCAP file ({err})", path) from None
+                partial = True
+    except OSError as err:
+        raise LogReadError(f"cannot read file: {err.strerror}", path) from err
+
+    topics = {
+        c.topic: (schemas[c.schema_id].name if c.schema_id in schemas else "")
+        for c in channels.values()
+    }
+    for topic, schema_name in wanted.items():
+        if topic not in topics:
+            listing = (
+                ", ".join(f"{t} ({s or 'no schema'})" for t, s in sorted(topics.items())) or "none"
+            )
+            raise InputFormatError(
+                f"topic {topic!r} ({schema_name}) is not in the bag; its topics are: {listing}",
+                path,
+            )
+        if topics[topic] != schema_name:
+            raise InputFormatError(
+                f"topic {topic!r} has type {topics[topic] or 'none'!r}, expected {schema_name}",
+                path,
+            )
+    factory = factory_type()
+    try:
+        pose_msgs = _decode(factory, raw[pose_topic], channels, schemas, pose_topic)
+        poses, frame_id = _poses(pose_msgs, pose_topic)
+        motors = None
+        if motor_topic is not None:
+            motors = _motors(
+                _decode(factory, raw[motor_topic], channels, schemas, motor_topic), motor_topic
+            )
+    except InputFormatError as err:
+        raise InputFormatError(err.message, path) from None
+    return RosbagContents(poses, motors, frame_id, topics, partial)
+
+
+def _decode(
+    factory: Any, messages: list[Any], channels: dict[int, Any], schemas: dict[int, Any], topic: str
+) -> list[tuple[int, Any]]:
+    out: list[tuple[int, Any]] = []
+    for index, message in enumerate(messages):
+        channel = channels[message.channel_id]
+        try:
+            decoder = factory.decoder_for(channel.message_encoding, schemas.get(channel.schema_id))
+            if decoder is None:
+                raise InputFormatError(
+                    f"topic {topic!r}: message encoding {channel.message_encoding!r} is not CDR "
+                    "with a ros2msg schema"
+                )
+            out.append((int(message.log_time), decoder(message.data)))
+        except InputFormatError:
+            raise
+        except Exception as err:  # the CDR decoder raises many kinds on corrupt bytes
+            raise InputFormatError(
+                f"topic {topic!r}, message {index}: cannot decode ({err})"
+            ) from None
+    if not out:
+        raise InputFormatError(f"topic {topic!r} has no messages")
+    return out
+
+
+def _stamp_ns(msg: Any, log_time: int, topic: str, index: int) -> int:
+    stamp = msg.header.stamp
+    ns = int(stamp.sec) * 1_000_000_000 + int(stamp.nanosec)
+    if ns == 0:
+        ns = log_time
+    if not 0 <= ns <= _MAX_NS:
+        raise InputFormatError(
+            f"topic {topic!r}, message {index}, field 'header.stamp': time {ns} ns out of range"
+        )
+    return ns
+
+
+def _finite(value: Any, topic: str, index: int, field: str) -> float:
+    out = float(value)
+    if not math.isfinite(out):
+        raise InputFormatError(
+            f"topic {topic!r}, message {index}, field {field!r}: expected a finite number, "
+            f"found {out}"
+        )
+    return out
+
+
+def _poses(messages: list[tuple[int, Any]], topic: str) -> tuple[PoseSeries, str]:
+    t, values = [], []
+    for index, (log_time, msg) in enumerate(messages):
+        p, q = msg.pose.position, msg.pose.orientation
+        t.append(_stamp_ns(msg, log_time, topic, index))
+        values.append(
+            [_finite(getattr(p, k), topic, index, f"pose.position.{k}") for k in "xyz"]
+            + [_finite(getattr(q, k), topic, index, f"pose.orientation.{k}") for k in "xyzw"]
+        )
+    index_arr = np.arange(len(t), dtype=np.int64)
+    arr = np.array(values, dtype=np.float64)
+    try:
+        quat, repairs = normalise_quaternions(arr[:, 3:], index_arr, "message")
+    except InputFormatError as err:
+        raise InputFormatError(f"topic {topic!r}, {err.message}") from None
+    order, order_repairs = _order(np.array(t, dtype=np.int64), index_arr, topic, "poses")
+    series = PoseSeries(
+        t_ns=np.array(t, dtype=np.int64)[order],
+        position=arr[order, :3],
+        quat_xyzw=quat[order],
+        repairs=tuple(f"{topic}: {r}" for r in repairs + order_repairs),
+        lines=index_arr[order],
+    )
+    return series, str(messages[0][1].header.frame_id)
+
+
+def _order(t: Any, index: Any, topic: str, what: str) -> tuple[Any, list[str]]:
+    from underhand_cli.ingest import _text
+
+    try:
+        return _text.order_by_time(t, index, what, "message")
+    except InputFormatError as err:
+        raise InputFormatError(f"topic {topic!r}, {err.message}") from None
+
+
+def _motors(messages: list[tuple[int, Any]], topic: str) -> MotorSeries:
+    names = [str(n) for n in messages[0][1].name]
+    if not names:
+        raise InputFormatError(f"topic {topic!r}, message 0, field 'name': no joint names")
+    if len(set(names)) != len(names):
+        raise InputFormatError(
+            f"topic {topic!r}, message 0, field 'name': repeated joint names {names}"
+        )
+    t, rows = [], []
+    for index, (log_time, msg) in enumerate(messages):
+        these = [str(n) for n in msg.name]
+        position = list(msg.position)
+        if sorted(these) != sorted(names):
+            raise InputFormatError(
+                f"topic {topic!r}, message {index}, field 'name': joints {these} differ from the "
+                f"first message's {names}"
+            )
+        if len(position) != len(these):
+            raise InputFormatError(
+                f"topic {topic!r}, message {index}, field 'position': {len(position)} values for "
+                f"{len(these)} joints"
+            )
+        by_name = dict(zip(these, position, strict=True))
+        rows.append(
+            [_finite(by_name[n], topic, index, f"position[{these.index(n)}]") for n in names]
+        )
+        t.append(_stamp_ns(msg, log_time, topic, index))
+    index_arr = np.arange(len(t), dtype=np.int64)
+    order, repairs = _order(np.array(t, dtype=np.int64), index_arr, topic, "motor samples")
+    return MotorSeries(
+        t_ns=np.array(t, dtype=np.int64)[order],
+        names=tuple(names),
+        positions=np.array(rows, dtype=np.float64)[order],
+        repairs=tuple(f"{topic}: {r}" for r in repairs),
+        lines=index_arr[order],
+    )
