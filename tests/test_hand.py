@@ -46,7 +46,9 @@ def _value(v: Any) -> str:
     if isinstance(v, int):
         return str(v)
     if isinstance(v, float):
-        return "nan" if math.isnan(v) else ("inf" if v > 0 else "-inf") if math.isinf(v) else repr(v)
+        return (
+            "nan" if math.isnan(v) else ("inf" if v > 0 else "-inf") if math.isinf(v) else repr(v)
+        )
     if isinstance(v, str):
         return json.dumps(v)
     if isinstance(v, list):
@@ -59,8 +61,11 @@ def _value(v: Any) -> str:
 def dump_toml(doc: dict[str, Any]) -> str:
     """A tiny TOML writer: scalars first, then tables, then arrays of tables."""
     lines = [f"{k} = {_value(v)}" for k, v in doc.items() if not isinstance(v, dict | list)]
-    lines += [f"{k} = {_value(v)}" for k, v in doc.items() if isinstance(v, list) and not (
-        v and all(isinstance(x, dict) for x in v))]
+    lines += [
+        f"{k} = {_value(v)}"
+        for k, v in doc.items()
+        if isinstance(v, list) and not (v and all(isinstance(x, dict) for x in v))
+    ]
     for k, v in doc.items():
         if isinstance(v, dict):
             lines += ["", f"[{k}]", *(f"{kk} = {_value(vv)}" for kk, vv in v.items())]
@@ -114,8 +119,9 @@ def test_shipped_hand_loads(name: str, fingers: tuple[str, ...], n_contacts: int
         assert f.proximal_length == pytest.approx(0.0625)
         assert f.distal_length == pytest.approx(0.0375)
         assert f.fingertip_length == pytest.approx(0.04797)
-        np.testing.assert_allclose(f.contacts_local[:, :2], [[0.04274, 0.01054]] * len(
-            f.contacts_local))
+        np.testing.assert_allclose(
+            f.contacts_local[:, :2], [[0.04274, 0.01054]] * len(f.contacts_local)
+        )
 
 
 def test_loading_by_path_equals_loading_by_name(hand: HandModel, tmp_path: Path) -> None:
@@ -213,12 +219,15 @@ def test_prior_box_lies_inside_the_joint_limits(hand: HandModel) -> None:
         assert np.all(hand.prior_box[:, 0] >= f.limits[:, 0])
         assert np.all(hand.prior_box[:, 1] <= f.limits[:, 1])
     assert hand.prior_ranges.shape == (hand.n_joints, 2)
-    np.testing.assert_array_equal(hand.prior_ranges[0::2], np.tile(hand.prior_box[0], (
-        hand.n_fingers, 1)))
-    np.testing.assert_array_equal(hand.prior_ranges[1::2], np.tile(hand.prior_box[1], (
-        hand.n_fingers, 1)))
-    np.testing.assert_array_equal(hand.joint_limits, np.concatenate([f.limits for f in
-                                                                     hand.fingers]))
+    np.testing.assert_array_equal(
+        hand.prior_ranges[0::2], np.tile(hand.prior_box[0], (hand.n_fingers, 1))
+    )
+    np.testing.assert_array_equal(
+        hand.prior_ranges[1::2], np.tile(hand.prior_box[1], (hand.n_fingers, 1))
+    )
+    np.testing.assert_array_equal(
+        hand.joint_limits, np.concatenate([f.limits for f in hand.fingers])
+    )
 
 
 def test_with_parameters_and_contact_offsets_copy(hand: HandModel) -> None:
@@ -317,62 +326,115 @@ ERRORS = [
     (_drop("fingers.1.distal_limits"), r"key 'fingers\[1\]\.distal_limits': missing"),
     (_drop("fingers.2.contacts"), r"key 'fingers\[2\]\.contacts': missing"),
     (_set("actuation", 3), r"key 'actuation': expected a table, found int"),
-    (_set("actuation.spool_radius", "big"),
-     r"key 'actuation\.spool_radius': expected a number, found str"),
-    (_set("actuation.spool_radius", True),
-     r"key 'actuation\.spool_radius': expected a number, found bool"),
+    (
+        _set("actuation.spool_radius", "big"),
+        r"key 'actuation\.spool_radius': expected a number, found str",
+    ),
+    (
+        _set("actuation.spool_radius", True),
+        r"key 'actuation\.spool_radius': expected a number, found bool",
+    ),
     (_set("name", 42), r"key 'name': expected a string, found int"),
     (_set("description", ["x"]), r"key 'description': expected a string, found list"),
     (_set("fingers.0.name", 1.5), r"key 'fingers\[0\]\.name': expected a string"),
-    (_set("fingers.0.base_position", [0.0, 0.0]),
-     r"key 'fingers\[0\]\.base_position': expected a list of 3 numbers"),
-    (_set("fingers.0.base_position", [0.0, True, 0.0]),
-     r"key 'fingers\[0\]\.base_position': expected a list of 3 numbers"),
-    (_set("fingers.0.base_position", "origin"),
-     r"key 'fingers\[0\]\.base_position': expected a list of 3 numbers"),
-    (_set("fingers.1.proximal_length", -0.0625),
-     r"key 'fingers\[1\]\.proximal_length': expected a positive number, found -0\.0625"),
-    (_set("fingers.1.distal_length", 0.0), r"key 'fingers\[1\]\.distal_length': expected a "
-     r"positive number"),
-    (_set("fingers.2.link_thickness", -1), r"key 'fingers\[2\]\.link_thickness': expected a "
-     r"positive number"),
-    (_set("actuation.distal_pulley_radius", -0.008),
-     r"key 'actuation\.distal_pulley_radius': expected a positive number"),
+    (
+        _set("fingers.0.base_position", [0.0, 0.0]),
+        r"key 'fingers\[0\]\.base_position': expected a list of 3 numbers",
+    ),
+    (
+        _set("fingers.0.base_position", [0.0, True, 0.0]),
+        r"key 'fingers\[0\]\.base_position': expected a list of 3 numbers",
+    ),
+    (
+        _set("fingers.0.base_position", "origin"),
+        r"key 'fingers\[0\]\.base_position': expected a list of 3 numbers",
+    ),
+    (
+        _set("fingers.1.proximal_length", -0.0625),
+        r"key 'fingers\[1\]\.proximal_length': expected a positive number, found -0\.0625",
+    ),
+    (
+        _set("fingers.1.distal_length", 0.0),
+        r"key 'fingers\[1\]\.distal_length': expected a "
+        r"positive number",
+    ),
+    (
+        _set("fingers.2.link_thickness", -1),
+        r"key 'fingers\[2\]\.link_thickness': expected a "
+        r"positive number",
+    ),
+    (
+        _set("actuation.distal_pulley_radius", -0.008),
+        r"key 'actuation\.distal_pulley_radius': expected a positive number",
+    ),
     (_set("stiffness.proximal", 0), r"key 'stiffness\.proximal': expected a positive number"),
-    (_set("stiffness.tendon", math.nan),
-     r"key 'stiffness\.tendon': expected a finite number, found nan"),
-    (_set("actuation.abduction", math.inf),
-     r"key 'actuation\.abduction': expected a finite number, found inf"),
-    (_set("fingers.0.proximal_length", -math.inf),
-     r"key 'fingers\[0\]\.proximal_length': expected a finite number"),
-    (_set("fingers.0.base_position", [0.0, math.nan, 0.0]),
-     r"key 'fingers\[0\]\.base_position': expected finite numbers"),
-    (_set("fingers.0.contacts", [[0.04, math.inf, 0.0]]),
-     r"key 'fingers\[0\]\.contacts': expected finite numbers"),
-    (_set("prior.proximal", [0.5, -0.1]),
-     r"key 'prior\.proximal': expected \[lower, upper\] with lower < upper"),
-    (_set("prior.distal", [0.3, 0.3]),
-     r"key 'prior\.distal': expected \[lower, upper\] with lower < upper"),
-    (_set("fingers.0.proximal_limits", [3.0, -0.1]),
-     r"key 'fingers\[0\]\.proximal_limits': expected \[lower, upper\] with lower < upper"),
-    (_set("fingers.2.distal_limits", [1.0, 1.0]),
-     r"key 'fingers\[2\]\.distal_limits': expected \[lower, upper\] with lower < upper"),
-    (_set("fingers.1.proximal_limits", [0.0, 1.0, 2.0]),
-     r"key 'fingers\[1\]\.proximal_limits': expected a list of 2 numbers"),
-    (_set("fingers.0.swivel_sign", 2.0),
-     r"key 'fingers\[0\]\.swivel_sign': expected -1, 0 or 1, found 2\.0"),
+    (
+        _set("stiffness.tendon", math.nan),
+        r"key 'stiffness\.tendon': expected a finite number, found nan",
+    ),
+    (
+        _set("actuation.abduction", math.inf),
+        r"key 'actuation\.abduction': expected a finite number, found inf",
+    ),
+    (
+        _set("fingers.0.proximal_length", -math.inf),
+        r"key 'fingers\[0\]\.proximal_length': expected a finite number",
+    ),
+    (
+        _set("fingers.0.base_position", [0.0, math.nan, 0.0]),
+        r"key 'fingers\[0\]\.base_position': expected finite numbers",
+    ),
+    (
+        _set("fingers.0.contacts", [[0.04, math.inf, 0.0]]),
+        r"key 'fingers\[0\]\.contacts': expected finite numbers",
+    ),
+    (
+        _set("prior.proximal", [0.5, -0.1]),
+        r"key 'prior\.proximal': expected \[lower, upper\] with lower < upper",
+    ),
+    (
+        _set("prior.distal", [0.3, 0.3]),
+        r"key 'prior\.distal': expected \[lower, upper\] with lower < upper",
+    ),
+    (
+        _set("fingers.0.proximal_limits", [3.0, -0.1]),
+        r"key 'fingers\[0\]\.proximal_limits': expected \[lower, upper\] with lower < upper",
+    ),
+    (
+        _set("fingers.2.distal_limits", [1.0, 1.0]),
+        r"key 'fingers\[2\]\.distal_limits': expected \[lower, upper\] with lower < upper",
+    ),
+    (
+        _set("fingers.1.proximal_limits", [0.0, 1.0, 2.0]),
+        r"key 'fingers\[1\]\.proximal_limits': expected a list of 2 numbers",
+    ),
+    (
+        _set("fingers.0.swivel_sign", 2.0),
+        r"key 'fingers\[0\]\.swivel_sign': expected -1, 0 or 1, found 2\.0",
+    ),
     (_set("fingers.1.swivel_sign", 0.5), r"key 'fingers\[1\]\.swivel_sign': expected -1, 0 or 1"),
-    (_set("fingers.0.axis_at_zero_swivel", [0.0, 0.0, 1.0]),
-     r"key 'fingers\[0\]\.axis_at_zero_swivel': expected a non-zero vector in the palm plane"),
-    (_set("fingers.0.axis_at_zero_swivel", [0.0, 0.0, 0.0]),
-     r"key 'fingers\[0\]\.axis_at_zero_swivel': expected a non-zero vector in the palm plane"),
+    (
+        _set("fingers.0.axis_at_zero_swivel", [0.0, 0.0, 1.0]),
+        r"key 'fingers\[0\]\.axis_at_zero_swivel': expected a non-zero vector in the palm plane",
+    ),
+    (
+        _set("fingers.0.axis_at_zero_swivel", [0.0, 0.0, 0.0]),
+        r"key 'fingers\[0\]\.axis_at_zero_swivel': expected a non-zero vector in the palm plane",
+    ),
     (_set("fingers.1.contacts", []), r"key 'fingers\[1\]\.contacts': expected a non-empty list"),
-    (_set("fingers.1.contacts", [0.04, 0.01, 0.0]),
-     r"key 'fingers\[1\]\.contacts': expected a list of 3 numbers"),
-    (_set("fingers.1.contacts", "tip"), r"key 'fingers\[1\]\.contacts': expected a non-empty "
-     r"list"),
-    (_set("fingers.1.contacts", [[-0.01, 0.01, 0.0]]),
-     r"key 'fingers\[1\]\.contacts': the 'along' coordinate of every contact must be positive"),
+    (
+        _set("fingers.1.contacts", [0.04, 0.01, 0.0]),
+        r"key 'fingers\[1\]\.contacts': expected a list of 3 numbers",
+    ),
+    (
+        _set("fingers.1.contacts", "tip"),
+        r"key 'fingers\[1\]\.contacts': expected a non-empty "
+        r"list",
+    ),
+    (
+        _set("fingers.1.contacts", [[-0.01, 0.01, 0.0]]),
+        r"key 'fingers\[1\]\.contacts': the 'along' coordinate of every contact must be positive",
+    ),
     (_keep_fingers(1), r"key 'fingers': expected at least 2 fingers, found 1"),
     (_keep_fingers(0), r"key 'fingers': expected at least 2 fingers, found 0"),
     (_set("fingers", {"name": "x"}), r"key 'fingers': expected an array of tables"),
@@ -409,6 +471,7 @@ def test_optional_description(tmp_path: Path) -> None:
 
 @pytest.mark.xfail(
     strict=True,
+    raises=OverflowError,
     reason="BUG: _Doc.number/_Doc.vector call float() on TOML integers; an integer beyond the "
     "float range raises OverflowError instead of HandDescriptionError",
 )
@@ -427,8 +490,10 @@ def test_huge_integer_is_a_description_error(tmp_path: Path, change: Any) -> Non
         load_hand(write_hand(tmp_path, doc))
 
 
+@pytest.mark.filterwarnings("ignore:overflow encountered:RuntimeWarning")
 @pytest.mark.xfail(
     strict=True,
+    raises=AssertionError,
     reason="BUG: the norm of axis_at_zero_swivel overflows to inf for huge components, so the "
     "axis is 'normalised' to the zero vector and the hand loads with axis = flex = 0",
 )
@@ -447,10 +512,35 @@ def test_huge_axis_is_normalised_or_rejected(tmp_path: Path) -> None:
 # --------------------------------------------------------------------------------------
 
 _TOKENS = [
-    "0", "-1", "1", "2", "0.0", "-0.0", "-0.5", "1e-12", "1e300", "nan", "inf", "-inf",
-    "true", '"text"', '""', "[]", "[[]]", "[1, 2]", "[0.0, 0.0, 0.0]", "[1.0, 0.0, 0.0]",
-    "[0.0, 1.0]", "[1.0, 0.0]", "[[0.04, 0.01, 0.0]]", "[[0.0, 0.01, 0.0]]", '["a", 1, 2]',
-    "{}", "{ a = 1 }", "[[1, 2, 3], [4, 5]]", "1979-05-27",
+    "0",
+    "-1",
+    "1",
+    "2",
+    "0.0",
+    "-0.0",
+    "-0.5",
+    "1e-12",
+    "1e300",
+    "nan",
+    "inf",
+    "-inf",
+    "true",
+    '"text"',
+    '""',
+    "[]",
+    "[[]]",
+    "[1, 2]",
+    "[0.0, 0.0, 0.0]",
+    "[1.0, 0.0, 0.0]",
+    "[0.0, 1.0]",
+    "[1.0, 0.0]",
+    "[[0.04, 0.01, 0.0]]",
+    "[[0.0, 0.01, 0.0]]",
+    '["a", 1, 2]',
+    "{}",
+    "{ a = 1 }",
+    "[[1, 2, 3], [4, 5]]",
+    "1979-05-27",
 ]
 _LINES = _shipped_text("model_o").splitlines()
 _ASSIGNMENTS = [i for i, line in enumerate(_LINES) if "=" in line and not line.startswith("#")]
@@ -507,11 +597,14 @@ def test_mutated_description_loads_or_raises(
         lines = _mutate(lines, m)
     path = mutation_dir / "mutated.toml"
     path.write_text("\n".join(lines) + "\n", encoding="utf-8")
+    error: HandDescriptionError | None = None
     try:
         hand = load_hand(path)
     except HandDescriptionError as err:
-        assert err.path == str(path)
-        assert err.message
+        error = err
+    if error is not None:
+        assert error.path == str(path)
+        assert error.message
         return
     # Whatever loaded is a valid hand.
     assert hand.n_fingers >= 2

@@ -167,10 +167,15 @@ def test_detect_refuses_non_8_bit_images(detector: TagDetector) -> None:
         detector.detect(np.zeros((2, 10, 10), dtype=np.uint8))
 
 
-def _rendered(tag_id: int = 3, rng_seed: int = 0, family: TagFamily = TagFamily.TAG36H11) -> np.ndarray:
+def _rendered(
+    tag_id: int = 3, rng_seed: int = 0, family: TagFamily = TagFamily.TAG36H11
+) -> np.ndarray:
     T = Pose(matrix_from_rotvec(np.array([0.1, -0.15, 0.4])), np.array([0.01, -0.005, 0.25]))
     return render_frame(
-        T, default_intrinsics(), np.random.default_rng(rng_seed), RenderSettings(tag_id=tag_id, family=family)
+        T,
+        default_intrinsics(),
+        np.random.default_rng(rng_seed),
+        RenderSettings(tag_id=tag_id, family=family),
     )
 
 
@@ -182,7 +187,7 @@ def test_ids_array_shapes_of_opencv_4_and_5_are_accepted(ids_shape: str) -> None
     flat = np.asarray(ids).reshape(-1)
 
     class Fake:
-        def detectMarkers(self, _image: np.ndarray) -> tuple:  # noqa: N802 - OpenCV's name
+        def detectMarkers(self, _image: np.ndarray) -> tuple:
             if ids_shape == "column":
                 return corners, flat.reshape(-1, 1), rejected
             if ids_shape == "flat":
@@ -205,14 +210,20 @@ def test_every_family_detects_its_own_rendered_tag(family: TagFamily) -> None:
 def test_corner_p0_is_the_bottom_left_of_the_upright_official_tag() -> None:
     # Upright, facing the camera: official x right, y down, so p0 (-s/2, +s/2) is bottom-left.
     T = Pose(np.eye(3), np.array([0.0, 0.0, 0.25]))
-    image = render_frame(T, default_intrinsics(), np.random.default_rng(0), RenderSettings(tag_id=7))
+    image = render_frame(
+        T, default_intrinsics(), np.random.default_rng(0), RenderSettings(tag_id=7)
+    )
     (d,) = TagDetector().detect(image)
     centre = d.center_px
     p0, p1, p2, p3 = d.corners_px
-    assert p0[0] < centre[0] and p0[1] > centre[1]  # bottom-left
-    assert p1[0] > centre[0] and p1[1] > centre[1]  # bottom-right
-    assert p2[0] > centre[0] and p2[1] < centre[1]  # top-right
-    assert p3[0] < centre[0] and p3[1] < centre[1]  # top-left
+    assert p0[0] < centre[0]
+    assert p0[1] > centre[1]
+    assert p1[0] > centre[0]
+    assert p1[1] > centre[1]
+    assert p2[0] > centre[0]
+    assert p2[1] < centre[1]
+    assert p3[0] < centre[0]
+    assert p3[1] < centre[1]
     # C-library pixel convention: the image centre (639.5, 359.5 in OpenCV pixels) is 640, 360.
     assert np.allclose(centre, [640.0, 360.0], atol=0.05)
 

@@ -29,6 +29,8 @@ import os
 import numba
 import numpy as np
 import numpy.typing as npt
+from numba.core import types
+from numba.extending import intrinsic
 
 from underhand_cli.kinematics import HandArrays
 
@@ -42,12 +44,38 @@ _CACHE = os.environ.get("UNDERHAND_NUMBA_CACHE", "1") != "0"
 _JIT = {"cache": _CACHE, "error_model": "numpy", "fastmath": True, "boundscheck": False}
 _JIT_INLINE = dict(_JIT, inline="always")
 
+@intrinsic
+def _address(typingctx, arr, offset):  # type: ignore[no-untyped-def]
+    """Pointer to ``arr.data + offset`` elements (arr 1-D, contiguous)."""
+    if not isinstance(arr, types.Array) or not isinstance(offset, types.Integer):
+        return None
+
+    def codegen(context, builder, sig, args):  # type: ignore[no-untyped-def]
+        ary = context.make_array(sig.args[0])(context, builder, args[0])
+        idx = context.cast(builder, args[1], sig.args[1], types.intp)
+        return builder.gep(ary.data, [idx])
+
+    return types.CPointer(arr.dtype)(arr, offset), codegen
+
+
+@numba.njit(**_JIT_INLINE)
+def _view(buf, offset, size):  # type: ignore[no-untyped-def]
+    """``buf[offset:offset + size]`` as an array without a memory-info object.
+
+    Numba reference-counts every array it passes around (an atomic increment and decrement
+    per array per call, which cost more than the arithmetic of this kernel); an array made
+    by ``carray`` from a raw pointer has no meminfo, so its reference counting is a no-op.
+    ``buf`` must outlive the view: it is allocated by :func:`solve_numba`.
+    """
+    return numba.carray(_address(buf, offset), size), offset + size
+
+
 # A pivot of the L D L^T factorisation of H below this fraction of the largest diagonal
 # entry of H sends the KKT solve to the pivoted dense LU (bounds the element growth).
 _LDL_PIVOT = 1e-7
 
 
-@numba.njit(**_JIT)
+@numba.njit(**_JIT_INLINE)
 def _fingers(c, qc, flex, lp, cx, cy, q, J, kin, gram):  # type: ignore[no-untyped-def]
     """Per finger: contact centre q (3,), Jacobian columns J (6,: d/dtheta_p, d/dtheta_d),
     in-plane terms kin = (dX/dtp, dZ/dtp, xt, zt) and the Gram matrix J^T J (3,)."""
@@ -93,7 +121,7 @@ def _fingers(c, qc, flex, lp, cx, cy, q, J, kin, gram):  # type: ignore[no-untyp
         gram[3 * f + 2] = j1x * j1x + j1y * j1y + j1z * j1z
 
 
-@numba.njit(**_JIT)
+@numba.njit(**_JIT_INLINE)
 def _pairs(pf, pg, flex, d, q, kin, ab, h, As):  # type: ignore[no-untyped-def]
     """Rigidity residuals h (P,), (|q_f - q_g|^2 - d^2) / 2d, the nonzeros of their Jacobian
     As (P, 4: joints 2f, 2f+1, 2g, 2g+1) and ab = (delta.flex_f, delta.flex_g, delta_z)."""
@@ -117,7 +145,7 @@ def _pairs(pf, pg, flex, d, q, kin, ab, h, As):  # type: ignore[no-untyped-def]
         As[4 * k + 3] = -(ag * kin[4 * g + 3] - d2 * kin[4 * g + 2]) / dk
 
 
-@numba.njit(**_JIT)
+@numba.njit(**_JIT_INLINE)
 def _hessian(lp, pf, pg, d, lam, he, J, kin, gram, ab, H):  # type: ignore[no-untyped-def]
     """Lower triangle of H = d2E + sum_k lam_k d2h_k (the exact Lagrangian Hessian), flat
     row-major (n, n)."""
@@ -159,7 +187,7 @@ def _hessian(lp, pf, pg, d, lam, he, J, kin, gram, ab, H):  # type: ignore[no-un
                 H[row + bb] -= w * v
 
 
-@numba.njit(**_JIT)
+@numba.njit(**_JIT_INLINE)
 def _lu_solve(K, rhs, m):  # type: ignore[no-untyped-def]
     """Solve K x = rhs in place, K flat row-major (m, m), Gaussian elimination with partial
     pivoting. False if singular."""
@@ -197,7 +225,7 @@ def _lu_solve(K, rhs, m):  # type: ignore[no-untyped-def]
     return True
 
 
-@numba.njit(**_JIT)
+@numba.njit(**_JIT_INLINE)
 def _kkt_solve(lp, pf, pg, H, As, rhs, L, Dv, B, S, t, K):  # type: ignore[no-untyped-def]
     """Solve [H A^T; A 0] x = rhs in place (rhs (n + P,)). False if singular.
 
@@ -300,7 +328,7 @@ def _kkt_solve(lp, pf, pg, H, As, rhs, L, Dv, B, S, t, K):  # type: ignore[no-un
     return _lu_solve(K, rhs, m)
 
 
-@numba.njit(**_JIT)
+@numba.njit(**_JIT_INLINE)
 def _reduced_hessian_pd(lp, pf, pg, H, As, R, hscale):  # type: ignore[no-untyped-def]
     """True if the reduced Hessian Z^T H Z (Z spanning the null space of A) is PD.
 
@@ -351,7 +379,7 @@ def _reduced_hessian_pd(lp, pf, pg, H, As, R, hscale):  # type: ignore[no-untype
     return True
 
 
-@numba.njit(**_JIT)
+@numba.njit(**_JIT_INLINE)
 def _equilibrium(  # type: ignore[no-untyped-def]
     c0, lp, pf, pg, As, r0, r1, kp, kd, kt, lam0, s0, E, e, G, gv
 ):
@@ -453,14 +481,17 @@ def _equilibrium(  # type: ignore[no-untyped-def]
     return True
 
 
-@numba.njit(**_JIT)
-def _solve_one(  # type: ignore[no-untyped-def]
-    c0, du, qc, flex, lp, cx, cy, pf, pg, r0, r1, kp, kd, kt, rm,
-    max_iter, tol_h, tol_g, max_step, substeps, jump_check,
-    c, lam, lam0, s0, tens, d, q, J, kin, gram, ab, h, As, he, H, L, Dv, B, S, t, K, R, rhs,
-    E, e, G, gv,
-):
-    """Solve one hypothesis. Returns (ok, iterations); result in c, tensions in tens."""
+@numba.njit(**_JIT_INLINE)
+def _solve_one(c0, du, geom, par, ipar, ws):  # type: ignore[no-untyped-def]
+    """Solve one hypothesis. Returns (ok, iterations); result in c, tensions in tens.
+
+    The arguments are bundled in tuples (few arguments, so that the call can be inlined):
+    geometry, float settings, int settings and the scratch arrays."""
+    qc, flex, lp, cx, cy, pf, pg = geom
+    r0, r1, kp, kd, kt, rm, tol_h, tol_g, max_step, jump_check = par
+    max_iter, substeps = ipar
+    c, lam, lam0, s0, tens, d, q, J, kin, gram, ab, h, As, he, H, L, Dv, B, S, t, K, R, rhs = ws[:23]
+    E, e, G, gv = ws[23:]
     F = len(lp)
     P = len(pf)
     n = 2 * F
@@ -566,61 +597,96 @@ def _solve_one(  # type: ignore[no-untyped-def]
     return False, total
 
 
-@numba.njit(parallel=True, **_JIT)
-def _solve_batch(  # type: ignore[no-untyped-def]
+@numba.njit(**_JIT_INLINE)
+def _scratch_size(F, P):  # type: ignore[no-untyped-def]
+    """Length of the scratch buffer of one thread chunk (see :func:`_solve_range`)."""
+    n = 2 * F
+    m = n + P
+    nu = F + P
+    return (
+        2 * n + 3 * F + 2 * P  # c0, c, lam, lam0 | du, s0, tens
+        + P + 3 * F + 6 * F + 4 * F + 3 * F + 3 * P + P + 4 * P + 3  # d .. he
+        + 3 * n * n + n + n * (P + 1) + P * P + max(n, P) + m * m + m  # H, L, R .. rhs
+        + max(F * P, n * nu) + max(F, nu) + max(P * P, nu * nu) + max(n, nu)  # E, e, G, gv
+    )
+
+
+@numba.njit(**_JIT)
+def _solve_range(  # type: ignore[no-untyped-def]
     c0s, dus, qc, flex, lp, cx, cy, pf, pg, r0, r1, kp, kd, kt, rm,
-    max_iter, tol_h, tol_g, max_step, substeps, jump_check, out_c, out_ok, out_it, out_t, n_chunks,
+    max_iter, tol_h, tol_g, max_step, substeps, jump_check, out_c, out_ok, out_it, out_t,
+    start, stop, buf, off,
 ):
-    N = c0s.shape[0]
+    """Solve hypotheses start..stop-1, with scratch arrays carved out of buf[off:]. One call
+    per thread chunk; the per-hypothesis solve is inlined and its arrays carry no meminfo,
+    so no reference counting happens per hypothesis."""
     F = len(lp)
     P = len(pf)
     n = 2 * F
     m = n + P
     nu = F + P
-    ne = max(F * P, n * nu)
+    c0, off = _view(buf, off, n)
+    du, off = _view(buf, off, F)
+    c, off = _view(buf, off, n)
+    lam, off = _view(buf, off, P)
+    lam0, off = _view(buf, off, P)
+    s0, off = _view(buf, off, F)
+    tens, off = _view(buf, off, F)
+    d, off = _view(buf, off, P)
+    q, off = _view(buf, off, 3 * F)
+    J, off = _view(buf, off, 6 * F)
+    kin, off = _view(buf, off, 4 * F)
+    gram, off = _view(buf, off, 3 * F)
+    ab, off = _view(buf, off, 3 * P)
+    h, off = _view(buf, off, P)
+    As, off = _view(buf, off, 4 * P)
+    he, off = _view(buf, off, 3)
+    H, off = _view(buf, off, n * n)
+    L, off = _view(buf, off, n * n)
+    Dv, off = _view(buf, off, n)
+    B, off = _view(buf, off, n * (P + 1))
+    S, off = _view(buf, off, P * P)
+    t, off = _view(buf, off, max(n, P))
+    K, off = _view(buf, off, m * m)
+    R, off = _view(buf, off, n * n)
+    rhs, off = _view(buf, off, m)
+    E, off = _view(buf, off, max(F * P, n * nu))
+    e, off = _view(buf, off, max(F, nu))
+    G, off = _view(buf, off, max(P * P, nu * nu))
+    gv, off = _view(buf, off, max(n, nu))
+    geom = (qc, flex, lp, cx, cy, pf, pg)
+    par = (r0, r1, kp, kd, kt, rm, tol_h, tol_g, max_step, jump_check)
+    ipar = (max_iter, substeps)
+    ws = (c, lam, lam0, s0, tens, d, q, J, kin, gram, ab, h, As, he, H, L, Dv, B, S, t, K, R, rhs,
+          E, e, G, gv)
+    for p in range(start, stop):
+        for i in range(n):
+            c0[i] = c0s[p, i]
+        for f in range(F):
+            du[f] = dus[p, f]
+        ok, it = _solve_one(c0, du, geom, par, ipar, ws)
+        out_ok[p] = ok
+        out_it[p] = it
+        for i in range(n):
+            out_c[p, i] = c[i]
+        for f in range(F):
+            out_t[p, f] = tens[f]
+
+
+@numba.njit(parallel=True, **_JIT)
+def _solve_batch(  # type: ignore[no-untyped-def]
+    c0s, dus, qc, flex, lp, cx, cy, pf, pg, r0, r1, kp, kd, kt, rm,
+    max_iter, tol_h, tol_g, max_step, substeps, jump_check, out_c, out_ok, out_it, out_t,
+    n_chunks, buf,
+):
+    N = c0s.shape[0]
+    W = _scratch_size(len(lp), len(pf))
     for chunk in numba.prange(n_chunks):
-        start = chunk * N // n_chunks
-        stop = (chunk + 1) * N // n_chunks
-        c = np.empty(n)
-        lam = np.empty(P)
-        lam0 = np.empty(P)
-        s0 = np.empty(F)
-        tens = np.empty(F)
-        d = np.empty(P)
-        q = np.empty(3 * F)
-        J = np.empty(6 * F)
-        kin = np.empty(4 * F)
-        gram = np.empty(3 * F)
-        ab = np.empty(3 * P)
-        h = np.empty(P)
-        As = np.empty(4 * P)
-        he = np.empty(3)
-        H = np.empty(n * n)
-        L = np.empty(n * n)
-        Dv = np.empty(n)
-        B = np.empty(n * (P + 1))
-        S = np.empty(P * P)
-        t = np.empty(max(n, P))
-        K = np.empty(m * m)
-        R = np.empty(n * n)
-        rhs = np.empty(m)
-        E = np.empty(ne)
-        e = np.empty(max(F, nu))
-        G = np.empty(max(P * P, nu * nu))
-        gv = np.empty(max(n, nu))
-        for p in range(start, stop):
-            ok, it = _solve_one(
-                c0s[p], dus[p], qc, flex, lp, cx, cy, pf, pg, r0, r1, kp, kd, kt, rm,
-                max_iter, tol_h, tol_g, max_step, substeps, jump_check,
-                c, lam, lam0, s0, tens, d, q, J, kin, gram, ab, h, As, he, H, L, Dv, B, S, t,
-                K, R, rhs, E, e, G, gv,
-            )
-            out_ok[p] = ok
-            out_it[p] = it
-            for i in range(n):
-                out_c[p, i] = c[i]
-            for f in range(F):
-                out_t[p, f] = tens[f]
+        _solve_range(
+            c0s, dus, qc, flex, lp, cx, cy, pf, pg, r0, r1, kp, kd, kt, rm,
+            max_iter, tol_h, tol_g, max_step, substeps, jump_check, out_c, out_ok, out_it, out_t,
+            chunk * N // n_chunks, (chunk + 1) * N // n_chunks, buf, chunk * W,
+        )
 
 
 def _floats(x: npt.ArrayLike) -> tuple[float, ...]:
@@ -674,5 +740,6 @@ def solve_numba(arrays: HandArrays, c0: FloatArray, du: FloatArray, settings: ob
         out_it,
         out_t,
         n_chunks,
+        np.empty(n_chunks * _scratch_size(F, len(arrays.pairs))),
     )
     return MotionResult(c=out_c, ok=out_ok, iterations=out_it, tension=out_t)

@@ -208,18 +208,57 @@ class ParticleFilter(Iterator[StepReport]):
                 f", hand '{hand.name}' has {hand.n_fingers} {list(hand.motor_names)}",
                 session.path,
             )
-        self.model = model
         self.session = session
+        self._setup(model, settings, rng)
+        if settings.prior_low is not None or settings.prior_high is not None:
+            box = model.hand.prior_ranges
+            self.prior_low = np.asarray(settings.prior_low or box[:, 0], dtype=np.float64)
+            self.prior_high = np.asarray(settings.prior_high or box[:, 1], dtype=np.float64)
+            if self.prior_low.shape != (self.n,) or self.prior_high.shape != (self.n,):
+                raise UsageError(f"the prior bounds must have {self.n} values each")
+            if not np.all(self.prior_low < self.prior_high):
+                raise UsageError("every prior lower bound must be below its upper bound")
+        self.c = self._sample_prior(settings.particles)
+        self.lw = np.zeros(len(self.c))
+        if session.observed[0]:
+            self._set_anchor(0, self._obs(0))
+
+    @classmethod
+    def tracker(
+        cls,
+        model: MotionModel,
+        particles: FloatArray,
+        obs: Pose,
+        settings: EstimatorSettings,
+        rng: np.random.Generator,
+    ) -> ParticleFilter:
+        """A converged filter in its tracking phase, started from ``particles (M, n) rad``
+        (e.g. drawn around an estimate) and the POM pose ``obs`` observed there.
+
+        Feed it with :meth:`update`; it is what closed-loop replay tracks with.
+        """
+        self = cls.__new__(cls)
+        self.session = None  # type: ignore[assignment]
+        self._setup(model, settings, rng)
+        self.converged = True
+        self.converged_at = 0
+        self.converged_state = 0
+        self.c = np.array(particles, dtype=np.float64)
+        self.lw = np.zeros(len(self.c))
+        self._set_anchor(0, obs)
+        return self
+
+    def _setup(
+        self, model: MotionModel, settings: EstimatorSettings, rng: np.random.Generator
+    ) -> None:
+        hand = model.hand
+        self.model = model
         self.settings = settings
         self.rng = rng
         self.n = hand.n_joints
         box = hand.prior_ranges
-        self.prior_low = np.asarray(settings.prior_low or box[:, 0], dtype=np.float64)
-        self.prior_high = np.asarray(settings.prior_high or box[:, 1], dtype=np.float64)
-        if self.prior_low.shape != (self.n,) or self.prior_high.shape != (self.n,):
-            raise UsageError(f"the prior bounds must have {self.n} values each")
-        if not np.all(self.prior_low < self.prior_high):
-            raise UsageError("every prior lower bound must be below its upper bound")
+        self.prior_low = box[:, 0].copy()
+        self.prior_high = box[:, 1].copy()
         self.limits = hand.joint_limits
         # Hands whose equilibria do not fill the configuration space need a projection.
         self._project = hand.n_joints > hand.n_fingers + len(model.arrays.pairs)
@@ -231,13 +270,9 @@ class ParticleFilter(Iterator[StepReport]):
         self.failed_solves = 0
         self.rejected_in_row = 0
         self.events: list[tuple[int, str]] = []
-        self.c = self._sample_prior(settings.particles)
-        self.lw = np.zeros(len(self.c))
         self.anchor: Pose | None = None  # per-particle grasp frame at the last observation
         self.anchor_obs: Pose | None = None
         self.anchor_state = -1
-        if session.observed[0]:
-            self._set_anchor(0)
 
     # -- helpers ---------------------------------------------------------------------
 
@@ -251,16 +286,15 @@ class ParticleFilter(Iterator[StepReport]):
     def _obs(self, k: int) -> Pose:
         return Pose(self.session.pom_R[k], self.session.pom_t[k])
 
-    def _set_anchor(self, k: int) -> None:
+    def _set_anchor(self, k: int, obs: Pose) -> None:
         self.anchor = self.model.grasp_frames(self.c)
-        self.anchor_obs = self._obs(k)
+        self.anchor_obs = obs
         self.anchor_state = k
 
-    def _log_likelihood(self, k: int, ok: npt.NDArray[np.bool_]) -> tuple[FloatArray, FloatArray]:
+    def _log_likelihood(self, obs: Pose, ok: npt.NDArray[np.bool_]) -> tuple[FloatArray, FloatArray]:
         assert self.anchor is not None and self.anchor_obs is not None
         g = self.model.grasp_frames(self.c)
         pred = compose(compose(g, invert(self.anchor)), self.anchor_obs)
-        obs = self._obs(k)
         dp = np.linalg.norm(pred.t - obs.t, axis=-1)
         dr = geodesic_angle(pred.R, obs.R)
         chi2 = (dp / self.settings.sigma_position) ** 2 + (dr / self.settings.sigma_rotation) ** 2
@@ -306,7 +340,7 @@ class ParticleFilter(Iterator[StepReport]):
         return self.k >= self.session.n_states - 1
 
     def _assimilate(
-        self, k: int, du: FloatArray, c_prev: FloatArray, ok: npt.NDArray[np.bool_], ll: FloatArray
+        self, k: int, du: FloatArray, c_prev: FloatArray, obs: Pose, ll: FloatArray
     ) -> tuple[float, int, int]:
         """Tempered assimilation of observation ``k``, in stages (annealed SMC).
 
@@ -337,14 +371,23 @@ class ParticleFilter(Iterator[StepReport]):
             extra_failed += result.failed
             self.c = result.c
             self.lw = np.where(result.ok, self.lw, -np.inf)
-            ll, _ = self._log_likelihood(k, result.ok)
+            ll, _ = self._log_likelihood(obs, result.ok)
 
     def __next__(self) -> StepReport:
         if self.done:
             raise StopIteration
-        s = self.settings
         k = self.k + 1
         du = self.session.motors[k] - self.session.motors[k - 1]
+        return self.update(du, self._obs(k) if self.session.observed[k] else None)
+
+    def update(self, du: FloatArray, obs: Pose | None) -> StepReport:
+        """One step: motor change ``du (F,) rad`` and the POM observed after it, or None.
+
+        This is the whole of Algorithm 2's loop body; :meth:`__next__` feeds it from the
+        session, and closed-loop replay feeds it live.
+        """
+        s = self.settings
+        k = self.k + 1
         c_prev = self.c
         result = self.model.step(c_prev, du)
         self.c = result.c
@@ -354,12 +397,12 @@ class ParticleFilter(Iterator[StepReport]):
         beta = 0.0
         stages = 0
         resampled = False
-        observed = bool(self.session.observed[k])
+        observed = obs is not None
         used = False
-        if observed and self.anchor is None:
-            self._set_anchor(k)
-        elif observed:
-            ll, chi2 = self._log_likelihood(k, result.ok)
+        if obs is not None and self.anchor is None:
+            self._set_anchor(k, obs)
+        elif obs is not None:
+            ll, chi2 = self._log_likelihood(obs, result.ok)
             best = float(np.min(chi2))
             if not np.isfinite(best) or best > s.outlier_sigma**2:
                 self.rejected_in_row += 1
@@ -372,14 +415,14 @@ class ParticleFilter(Iterator[StepReport]):
                     events.append(f"state {k}: degenerate weights ({why}); particles re-spread")
                     self.c = self._sample_prior(len(self.c))
                     self.lw = np.zeros(len(self.c))
-                    self._set_anchor(k)
+                    self._set_anchor(k, obs)
                     self.rejected_in_row = 0
                     self.converged = False
                 else:
                     events.append(f"state {k}: observation rejected ({why}); predict-only")
             else:
                 self.rejected_in_row = 0
-                beta, stages, extra = self._assimilate(k, du, c_prev, result.ok, ll)
+                beta, stages, extra = self._assimilate(k, du, c_prev, obs, ll)
                 failed += extra
                 self.iteration += 1
                 used = True
@@ -390,8 +433,8 @@ class ParticleFilter(Iterator[StepReport]):
             self.c = self._sample_prior(len(self.c))
             self.lw = np.zeros(len(self.c))
             W = normalise(self.lw)
-            if observed:
-                self._set_anchor(k)
+            if obs is not None:
+                self._set_anchor(k, obs)
         mean, best_particle, spread = self._summary(W)
         current_ess = ess(self.lw)
         contacts_mean, contacts_sample = self._contacts(mean, W)
@@ -410,7 +453,8 @@ class ParticleFilter(Iterator[StepReport]):
                 self.c = self._roughened(self.c[idx])
                 self.lw = np.zeros(len(self.c))
                 resampled = True
-            self._set_anchor(k)
+            assert obs is not None
+            self._set_anchor(k, obs)
         for e in events:
             self.events.append((k, e))
         self.k = k

@@ -10,7 +10,7 @@ the POM predictions of eq. (8) between consecutive observed states ``j < k``,
     (R_pred, t_pred) = G(c_k) inv(G(c_j)) f_j,
 
 minimised by ``scipy.optimize.least_squares`` (trust-region reflective, bounded by the joint
-limits) with a forward-difference Jacobian whose ``n + 1`` rollouts run as one batch. It is
+limits and the widened prior box) with a forward-difference Jacobian whose ``n + 1`` rollouts run as one batch. It is
 started from several distinct filter modes; the best fit wins.
 """
 
@@ -33,6 +33,9 @@ if TYPE_CHECKING:
 __all__ = ["RefineResult", "refine_configuration", "rollout_backward"]
 
 FloatArray = npt.NDArray[np.float64]
+
+#: How far beyond the prior box the refinement may go, rad.
+REFINE_MARGIN = 0.15
 
 #: Residual given to every component of a rollout whose motion solve failed.
 FAILED_RESIDUAL = 1e3
@@ -58,12 +61,17 @@ class RefineResult:
 def rollout_backward(
     model: MotionModel, c_final: FloatArray, motors: FloatArray
 ) -> tuple[FloatArray, npt.NDArray[np.bool_]]:
-    """Configurations at every state from final-state ones, ``(B, K+1, n)``, and ``ok (B,)``."""
+    """Configurations at every state from final-state ones, ``(B, K+1, n)``, and ``ok (B,)``.
+
+    The final-state configurations are first settled onto the hand's equilibria
+    (``G(c, 0)``; the identity for Model O, a projection for the T42).
+    """
     B = len(c_final)
     K1 = len(motors)
     traj = np.empty((B, K1, c_final.shape[1]))
-    traj[:, -1] = c_final
-    ok = np.ones(B, dtype=bool)
+    settled = model.settle(c_final)
+    traj[:, -1] = settled.c
+    ok = settled.ok.copy()
     for k in range(K1 - 1, 0, -1):
         result = model.step(traj[:, k], np.broadcast_to(motors[k - 1] - motors[k], (B, motors.shape[1])))
         traj[:, k - 1] = result.c
@@ -103,8 +111,12 @@ def refine_configuration(
 
     Returns None if no start gives a rollout whose motion solves all succeed.
     """
+    # Bounds: the prior box (which contains every fingertip grasp) widened by REFINE_MARGIN,
+    # within the joint limits; it keeps the fit off the far branches (crossed fingers).
     limits = model.hand.joint_limits
-    lo, hi = limits[:, 0], limits[:, 1]
+    box = model.hand.prior_ranges
+    lo = np.maximum(limits[:, 0], box[:, 0] - REFINE_MARGIN)
+    hi = np.minimum(limits[:, 1], box[:, 1] + REFINE_MARGIN)
     sp, sr = settings.sigma_position, settings.sigma_rotation
     n = model.n_joints
     motors = session.motors

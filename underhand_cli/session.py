@@ -64,6 +64,7 @@ __all__ = [
     "load_session",
     "make_metadata",
     "session_from_log",
+    "session_in_memory",
     "simulate_session",
     "real_hand_from_metadata",
     "real_hand_parameters",
@@ -404,6 +405,32 @@ def real_hand_from_metadata(nominal: HandModel, metadata: dict[str, str]) -> Han
         return hand.with_contact_offsets(offsets.reshape(nominal.n_contacts, 3))
     except (ValueError, KeyError, TypeError) as err:
         raise LogSchemaError(f"metadata 'real_hand_parameters' is malformed: {err}") from err
+
+
+def session_in_memory(
+    sim: SimulatedSession, nominal: HandModel, profile: NoiseProfile, name: str = "<simulated>"
+) -> Session:
+    """The :class:`Session` a written-and-read simulated session would give, without a file.
+
+    States are timed as :func:`write_simulated_session` times them; every state is observed.
+    """
+    K1 = len(sim.motors)
+    t = START_NS + STEP_NS * np.arange(K1, dtype=np.int64)
+    return Session(
+        path=Path(name),
+        motor_names=nominal.motor_names,
+        t_ns=t,
+        motors=sim.motors.copy(),
+        observed=np.ones(K1, dtype=bool),
+        pom_R=sim.observed_pom.R.copy(),
+        pom_t=sim.observed_pom.t.copy(),
+        truth_config=sim.truth_config.copy(),
+        truth_observed=np.ones(K1, dtype=bool),
+        metadata={"hand_name": nominal.name, "noise_profile": profile.name},
+        hand_name=nominal.name,
+        sigma_position=profile.sigma_position,
+        sigma_rotation=profile.sigma_rotation,
+    )
 
 
 def write_simulated_session(

@@ -42,6 +42,9 @@ __all__ = [
 
 FloatArray = npt.NDArray[np.float64]
 
+#: ``R_palm_pom`` of an untilted POM: a tag facing a top camera, z along palm -z.
+TAG_DOWN = np.diag([1.0, -1.0, -1.0])
+
 
 class NoiseName(str, Enum):
     """Names of the noise profiles."""
@@ -210,21 +213,17 @@ def sample_grasps(
         twiddle = model.step(c, rng.normal(0.0, 0.05, size=(len(c), model.hand.n_fingers)))
         c = c[twiddle.ok]
         for row in c:
-            offset = np.array(
-                [
-                    rng.uniform(-spec.pom_lateral, spec.pom_lateral),
-                    rng.uniform(-spec.pom_lateral, spec.pom_lateral),
-                    0.0,
-                ]
-            )
-            # The grasp frame's z is the contact-triangle normal; put the POM "above" the
-            # object along the palm normal, expressed in the grasp frame.
+            # The POM sits above the object along the palm normal, like a tag on top of it,
+            # at a small lateral offset; its frame is that of a tag seen by a top camera
+            # (z into the object, i.e. along palm -z), tilted by up to pom_tilt.
             g = model.grasp_frames(row[None])
-            up_in_grasp = g.R[0].T @ np.array([0.0, 0.0, 1.0])
+            lateral = rng.uniform(-spec.pom_lateral, spec.pom_lateral, size=2)
             height = rng.uniform(*spec.pom_offset_range)
-            t = g.R[0].T @ np.array([offset[0], offset[1], 0.0]) + height * up_in_grasp
+            pom_t_palm = g.t[0] + np.array([lateral[0], lateral[1], height])
             tilt = rng.uniform(-spec.pom_tilt, spec.pom_tilt, size=3)
-            R = matrix_from_rotvec(tilt)
+            pom_R_palm = TAG_DOWN @ matrix_from_rotvec(tilt)
+            R = g.R[0].T @ pom_R_palm
+            t = g.R[0].T @ (pom_t_palm - g.t[0])
             found.append(Grasp(config=row.copy(), pom_in_grasp=Pose(R, t)))
             if len(found) == n:
                 return found

@@ -6,6 +6,7 @@ library returns: a rich table on stderr, or one JSON object on stdout with ``--j
 
 from __future__ import annotations
 
+import shlex
 from pathlib import Path
 from typing import Annotated, Any
 
@@ -43,10 +44,31 @@ HandOpt = Annotated[
 SeedOpt = Annotated[int, typer.Option("--seed", help="Seed of the random generator.")]
 
 
+def _command_line(ctx: typer.Context) -> str:
+    """The invocation, rebuilt from the parsed parameters (defaults included)."""
+    parts = [ctx.command_path]
+    for param in ctx.command.params:
+        value = ctx.params.get(param.name or "")
+        if param.param_type_name == "argument":
+            parts.append(str(value))
+            continue
+        opts = sorted(param.opts, key=len)
+        flag = getattr(param, "is_flag", False)
+        if flag:
+            secondary = sorted(getattr(param, "secondary_opts", []), key=len)
+            if value:
+                parts.append(opts[-1])
+            elif secondary:
+                parts.append(secondary[-1])
+        elif value is not None:
+            parts.extend([opts[-1], str(value)])
+    return shlex.join(parts)
+
+
 def _ctx(ctx: typer.Context, json_mode: bool) -> Ctx:
     obj = ctx.find_root().obj
     debug = bool(obj.get("debug")) if isinstance(obj, dict) else False
-    return Ctx(debug=debug, json=json_mode)
+    return Ctx(debug=debug, json=json_mode, command=_command_line(ctx))
 
 
 def _version(value: bool) -> None:
@@ -139,6 +161,13 @@ def simulate(
     twiddle: Annotated[
         float, typer.Option("--twiddle", help="Std of each motor twiddle around the grasp, rad.")
     ] = 0.03,
+    render: Annotated[
+        Path | None,
+        typer.Option(
+            "--render",
+            help="Also render each POM pose as a camera frame (tag36h11) into this folder.",
+        ),
+    ] = None,
     force: ForceOpt = False,
     json_mode: JsonOpt = False,
 ) -> None:
@@ -154,7 +183,7 @@ def simulate(
         rng = np.random.default_rng(seed)
         sim = SimulatedHand(nominal, profile, rng)
         session = simulate_session(sim, steps, twiddle, rng)
-        meta = make_metadata(None, nominal, seed, profile.name, twiddle_rad=repr(twiddle))
+        meta = make_metadata(c.command, nominal, seed, profile.name, twiddle_rad=repr(twiddle))
         counts = write_simulated_session(output, session, nominal, profile, meta, force=force)
         summary = {
             "output": str(output),
@@ -171,6 +200,21 @@ def simulate(
                 f"wrote [bold]{output}[/bold]: {steps} steps of hand {nominal.name}, noise "
                 f"{profile.name}, seed {seed}; {sum(counts.values())} messages"
             )
+        if render is not None:
+            from underhand_cli.ingest.render import write_rendered_frames
+            from underhand_cli.se3 import Pose
+            from underhand_cli.session import SETTLE_NS, START_NS, STEP_NS
+
+            times = [START_NS + k * STEP_NS + SETTLE_NS for k in range(steps + 1)]
+            poms = [Pose(R, t) for R, t in zip(session.truth_pom.R, session.truth_pom.t, strict=True)]
+            frames = write_rendered_frames(render, times, poms, np.random.default_rng([seed, 1]))
+            summary["rendered_frames"] = len(frames)
+            summary["render_dir"] = str(render)
+            if not c.json:
+                console.print(
+                    f"rendered {len(frames)} frames into [bold]{render}[/bold] with camera.yaml "
+                    "and camera_in_palm.yaml"
+                )
         if session.failed_steps:
             warn(c, f"the simulated hand could not execute {session.failed_steps} steps")
         return summary
@@ -362,7 +406,7 @@ def estimate(
         summary = estimate_summary(result, session, model_hand, output)
         if output is not None:
             meta = make_metadata(
-                None,
+                c.command,
                 model_hand,
                 seed,
                 session.metadata.get("noise_profile"),

@@ -27,8 +27,14 @@ from underhand_cli.errors import UnderhandError
 
 __all__ = ["Ctx", "console", "run", "warn"]
 
-#: Human output: stderr, so that stdout carries only the --json object.
-console = Console(stderr=True, highlight=False)
+#: Human output: stderr, so that stdout carries only the --json object. Written to a pipe or a
+#: file (CI logs), tables get 160 columns instead of rich's 80, so names are not cut.
+console = Console(
+    stderr=True,
+    highlight=False,
+    soft_wrap=True,
+    width=None if sys.stderr.isatty() else 160,
+)
 
 
 @dataclass
@@ -37,6 +43,7 @@ class Ctx:
 
     debug: bool = False
     json: bool = False
+    command: str = ""
     warnings: list[str] = field(default_factory=list)
 
 

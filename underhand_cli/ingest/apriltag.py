@@ -54,7 +54,7 @@ black square (OpenCV's full marker image), in metres. The corners are undistorte
 normalised coordinates, solved with IPPE-square (the lower-error of its two solutions), then
 polished with Levenberg-Marquardt (``cv2.solvePnPRefineLM``) to the reprojection-error
 minimum. On the Duckietown rotation photos the LM step lowers the worst yaw error from 4.7°
-to 3.3°.
+to 3.2° (OpenCV's default corners: 6.4° with IPPE alone, 4.2° with LM).
 """
 
 from __future__ import annotations
@@ -226,6 +226,11 @@ class TagDetection:
     decision_margin: float
     refined: bool
 
+    def __post_init__(self) -> None:
+        corners = np.array(self.corners_px, dtype=np.float64).reshape(4, 2)
+        corners.setflags(write=False)
+        object.__setattr__(self, "corners_px", corners)
+
     @property
     def center_px(self) -> FloatArray:
         """``(2,) float64``, px: the tag centre (the C library's ``c``), C-library pixels."""
@@ -298,7 +303,6 @@ class TagDetector:
         else:
             p.cornerRefinementMethod = cv2.aruco.CORNER_REFINE_NONE
         self._detector = cv2.aruco.ArucoDetector(self._dictionary, p)
-        self._bits: dict[int, UInt8Array] = {}
 
     def detect(self, image: npt.NDArray[Any]) -> list[TagDetection]:
         """Detect tags in ``image`` (``(H, W) uint8`` grey, or ``(H, W, 3)`` BGR).
@@ -329,7 +333,7 @@ class TagDetector:
                 )
                 if better is not None:
                     cv_corners, refined = better, True
-            margin = decision_margin(gray_f, cv_corners, self._code_bits(int(tag_id)))
+            margin = decision_margin(gray_f, cv_corners, self._marker_bits)
             out.append(
                 TagDetection(
                     tag_id=int(tag_id),
@@ -340,18 +344,6 @@ class TagDetector:
             )
         out.sort(key=lambda d: (d.tag_id, float(d.corners_px[0, 1]), float(d.corners_px[0, 0])))
         return out
-
-    def _code_bits(self, tag_id: int) -> UInt8Array:
-        bits = self._bits.get(tag_id)
-        if bits is None:
-            import cv2
-
-            row = self._dictionary.bytesList[tag_id : tag_id + 1]
-            bits = np.asarray(
-                cv2.aruco.Dictionary.getBitsFromByteList(row, self._marker_bits), dtype=np.uint8
-            )
-            self._bits[tag_id] = bits
-        return bits
 
 
 def _as_gray(image: npt.NDArray[Any]) -> UInt8Array:
@@ -515,7 +507,7 @@ def _is_convex(quad: FloatArray) -> bool:
 
 
 def decision_margin(
-    gray_f: npt.NDArray[np.float32], corners_cv: FloatArray, bits: UInt8Array
+    gray_f: npt.NDArray[np.float32], corners_cv: FloatArray, marker_bits: int
 ) -> float:
     """The AprilTag C library's decision margin, computed from the image.
 
@@ -525,17 +517,18 @@ def decision_margin(
     (5 samples in the cell's centre half) minus the threshold; as in the C library, the margin
     is the smaller of the mean ``value`` over the bits read as white and the mean ``-value``
     over the bits read as black. Grey levels, 0-255; low (below ~10) means a doubtful read.
-    The C library reports 28-72 for the tags of the AprilTags.jl photo; this gives 24-63.
+    On the AprilTags.jl photo the C library reports 72, 42 and 28 for tags 5, 6 and 9;
+    this gives 73, 36 and 20.
 
     Args:
         gray_f: ``(H, W) float32`` image.
         corners_cv: ``(4, 2)`` corners in OpenCV's order (``c0`` the top-left of OpenCV's
             pattern) and OpenCV pixels.
-        bits: ``(m, m)`` the code's data bits (1 = white), unused except for their count.
+        marker_bits: Data bits along a side (6 for tag36h11).
     """
     import cv2
 
-    m = bits.shape[0]
+    m = int(marker_bits)
     g = m + 2  # data bits plus the black border
     square = np.array([[0.0, 0.0], [1.0, 0.0], [1.0, 1.0], [0.0, 1.0]], dtype=np.float32)
     H = cv2.getPerspectiveTransform(square, np.asarray(corners_cv, dtype=np.float32))

@@ -400,11 +400,15 @@ def parse_extrinsic_string(text: str) -> Pose:
     return _pose(values[:3], values[3:], "inline extrinsic")
 
 
-def read_extrinsic(spec: str | Path) -> Pose:
+def read_extrinsic(
+    spec: str | Path, *, parent_frame: str = "palm", child_frame: str = "camera"
+) -> Pose:
     """Read ``T_palm_camera`` from a file (YAML/JSON) or an inline ``"x,y,z,qx,qy,qz,qw"``.
 
     A string that is seven comma-separated numbers is parsed inline; anything else is a path.
-    The layouts are in the module docstring.
+    The layouts are in the module docstring. The same reader serves other fixed transforms,
+    e.g. the tag-to-POM offset ``T_tag_pom`` with ``parent_frame="tag", child_frame="pom"``:
+    the optional ``parent_frame``/``child_frame`` keys of a file must then name those.
 
     Raises:
         CalibrationError: Missing file, malformed content, or a quaternion of norm not 1;
@@ -413,7 +417,11 @@ def read_extrinsic(spec: str | Path) -> Pose:
     if isinstance(spec, str) and _INLINE.match(spec):
         return parse_extrinsic_string(spec)
     path = Path(spec)
-    if not path.exists():
+    try:
+        exists = path.exists()
+    except (OSError, ValueError):  # e.g. a NUL byte or an over-long name
+        exists = False
+    if not exists:
         raise CalibrationError(
             "not a file, and not 7 comma-separated numbers 'x,y,z,qx,qy,qz,qw'", path
         )
@@ -428,19 +436,19 @@ def read_extrinsic(spec: str | Path) -> Pose:
     else:
         root = _load_yaml(text, path)
     try:
-        return _extrinsic_from_mapping(root)
+        return _extrinsic_from_mapping(root, parent_frame, child_frame)
     except CalibrationError as err:
         raise CalibrationError(err.message, path) from None
 
 
-def _extrinsic_from_mapping(root: Any) -> Pose:
+def _extrinsic_from_mapping(root: Any, parent_frame: str, child_frame: str) -> Pose:
     if not isinstance(root, Mapping):
         raise CalibrationError(f"expected a mapping of keys, found {type(root).__name__}")
-    for key, expected in (("parent_frame", "palm"), ("child_frame", "camera")):
+    for key, expected in (("parent_frame", parent_frame), ("child_frame", child_frame)):
         if key in root and root[key] != expected:
             raise CalibrationError(
-                f"key {key!r} must be {expected!r} (the file holds T_palm_camera, the camera's "
-                f"pose in the palm frame), found {root[key]!r}"
+                f"key {key!r} must be {expected!r} (the file holds T_{parent_frame}_{child_frame}, "
+                f"the {child_frame}'s pose in the {parent_frame} frame), found {root[key]!r}"
             )
     node = root.get("transform", root)
     if not isinstance(node, Mapping):
@@ -477,28 +485,35 @@ def _pose(t: Sequence[float], q: Sequence[float], where: str) -> Pose:
     return Pose(matrix_from_quat_xyzw(q_arr / norm), np.asarray(t, dtype=np.float64))
 
 
-def write_extrinsic(path: str | Path, T_palm_camera: Pose) -> None:
+def write_extrinsic(
+    path: str | Path,
+    T_palm_camera: Pose,
+    *,
+    parent_frame: str = "palm",
+    child_frame: str = "camera",
+) -> None:
     """Write ``T_palm_camera`` as YAML (or JSON if ``path`` ends in ``.json``).
 
-    The file is what :func:`read_extrinsic` reads back.
+    The file is what :func:`read_extrinsic` reads back (with the same frame names).
     """
     path = Path(path)
     t = [float(v) for v in np.asarray(T_palm_camera.t).reshape(3)]
     q = [float(v) for v in quat_xyzw_from_matrix(np.asarray(T_palm_camera.R))]
     if path.suffix.lower() == ".json":
         body = {
-            "parent_frame": "palm",
-            "child_frame": "camera",
+            "parent_frame": parent_frame,
+            "child_frame": child_frame,
             "translation": dict(zip("xyz", t, strict=True)),
             "rotation": dict(zip("xyzw", q, strict=True)),
         }
         text = json.dumps(body, indent=2) + "\n"
     else:
         text = (
-            "# T_palm_camera: the camera's pose in the palm frame (x_palm = R x_camera + t).\n"
+            f"# T_{parent_frame}_{child_frame}: the {child_frame}'s pose in the {parent_frame} "
+            f"frame (x_{parent_frame} = R x_{child_frame} + t).\n"
             "# translation in m; rotation is a unit quaternion, scalar-last (x, y, z, w).\n"
-            "parent_frame: palm\n"
-            "child_frame: camera\n"
+            f"parent_frame: {json.dumps(parent_frame)}\n"
+            f"child_frame: {json.dumps(child_frame)}\n"
             f"translation: {{x: {t[0]!r}, y: {t[1]!r}, z: {t[2]!r}}}\n"
             f"rotation: {{x: {q[0]!r}, y: {q[1]!r}, z: {q[2]!r}, w: {q[3]!r}}}\n"
         )

@@ -148,9 +148,12 @@ class ImageFolderSource(FrameSource):
     def __init__(self, path: str | Path, *, fps: float | None = None, start_ns: int = 0) -> None:
         self.path = Path(path)
         fps = _check_fps(fps)
-        files = [
-            p for p in self.path.iterdir() if p.is_file() and p.suffix.lower() in IMAGE_SUFFIXES
-        ]
+        try:
+            files = sorted(
+                p for p in self.path.iterdir() if p.is_file() and p.suffix.lower() in IMAGE_SUFFIXES
+            )
+        except OSError as err:
+            raise DetectionError(f"cannot list the folder: {err.strerror}", self.path) from err
         if not files:
             raise DetectionError(
                 f"no images: expected files ending in {', '.join(IMAGE_SUFFIXES)}", self.path

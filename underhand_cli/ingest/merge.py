@@ -188,7 +188,6 @@ def merge_motors_and_poses(
     tolerance_ns: int = DEFAULT_TOLERANCE_NS,
     frame_id: str = "palm",
     extra: Iterable[tuple[int, Record]] = (),
-    pose_times_ns: IntArray | None = None,
 ) -> MergeResult:
     """Merge poses and motor samples into ordered records (module docstring).
 
@@ -199,7 +198,6 @@ def merge_motors_and_poses(
         frame_id: Frame of the poses.
         extra: Further ``(rank, record)`` pairs to merge in (frame pipeline: detections,
             frame gaps, calibration); rank is the tie-break order of rule 4.
-        pose_times_ns: Times of the observations for the pairing; defaults to the poses'.
 
     Raises:
         UsageError: Negative tolerance.
@@ -228,11 +226,7 @@ def merge_motors_and_poses(
                 )
             )
         n_act = len(motors)
-        observed = (
-            np.asarray(pose_times_ns, dtype=np.int64)
-            if pose_times_ns is not None
-            else (poses.t_ns if poses is not None else np.zeros(0, dtype=np.int64))
-        )
+        observed = poses.t_ns if poses is not None else np.zeros(0, dtype=np.int64)
         missing = motor_samples_without_pose(motors.t_ns, observed, tolerance_ns)
         t_list = motors.t_ns.tolist()
         for k in missing.tolist():

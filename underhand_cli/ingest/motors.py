@@ -180,7 +180,8 @@ def _parse(text: str, scale: float) -> MotorSeries:
     line_arr = np.array(lines, dtype=np.int64)
     t_arr = np.array(times, dtype=np.int64)
     order, repairs = _text.order_by_time(t_arr, line_arr, "motor samples")
-    positions = np.array(rows, dtype=np.float64)[order] * scale
+    with np.errstate(over="ignore"):
+        positions = np.array(rows, dtype=np.float64)[order] * scale
     if not np.all(np.isfinite(positions)):
         i = int(np.flatnonzero(~np.all(np.isfinite(positions), axis=1))[0])
         raise InputFormatError(f"line {int(line_arr[order][i])}: motor position overflows in rad")

@@ -237,6 +237,8 @@ def _rows_jsonl(text: str) -> list[_Row]:
 
 
 def _json_time(value: Any, line: int, key: str) -> int:
+    if isinstance(value, float):  # only NaN and Infinity arrive as float (parse_float=Decimal)
+        raise InputFormatError(f"{_text.where(line, key)}: expected a finite time, found {value}")
     if isinstance(value, bool) or not isinstance(value, (int, Decimal)):
         raise InputFormatError(f"{_text.where(line, key)}: expected a number, found {value!r}")
     if key == "timestamp_ns":
@@ -247,7 +249,7 @@ def _json_time(value: Any, line: int, key: str) -> int:
 
 
 def _json_number(value: Any, line: int, key: str) -> float:
-    if isinstance(value, bool) or not isinstance(value, (int, Decimal)):
+    if isinstance(value, bool) or not isinstance(value, (int, float, Decimal)):
         raise InputFormatError(f"{_text.where(line, key)}: expected a number, found {value!r}")
     if isinstance(value, Decimal) and not value.is_finite():
         raise InputFormatError(f"{_text.where(line, key)}: expected a finite number, found {value}")

@@ -27,28 +27,46 @@ z axis pointing at the camera) is not drawn.
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass
+from pathlib import Path
 
 import numpy as np
 import numpy.typing as npt
 
 from underhand_cli.errors import UsageError
 from underhand_cli.ingest.apriltag import TagFamily, parse_family
-from underhand_cli.ingest.calibration import CameraIntrinsics
+from underhand_cli.ingest.calibration import CameraIntrinsics, write_extrinsic, write_intrinsics
 from underhand_cli.se3 import Pose, compose, invert
 
 __all__ = [
     "DEFAULT_T_PALM_CAMERA",
+    "EXTRINSIC_FILE",
+    "INTRINSICS_FILE",
     "RenderSettings",
     "default_intrinsics",
     "render_frame",
     "tag_in_camera",
+    "write_camera_files",
+    "write_rendered_frames",
 ]
+
+#: Names of the sidecar files :func:`write_rendered_frames` writes beside the images.
+INTRINSICS_FILE = "camera.yaml"
+EXTRINSIC_FILE = "camera_in_palm.yaml"
 
 FloatArray = npt.NDArray[np.float64]
 
+
+def _read_only(values: npt.ArrayLike) -> FloatArray:
+    out = np.array(values, dtype=np.float64)
+    out.setflags(write=False)
+    return out
+
+
 #: The default camera pose in the palm frame (module docstring): 0.40 m above, looking down.
-DEFAULT_T_PALM_CAMERA = Pose(np.diag([1.0, -1.0, -1.0]), np.array([0.0, 0.0, 0.40]))
+#: Its arrays are read-only, so it is safe as a default argument.
+DEFAULT_T_PALM_CAMERA = Pose(_read_only(np.diag([1.0, -1.0, -1.0])), _read_only([0.0, 0.0, 0.40]))
 
 
 def default_intrinsics() -> CameraIntrinsics:
@@ -214,3 +232,69 @@ def _draw_tag(
     small = cv2.resize(warped, (x1 - x0, y1 - y0), interpolation=cv2.INTER_AREA)
     roi = image[y0:y1, x0:x1]
     roi[...] = small
+
+
+def write_camera_files(
+    folder: str | Path,
+    intrinsics: CameraIntrinsics | None = None,
+    T_palm_camera: Pose = DEFAULT_T_PALM_CAMERA,
+) -> tuple[Path, Path]:
+    """Write ``camera.yaml`` (OpenCV FileStorage intrinsics) and ``camera_in_palm.yaml``
+    (``T_palm_camera``, what ``--camera-in-palm`` reads) into ``folder``; returns both paths."""
+    folder = Path(folder)
+    intrinsics_path = folder / INTRINSICS_FILE
+    extrinsic_path = folder / EXTRINSIC_FILE
+    write_intrinsics(intrinsics_path, intrinsics or default_intrinsics())
+    write_extrinsic(extrinsic_path, T_palm_camera)
+    return intrinsics_path, extrinsic_path
+
+
+def write_rendered_frames(
+    folder: str | Path,
+    t_ns: Sequence[int],
+    poms_in_palm: Sequence[Pose],
+    rng: np.random.Generator,
+    *,
+    intrinsics: CameraIntrinsics | None = None,
+    T_palm_camera: Pose = DEFAULT_T_PALM_CAMERA,
+    T_pom_tag: Pose | None = None,
+    settings: RenderSettings | None = None,
+) -> list[Path]:
+    """Render each POM pose and write ``frame_<index:06d>_<t_ns>.png`` plus the two camera
+    files into ``folder`` (created if needed): exactly what ``ingest frames DIR --calib
+    DIR/camera.yaml --camera-in-palm DIR/camera_in_palm.yaml`` reads back, with the frame
+    times taken from the file names.
+
+    Args:
+        folder: Output folder.
+        t_ns: Frame times, ns, strictly increasing.
+        poms_in_palm: ``T_palm_pom`` per frame.
+        rng: The only source of randomness (pixel noise).
+        intrinsics: The camera (default :func:`default_intrinsics`).
+        T_palm_camera: The camera pose in the palm frame.
+        T_pom_tag: The tag's pose in the POM frame (identity: the tag frame is the POM's).
+        settings: Tag and image settings.
+
+    Returns:
+        The image paths, in frame order.
+    """
+    import cv2
+
+    if len(t_ns) != len(poms_in_palm):
+        raise UsageError(f"{len(t_ns)} frame times for {len(poms_in_palm)} POM poses")
+    times = np.asarray(t_ns, dtype=np.int64)
+    if np.any(np.diff(times) <= 0) or np.any(times < 0):
+        raise UsageError("frame times must be >= 0 ns and strictly increasing")
+    folder = Path(folder)
+    folder.mkdir(parents=True, exist_ok=True)
+    intrinsics = intrinsics or default_intrinsics()
+    write_camera_files(folder, intrinsics, T_palm_camera)
+    paths = []
+    for i, (t, pom) in enumerate(zip(t_ns, poms_in_palm, strict=True)):
+        T_camera_tag = tag_in_camera(pom, T_palm_camera, T_pom_tag)
+        image = render_frame(T_camera_tag, intrinsics, rng, settings)
+        path = folder / f"frame_{i:06d}_{int(t)}.png"
+        if not cv2.imwrite(str(path), image):
+            raise UsageError(f"cannot write image {path}")
+        paths.append(path)
+    return paths

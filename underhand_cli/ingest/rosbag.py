@@ -50,14 +50,15 @@ class RosbagContents:
         motors: The motor samples, or None without ``motor_topic``.
         pose_frame_id: The ``header.frame_id`` of the first pose message.
         topics: Every topic in the bag and its schema name.
-        recovered_partial: True if the file ended inside a record (read up to there).
+        partial: None if the whole file was read; else where it broke (a truncated or corrupt
+            file, e.g. a recorder that crashed): the messages before that point are used.
     """
 
     poses: PoseSeries
     motors: MotorSeries | None
     pose_frame_id: str
     topics: dict[str, str]
-    recovered_partial: bool = False
+    partial: str | None = None
 
 
 def _require_ros_support() -> Any:
@@ -83,7 +84,6 @@ def read_rosbag(
             wrong type, or a message holds a bad value.
     """
     factory_type = _require_ros_support()
-    from mcap.exceptions import McapError
     from mcap.records import Channel, Message, Schema
     from mcap.stream_reader import StreamReader
 
@@ -96,7 +96,7 @@ def read_rosbag(
     if motor_topic is not None:
         wanted[motor_topic] = JOINT_STATE
     raw: dict[str, list[Message]] = {topic: [] for topic in wanted}
-    partial = False
+    partial: str | None = None
     try:
         with path.open("rb") as stream:
             try:
@@ -109,14 +109,14 @@ def read_rosbag(
                         channel = channels.get(record.channel_id)
                         if channel is not None and channel.topic in raw:
                             raw[channel.topic].append(record)
-            except McapError as err:
-                if not raw[pose_topic] and not channels:
-                    raise LogReadError(f"not a readable MCAP file ({err})", path) from None
-                partial = True
-            except (ValueError, KeyError, EOFError, OSError) as err:
+            except OSError:
+                raise
+            except Exception as err:
+                # Corrupt bytes raise many kinds (McapError, struct.error, decompression
+                # errors, ...): keep the records that came before.
                 if not channels:
-                    raise LogReadError(f"not a readable MCAP file ({err})", path) from None
-                partial = True
+                    raise LogReadError(f"not a readable MCAP file ({err!r})", path) from None
+                partial = f"the file breaks at byte {stream.tell()} ({type(err).__name__})"
     except OSError as err:
         raise LogReadError(f"cannot read file: {err.strerror}", path) from err
 

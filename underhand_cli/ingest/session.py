@@ -113,6 +113,8 @@ class SessionRecords(NamedTuple):
 
 
 _IDENTITY = Pose(np.eye(3), np.zeros(3))
+_IDENTITY.R.setflags(write=False)
+_IDENTITY.t.setflags(write=False)
 
 
 def detections_message(
@@ -235,6 +237,13 @@ def build_session_records(
     family = parse_family(params.family).value
     estimator = TagPoseEstimator(intrinsics, tag_size_m)
     warnings: list[str] = []
+    import cv2
+
+    if cv2.__version__.startswith("5.0.0"):
+        warnings.append(
+            f"OpenCV {cv2.__version__} detects AprilTags 4-6x slower than 4.x or >= 5.1; "
+            "upgrade opencv-python-headless"
+        )
     if T_palm_camera is None:
         warnings.append(IDENTITY_EXTRINSIC_WARNING)
         T_palm_camera = _IDENTITY

@@ -1,0 +1,101 @@
+"""Benchmark: seconds per filter iteration for Model O, and peak memory.
+
+Run: ``python benchmarks/bench_estimate.py [--particles 10000] [--steps 40] [--seeds 3]``
+
+An iteration is one motor step of Algorithm 2: propagate, weight (all tempering stages),
+resample and roughen. Prints, for ``--particles`` (estimation phase, from the prior) and
+for 100 particles (the tracking phase after convergence):
+
+* the median wall time per iteration over all iterations of ``--seeds`` simulated sessions,
+* the median time per tempering stage (one propagation plus weighting),
+* the median number of stages per iteration,
+* the peak resident memory of the process.
+
+Numba compiles before timing starts (one warm-up run).
+"""
+
+from __future__ import annotations
+
+import argparse
+import resource
+import statistics
+import time
+
+import numpy as np
+
+from underhand_cli.estimator import EstimatorSettings, ParticleFilter
+from underhand_cli.hand import load_hand
+from underhand_cli.motion import MotionModel
+from underhand_cli.se3 import Pose
+from underhand_cli.session import Session, session_in_memory, simulate_session
+from underhand_cli.sim import SimulatedHand, noise_profile
+
+
+def _session(seed: int, steps: int) -> Session:
+    """A simulated Model O session (paper noise, twiddles of 0.05 rad), in memory."""
+    hand = load_hand("model_o")
+    profile = noise_profile("paper")
+    rng = np.random.default_rng(seed)
+    sim = SimulatedHand(hand, profile, rng)
+    return session_in_memory(simulate_session(sim, steps, 0.05, rng), hand, profile)
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__)
+    parser.add_argument("--particles", type=int, default=10_000)
+    parser.add_argument("--steps", type=int, default=40)
+    parser.add_argument("--seeds", type=int, default=3)
+    args = parser.parse_args()
+    model = MotionModel(load_hand("model_o"))
+    warm = _session(999, 3)
+    pf = ParticleFilter(model, warm, EstimatorSettings(particles=200), np.random.default_rng(0))
+    for _ in pf:
+        pass
+    est_times: list[float] = []
+    stage_times: list[float] = []
+    stages: list[int] = []
+    track_times: list[float] = []
+    for seed in range(args.seeds):
+        session = _session(seed, args.steps)
+        settings = EstimatorSettings(particles=args.particles)
+        pf = ParticleFilter(model, session, settings, np.random.default_rng(seed))
+        while not pf.done:
+            t0 = time.perf_counter()
+            r = next(pf)
+            dt = time.perf_counter() - t0
+            if r.phase == "estimate":
+                est_times.append(dt)
+                stage_times.append(dt / max(r.stages, 1))
+                stages.append(r.stages)
+        # Tracking phase: 100 particles around the truth, fed step by step.
+        mean = session.truth_config[0]
+        rng = np.random.default_rng(seed)
+        particles = mean + rng.normal(0.0, 0.005, size=(100, mean.size))
+        tracker = ParticleFilter.tracker(
+            model,
+            particles,
+            Pose(session.pom_R[0], session.pom_t[0]),
+            EstimatorSettings(particles=100),
+            rng,
+        )
+        for k in range(1, session.n_states):
+            du = session.motors[k] - session.motors[k - 1]
+            t0 = time.perf_counter()
+            tracker.update(du, Pose(session.pom_R[k], session.pom_t[k]))
+            track_times.append(time.perf_counter() - t0)
+    peak_mib = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
+    print(
+        f"estimation, {args.particles} particles: median {statistics.median(est_times) * 1e3:.1f}"
+        f" ms per iteration over {len(est_times)} iterations ({args.seeds} sessions); "
+        f"median {statistics.median(stage_times) * 1e3:.1f} ms per tempering stage, "
+        f"median {statistics.median(stages):g} stages per iteration"
+    )
+    print(
+        f"tracking, 100 particles: median {statistics.median(track_times) * 1e3:.2f} ms per "
+        f"iteration over {len(track_times)} iterations"
+    )
+    print(f"peak resident memory: {peak_mib:.0f} MiB")
+
+
+if __name__ == "__main__":
+    main()
