@@ -15,6 +15,17 @@ Run::
    refinement. Goal: median <= 0.5 mm and <= 0.01 rad.
 3. **Real photos** in ``shared/data/apriltag-photos``: yaw error on the Duckietown rotation
    set (goal <= 4° on every image) and the AprilTags.jl centres (goal <= 0.5 px).
+4. **End to end** (``--only end-to-end``, not in the default run: it takes minutes), over
+   ``--seeds`` seeds: ``underhand simulate --hand model_o --noise paper --seed S --steps
+   --e2e-steps --render DIR``, the session's motor commands as a motor CSV, ``underhand ingest
+   frames DIR --calib DIR/camera.yaml --tag-size 0.025 --tag-id 0 --camera-in-palm
+   DIR/camera_in_palm.yaml --motors motors.csv -o ingested.mcap``, then ``underhand estimate
+   ingested.mcap --hand model_o --particles --e2e-particles --seed 0``. Reported per seed:
+   the ingested poses' error against ``/truth/pom``, and the estimate's max joint error
+   against the final ``/truth/config`` of the simulated log (the ingested log has no truth;
+   the error is computed as ``estimate`` computes ``max_joint_error_rad``: refined
+   configuration if there is one). For reference, ``estimate`` on the simulated log itself
+   (its noisy ``paper`` poses). Goal: median max joint error <= 0.06 rad.
 
 Prints plain tables (``--markdown``: Markdown tables for ``docs/results.md``).
 """
@@ -22,11 +33,15 @@ Prints plain tables (``--markdown``: Markdown tables for ``docs/results.md``).
 from __future__ import annotations
 
 import argparse
+import contextlib
+import io
+import json
 import re
 import sys
 import tempfile
 import time
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -57,7 +72,7 @@ JL_REFERENCE_ROW_COL = {5: (404.5, 176.1), 6: (134.0, 216.1), 9: (412.0, 130.1)}
 def _table(title: str, header: list[str], rows: list[list[str]], markdown: bool) -> None:
     print()
     if markdown:
-        print(f"### {title}\n")
+        print(f"#### {title}\n")
         print("| " + " | ".join(header) + " |")
         print("|" + "|".join("---" for _ in header) + "|")
         for row in rows:
@@ -206,8 +221,8 @@ def bench_photos(markdown: bool) -> None:
         [
             "refinement",
             *[f"{d}°" for d in degs],
-            "mean |err|",
-            "max |err|",
+            "mean abs err",
+            "max abs err",
             "jl found",
             "jl max px",
         ],
@@ -216,12 +231,117 @@ def bench_photos(markdown: bool) -> None:
     )
 
 
+def _cli(*args: str | Path) -> dict[str, Any]:
+    """Run ``underhand ARGS --json`` in this process; its JSON summary."""
+    from underhand_cli.cli import app
+    from underhand_cli.cli.ingest_cmd import register
+
+    if not any(group.name == "ingest" for group in app.registered_groups):
+        register(app)  # until app.py registers the ingest sub-app
+    out = io.StringIO()
+    with contextlib.redirect_stdout(out):
+        code = app([*map(str, args), "--json"], standalone_mode=False)
+    if code:
+        raise SystemExit(f"underhand {' '.join(map(str, args))} failed ({code}): {out.getvalue()}")
+    summary: dict[str, Any] = json.loads(out.getvalue())
+    return summary
+
+
+def bench_end_to_end(seeds: int, steps: int, particles: int, markdown: bool) -> None:
+    from underhand_cli.logio import read_log
+    from underhand_cli.se3 import matrix_from_quat_xyzw
+
+    def poses(log: Any, topic: str) -> tuple[np.ndarray, np.ndarray]:
+        msgs = log.messages[topic]
+        p = np.array([[m.data["pose"]["position"][k] for k in "xyz"] for m in msgs])
+        q = np.array([[m.data["pose"]["orientation"][k] for k in "xyzw"] for m in msgs])
+        return p, np.array([matrix_from_quat_xyzw(v) for v in q])
+
+    rows, errors, baseline, converged = [], [], [], 0
+    for seed in range(seeds):
+        with tempfile.TemporaryDirectory() as tmp:
+            folder = Path(tmp)
+            sim, frames, motors = folder / "sim.mcap", folder / "frames", folder / "motors.csv"
+            ingested = folder / "ingested.mcap"
+            _cli(
+                "simulate", "--hand", "model_o", "--noise", "paper", "--seed", str(seed),
+                "--steps", str(steps), "-o", sim, "--render", frames,
+            )  # fmt: skip
+            log = read_log(sim)
+            act = log.messages["/hand/actuation"]
+            motors.write_text(
+                "timestamp_ns," + ",".join(act[0].data["motor_names"]) + "\n"
+                + "".join(f"{m.log_time_ns}," + ",".join(map(repr, m.data["positions"])) + "\n"
+                          for m in act)
+            )  # fmt: skip
+            start = time.perf_counter()
+            ing = _cli(
+                "ingest", "frames", frames, "--calib", frames / "camera.yaml", "--tag-size",
+                "0.025", "--tag-id", "0", "--camera-in-palm", frames / "camera_in_palm.yaml",
+                "--motors", motors, "-o", ingested,
+            )  # fmt: skip
+            ingest_s = time.perf_counter() - start
+            p_in, R_in = poses(read_log(ingested), "/pom/pose")
+            p_true, R_true = poses(log, "/truth/pom")
+            pos_mm = 1000 * np.linalg.norm(p_in - p_true, axis=1)
+            rot = [float(geodesic_angle(a, b)) for a, b in zip(R_in, R_true, strict=True)]
+            start = time.perf_counter()
+            est = _cli(
+                "estimate", ingested, "--hand", "model_o", "--particles", str(particles),
+                "--seed", "0",
+            )  # fmt: skip
+            estimate_s = time.perf_counter() - start
+            truth = np.array(log.messages["/truth/config"][-1].data["positions"])
+            err = float(np.max(np.abs(np.array(est["final_config"]) - truth)))
+            ref = _cli("estimate", sim, "--particles", str(particles), "--seed", "0")
+        errors.append(err)
+        baseline.append(float(ref["max_joint_error_rad"]))
+        converged += bool(est["converged"])
+        rows.append(
+            [
+                str(seed),
+                f"{ing['detections']}/{ing['frames']}",
+                f"{ing['gaps']}",
+                f"{np.median(pos_mm):.4f}",
+                f"{np.median(rot):.5f}",
+                f"{ingest_s:.1f}",
+                "yes" if est["converged"] else "no",
+                str(est["iterations_to_converge"] or "-"),
+                f"{err:.4f}",
+                f"{baseline[-1]:.4f}",
+                f"{estimate_s:.0f}",
+            ]
+        )
+    median = float(np.median(errors))
+    rows.append(
+        ["median", "", "", "", "", "", f"{converged}/{seeds}", "", f"{median:.4f}",
+         f"{np.median(baseline):.4f}", ""]
+    )  # fmt: skip
+    _table(
+        f"End to end: simulate --render ({steps} steps, model_o, paper noise) -> ingest frames "
+        f"-> estimate ({particles} particles); goal: median max joint error <= 0.06 rad "
+        f"({'met' if median <= 0.06 else 'NOT met'}: {median:.4f} rad)",
+        [
+            "seed", "tag found", "gaps", "pose err median mm", "rot err median rad",
+            "ingest s", "converged", "iterations", "max joint err rad",
+            "same, from the simulated log", "estimate s",
+        ],
+        rows,
+        markdown,
+    )  # fmt: skip
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--frames", type=int, default=400, help="frames for the speed test")
     parser.add_argument("--synthetic", type=int, default=100, help="renders for the accuracy test")
     parser.add_argument("--markdown", action="store_true", help="print Markdown tables")
-    parser.add_argument("--only", choices=["speed", "synthetic", "photos"], default=None)
+    parser.add_argument(
+        "--only", choices=["speed", "synthetic", "photos", "end-to-end"], default=None
+    )
+    parser.add_argument("--seeds", type=int, default=5, help="seeds of the end-to-end test")
+    parser.add_argument("--e2e-steps", type=int, default=40, help="steps of each session")
+    parser.add_argument("--e2e-particles", type=int, default=10_000, help="particles")
     args = parser.parse_args()
     import cv2
 
@@ -235,6 +355,8 @@ def main() -> None:
         bench_synthetic(args.synthetic, args.markdown)
     if args.only in (None, "photos"):
         bench_photos(args.markdown)
+    if args.only == "end-to-end":
+        bench_end_to_end(args.seeds, args.e2e_steps, args.e2e_particles, args.markdown)
 
 
 if __name__ == "__main__":

@@ -23,7 +23,7 @@ def invoke(*args: str) -> tuple[int, str, str]:
 @pytest.fixture(scope="module")
 def sim_log(tmp_path_factory: pytest.TempPathFactory) -> Path:
     out = tmp_path_factory.mktemp("sim") / "session.mcap"
-    code, stdout, stderr = invoke(
+    code, _, stderr = invoke(
         "simulate", "--hand", "model_o", "--noise", "paper", "--seed", "7", "--steps", "12",
         "-o", str(out), "--json",
     )  # fmt: skip

@@ -8,6 +8,8 @@ from typing import Any
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from underhand_cli.errors import UsageError
 from underhand_cli.ingest.calibration import (
@@ -16,6 +18,7 @@ from underhand_cli.ingest.calibration import (
 )
 from underhand_cli.ingest.frames import open_frames
 from underhand_cli.ingest.merge import (
+    DEFAULT_PAIR_WINDOW_NS,
     TOPIC_ACTUATION,
     TOPIC_CALIBRATION,
     TOPIC_DETECTIONS,
@@ -24,6 +27,9 @@ from underhand_cli.ingest.merge import (
     TOPIC_POSE,
     merge_motors_and_poses,
     motor_samples_without_pose,
+    paired_pose_index,
+    same_instant_poses,
+    unpaired_poses,
 )
 from underhand_cli.ingest.motors import MotorSeries, read_motor_csv_text
 from underhand_cli.ingest.poselogs import PoseSeries, read_pose_log_text
@@ -47,15 +53,11 @@ cv2 = pytest.importorskip("cv2")
 jsonschema = pytest.importorskip("jsonschema")
 
 MS = 1_000_000
-SCHEMAS = Path(__file__).resolve().parents[1] / "underhand_cli"
+SCHEMAS = Path(__file__).resolve().parents[1] / "underhand_cli" / "schemas"
 
 
 def _schema(name: str) -> dict[str, Any]:
-    for folder in (SCHEMAS / "ingest" / "schemas", SCHEMAS / "schemas"):
-        path = folder / f"{name}.json"
-        if path.is_file():
-            return json.loads(path.read_text())
-    raise AssertionError(f"no schema {name}")
+    return json.loads((SCHEMAS / f"{name}.json").read_text())
 
 
 def _validate(records: list) -> None:
@@ -86,25 +88,66 @@ def _motors(times_ms: list[int]) -> MotorSeries:
     )
 
 
-def test_gap_rule_window_is_after_the_command_until_the_next_plus_tolerance() -> None:
+def test_gap_rule_window_is_after_the_sample_until_the_next_within_the_window() -> None:
     motors = np.array([0, 100, 200, 300, 400]) * MS
-    # pose at 50: step 0; none in (100, 220]; pose at 310 within 300+20 of step 2's window end
-    poses = np.array([50, 310]) * MS
-    # step 0: (0, 120] has 50 -> ok; step 1: (100, 220] -> gap; step 2: (200, 320] has 310 -> ok
-    # step 3: (300, 420] has 310 -> ok; step 4 (last): (400, 400 + 100 + 20] -> gap
+    poses = np.array([50, 300, 310]) * MS
+    # k=0: (0, 100] has 50; k=1: (100, 200] none -> gap; k=2: (200, 300] has 300 (the next
+    # sample's time belongs to the state before it); k=3: (300, 400] has 310; k=4 (last):
+    # (400, 400 + 1 s] none -> gap.
     assert motor_samples_without_pose(motors, poses).tolist() == [1, 4]
-    # Without tolerance step 2's window is (200, 300]: 310 falls in step 3's only.
-    assert motor_samples_without_pose(motors, poses, tolerance_ns=0).tolist() == [1, 2, 4]
-    # A pose exactly at a command time belongs to the step before it.
-    assert motor_samples_without_pose(
-        np.array([0, 100]) * MS, np.array([100]) * MS, 0
-    ).tolist() == [1]
+    assert paired_pose_index(motors, poses).tolist() == [0, -1, 1, 2, -1]
+    # A 60 ms window: k=2's (200, 260] misses 300, which then observes no state at all.
+    assert motor_samples_without_pose(motors, poses, 60 * MS).tolist() == [1, 2, 4]
+    assert unpaired_poses(motors, poses, 60 * MS).tolist() == [1]
     assert motor_samples_without_pose(np.zeros(0, np.int64), poses).tolist() == []
+    # Before the first sample, or later than the window after the last: no state.
+    assert unpaired_poses(np.array([100, 200]) * MS, np.array([50, 150, 1300]) * MS).tolist() == [
+        0,
+        2,
+    ]
+    assert unpaired_poses(np.zeros(0, np.int64), np.array([1, 2])).tolist() == [0, 1]
+
+
+def test_same_instant_poses_are_at_or_just_before_a_sample() -> None:
+    motors = np.array([100, 200, 300]) * MS
+    poses = np.array([79, 80, 100, 150, 185, 299, 350]) * MS
+    assert same_instant_poses(motors, poses).tolist() == [1, 2, 4, 5]
+    assert same_instant_poses(motors, poses, 0).tolist() == [2]
+    assert same_instant_poses(motors, np.zeros(0, np.int64)).tolist() == []
+
+
+@settings(max_examples=200, deadline=None)
+@given(
+    st.lists(st.integers(0, 60), min_size=1, max_size=12, unique=True),
+    st.lists(st.integers(0, 60), max_size=20, unique=True),
+    st.integers(1, 30),
+)
+def test_pairing_is_the_estimators(motor: list[int], poses: list[int], window: int) -> None:
+    """The merge's pairing is ``underhand_cli.session``'s, on any times (ties included)."""
+    from underhand_cli.session import _pair
+
+    m = np.array(sorted(motor), dtype=np.int64)
+    p = np.array(sorted(poses), dtype=np.int64)
+    expected = _pair(m, p, window) if p.size else np.full(m.size, -1)
+    assert paired_pose_index(m, p, window).tolist() == expected.tolist()
+    paired_somewhere = set()
+    for k in range(m.size):
+        hi = min(int(m[k + 1]) if k + 1 < m.size else 2**62, int(m[k]) + window)
+        paired_somewhere |= {j for j, t in enumerate(p.tolist()) if m[k] < t <= hi}
+    assert unpaired_poses(m, p, window).tolist() == sorted(set(range(p.size)) - paired_somewhere)
+
+
+def test_default_window_is_the_estimators_default() -> None:
+    from underhand_cli.session import DEFAULT_PAIR_TOLERANCE_NS
+
+    assert DEFAULT_PAIR_WINDOW_NS == DEFAULT_PAIR_TOLERANCE_NS
 
 
 def test_merge_writes_every_sample_and_orders_ties() -> None:
     merged = merge_motors_and_poses(_poses([0, 100, 150]), _motors([0, 100, 200]))
     assert (merged.poses, merged.actuations, merged.motor_gaps) == (3, 3, 1)
+    # The pose at 0 ms precedes every sample; those at 0 and 100 ms coincide with one.
+    assert (merged.unpaired_poses, merged.same_instant_poses) == (1, 2)
     order = [(r.log_time_ns // MS, r.topic) for r in merged.records]
     assert order == [
         (0, TOPIC_POSE),
@@ -130,8 +173,10 @@ def test_merge_without_motors_or_poses() -> None:
     assert [r.topic for r in only_poses.records] == [TOPIC_POSE, TOPIC_POSE]
     no_poses = merge_motors_and_poses(None, _motors([0, 10]))
     assert no_poses.motor_gaps == 2
-    with pytest.raises(UsageError, match="tolerance must be an integer >= 0"):
-        merge_motors_and_poses(None, None, tolerance_ns=-1)
+    with pytest.raises(UsageError, match="pairing window must be an integer >= 1 ns"):
+        merge_motors_and_poses(None, None, window_ns=0)
+    with pytest.raises(UsageError, match="same-instant width must be an integer >= 0 ns"):
+        merge_motors_and_poses(None, None, same_instant_ns=-1)
 
 
 def test_pose_log_records_with_motors_and_a_source_frame() -> None:
@@ -149,6 +194,24 @@ def test_pose_log_records_with_motors_and_a_source_frame() -> None:
     assert first["position"] == pytest.approx({"x": 0.0, "y": 0.0, "z": 0.15})
     assert first["orientation"]["x"] == pytest.approx(1.0)
     _validate(out.records)
+
+
+def test_poses_logged_with_their_motor_samples_are_flagged() -> None:
+    """A rig that stamps each frame and the motor state it shows with one time: off by one."""
+    text = "".join(f"{k / 10} 0 0 0.15 0 0 0 1\n" for k in range(1, 6))
+    motors = read_motor_csv_text("t,a\n" + "".join(f"{k / 10},{k}\n" for k in range(1, 6)))
+    out = build_pose_log_records(read_pose_log_text(text, "tum"), motors)
+    unpaired, warning = out.summary["warnings"]
+    assert unpaired.startswith("1 of 5 POM poses observe no motor state")  # the first one
+    assert warning.startswith("5 of 5 POM poses are at most 20 ms before or at a motor sample")
+    assert "stamp the motor samples before their frames" in warning
+    # Stamped 50 ms earlier, the samples pair with their own frames and nothing is flagged.
+    early = read_motor_csv_text(
+        "t,a\n" + "".join(f"{k / 10 - 0.05:.2f},{k}\n" for k in range(1, 6))
+    )
+    out = build_pose_log_records(read_pose_log_text(text, "tum"), early)
+    assert out.summary["warnings"] == []
+    assert out.summary["gaps"] == 0
 
 
 def test_session_from_rendered_frames_end_to_end(tmp_path: Path) -> None:
@@ -175,7 +238,7 @@ def test_session_from_rendered_frames_end_to_end(tmp_path: Path) -> None:
     t0 = min(truth)
     motors = read_motor_csv_text(
         "timestamp_ns,m0,m1,m2\n"
-        + "\n".join(f"{t0 + k * 200 * MS + 5 * MS},0,0,{k}" for k in range(5))
+        + "\n".join(f"{t0 + k * 200 * MS + 50 * MS},0,0,{k}" for k in range(5))
     )
     progress: list[tuple[int, int]] = []
     out = build_session_records(
@@ -191,10 +254,15 @@ def test_session_from_rendered_frames_end_to_end(tmp_path: Path) -> None:
     s = out.summary
     assert (s["frames"], s["detections"], s["frames_without_pose"]) == (10, 8, 2)
     assert s["tag_ids_seen"] == [0]
-    assert s["warnings"] == []
+    # Frame 0 (at 0 ms) comes before the first motor sample (50 ms): it observes no state.
+    assert s["poses_unpaired"] == 1
+    assert s["warnings"] == [
+        "1 of 8 POM poses observe no motor state: they come before the first motor sample or "
+        "more than 1 s after the latest one (estimate ignores them)"
+    ]
     assert s["actuations"] == 5
-    # Motor windows: k=1 at 205 ms -> (205, 425] holds 400 (frame 4) -> ok; k=3 at 605 ms ->
-    # (605, 825] holds 800 (frame 7 is hidden, 800 is frame 8) -> ok. Every step is observed.
+    # Motor windows: k=1 at 250 ms -> (250, 450] holds 400 (frame 4) -> ok; k=3 at 650 ms ->
+    # (650, 850] holds 800 (frame 7 is hidden, 800 is frame 8) -> ok. Every step is observed.
     assert s["motor_samples_without_pose"] == 0
     assert s["gaps"] == 2
     assert 0 < s["median_reprojection_error_px"] < 0.05
@@ -241,3 +309,16 @@ def test_session_without_extrinsic_warns_and_uses_the_camera_frame(tmp_path: Pat
     assert pose["z"] == pytest.approx(0.25, abs=1e-3)
     with pytest.raises(UsageError, match="tag size must be > 0 m"):
         build_session_records(open_frames(tmp_path), intrinsics, 0.0)
+
+
+def test_rendered_frame_names_carry_any_time(tmp_path: Path) -> None:
+    """Render names hold 19-digit nanoseconds, so the folder reader takes them as times even
+    for a simulated session that starts at 1.25 s (a 10-digit number would be a counter)."""
+    pom = Pose(np.asarray(DEFAULT_T_PALM_CAMERA.R), np.array([0.0, 0.0, 0.15]))
+    times = [0, 1_250_000_000]
+    paths = write_rendered_frames(tmp_path, times, [pom, pom], np.random.default_rng(4))
+    assert [p.name for p in paths] == [
+        "frame_000000_0000000000000000000.png",
+        "frame_000001_0000000001250000000.png",
+    ]
+    assert [ref.t_ns for ref, _ in open_frames(tmp_path)] == times

@@ -959,7 +959,10 @@ def test_schema_file_is_well_formed(name: str) -> None:
         assert set(schema["required"]) == set(schema["properties"])
         for field, sub in _properties(schema):
             assert sub.get("description"), f"{name}: {field} has no description"
-        assert "rad" in json.dumps(schema) or name == "underhand.PoseGap"
+        assert "rad" in json.dumps(schema) or name in (
+            "underhand.PoseGap",
+            "underhand.TagDetections",
+        )
 
 
 def test_timestamps_in_every_schema_are_foxglove_times() -> None:

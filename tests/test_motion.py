@@ -194,7 +194,7 @@ def test_tension_is_the_equilibrium_tension_of_the_new_configuration(
 
 
 def test_tension_is_k_t_times_the_tendon_stretch(
-    hand: HandModel, model: MotionModel, trajectory: Trajectory, always_ok: FloatArray
+    hand: HandModel, model: MotionModel, trajectory: Trajectory, always_ok: npt.NDArray[np.bool_]
 ) -> None:
     """T = k_t (s0 + r_m du - r_p dtp - r_d dtd), per step and over the whole sequence."""
     s_grasp = model.equilibrium_tension(trajectory.c[0]) / hand.k_tendon
@@ -233,7 +233,7 @@ def test_kkt_stationarity_with_the_returned_tension(
 
 
 def test_sequence_is_path_independent(
-    model: MotionModel, trajectory: Trajectory, always_ok: FloatArray
+    model: MotionModel, trajectory: Trajectory, always_ok: npt.NDArray[np.bool_]
 ) -> None:
     """The energy is a potential in (u, c): 50 steps land where one step u_0 -> u_50 does."""
     run = always_ok[-1]
@@ -372,6 +372,46 @@ def test_failed_rows_return_the_input_unchanged(
     assert np.max(residual / scale) < 1e-8
 
 
+def _coincident_hand() -> HandModel:
+    """A T42 whose second finger is mounted on the first: equal joint angles put both contact
+    centres on the same point (a degenerate rigid distance of exactly 0)."""
+    doc = copy.deepcopy(dict(load_hand("t42").document))
+    for key in ("base_position", "axis_at_zero_swivel"):
+        doc["fingers"][1][key] = doc["fingers"][0][key]
+    return parse_hand(doc, "coincident")
+
+
+COINCIDENT = np.array([[0.1, 0.2, 0.1, 0.2], [0.1, 0.2, 0.3, 0.1]])  # row 0: distance 0
+
+
+def test_numba_flags_coincident_contact_centres() -> None:
+    m = MotionModel(_coincident_hand())
+    assert centre_distances(m.arrays, COINCIDENT)[0, 0] == 0.0
+    result = m.step(COINCIDENT, np.full((2, 2), 0.01))
+    assert not result.ok[0]
+    assert result.ok[1]
+    np.testing.assert_array_equal(result.c[0], COINCIDENT[0])
+    assert np.all(np.isfinite(result.c))
+    assert np.all(np.isfinite(result.tension))
+
+
+@pytest.mark.filterwarnings("ignore:invalid value encountered:RuntimeWarning")
+@pytest.mark.xfail(
+    strict=True,
+    raises=np.linalg.LinAlgError,
+    reason="BUG: solve_numpy divides by the zero rigid distance of a row whose contact centres "
+    "coincide; the NaNs make np.linalg.svd raise LinAlgError for the whole batch instead of "
+    "flagging that row ok=False",
+)
+def test_numpy_flags_coincident_contact_centres() -> None:
+    m = MotionModel(_coincident_hand(), backend="numpy")
+    result = m.step(COINCIDENT, np.full((2, 2), 0.01))
+    assert not result.ok[0]
+    assert result.ok[1]
+    np.testing.assert_array_equal(result.c[0], COINCIDENT[0])
+    assert np.all(np.isfinite(result.tension))
+
+
 def test_empty_batch(model: MotionModel) -> None:
     result = model.step(np.zeros((0, model.n_joints)), np.zeros((0, model.hand.n_fingers)))
     assert result.c.shape == (0, model.n_joints)
@@ -393,6 +433,23 @@ def test_numba_and_numpy_backends_agree(
         np.testing.assert_allclose(fast.c[both], ref.c[both], rtol=0, atol=1e-9)
         np.testing.assert_allclose(fast.tension[both], ref.tension[both], rtol=1e-9, atol=1e-9)
         np.testing.assert_array_equal(fast.c[~fast.ok], c[~fast.ok])
+
+
+@pytest.mark.parametrize("backend", ["numba", "numpy"])
+def test_newton_converges_quadratically(
+    hand: HandModel, grasp_configs: FloatArray, backend: str
+) -> None:
+    """With the exact Lagrangian Hessian a twiddle takes a handful of Newton iterations (an
+    approximate Hessian, e.g. without the constraint curvature, converges only linearly)."""
+    m = MotionModel(hand, backend=backend)  # type: ignore[arg-type]
+    c = grasp_configs[:300]
+    du = np.random.default_rng(1).normal(0.0, SIGMA, size=(len(c), hand.n_fingers))
+    result = m.step(c, du)
+    assert np.all(result.ok)
+    assert np.median(result.iterations) <= 4
+    assert np.max(result.iterations) <= 6
+    assert np.all(result.iterations >= 1)
+    assert np.all(m.settle(c).iterations == 0)  # already converged
 
 
 def test_settle_keeps_an_equilibrium(model: MotionModel, grasp_configs: FloatArray) -> None:

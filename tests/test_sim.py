@@ -15,6 +15,7 @@ from underhand_cli.kinematics import contact_normals, contact_points
 from underhand_cli.motion import MotionModel
 from underhand_cli.se3 import geodesic_angle, rotvec_from_matrix
 from underhand_cli.sim import (
+    TAG_DOWN,
     Grasp,
     GraspSpec,
     NoiseName,
@@ -308,20 +309,26 @@ def _check_spec(model: MotionModel, grasps: list[Grasp], spec: GraspSpec) -> Non
     settled = model.settle(c)
     assert np.all(settled.ok)
     np.testing.assert_allclose(settled.c, c, rtol=0, atol=1e-12)
-    # The POM: above the grasp origin along the palm normal, a bounded tilt.
+    # The POM: above the grasp origin along the palm normal, at a small lateral offset; its
+    # frame that of a tag facing a top camera (z along palm -z), tilted by up to pom_tilt.
     R = np.stack([gr.pom_in_grasp.R for gr in grasps])
     t = np.stack([gr.pom_in_grasp.t for gr in grasps])
-    offset = np.einsum("nij,nj->ni", g.R, t)  # palm frame
-    assert np.all(offset[:, 2] >= spec.pom_offset_range[0] - 1e-15)
-    assert np.all(offset[:, 2] <= spec.pom_offset_range[1] + 1e-15)
-    assert np.all(np.abs(offset[:, :2]) <= spec.pom_lateral + 1e-15)
     np.testing.assert_allclose(
         np.swapaxes(R, 1, 2) @ R, np.broadcast_to(np.eye(3), R.shape), atol=1e-14
     )
     np.testing.assert_allclose(np.linalg.det(R), 1.0, atol=1e-14)
-    assert np.all(np.abs(rotvec_from_matrix(R)) <= spec.pom_tilt + 1e-12)
-    tilt = geodesic_angle(np.broadcast_to(np.eye(3), R.shape), R)
-    assert tilt.max() > 0.5 * spec.pom_tilt
+    offset = np.einsum("nij,nj->ni", g.R, t)  # palm frame
+    assert np.all(offset[:, 2] >= spec.pom_offset_range[0] - 1e-15)
+    assert np.all(offset[:, 2] <= spec.pom_offset_range[1] + 1e-15)
+    assert np.all(np.abs(offset[:, :2]) <= spec.pom_lateral + 1e-15)
+    pom_in_palm = g.R @ R
+    np.testing.assert_allclose(TAG_DOWN @ [0.0, 0.0, 1.0], [0.0, 0.0, -1.0])
+    assert np.linalg.det(TAG_DOWN) == pytest.approx(1.0)
+    tilt = rotvec_from_matrix(TAG_DOWN.T @ pom_in_palm)
+    assert np.all(np.abs(tilt) <= spec.pom_tilt + 1e-12)
+    assert np.max(np.linalg.norm(tilt, axis=1)) > spec.pom_tilt  # drawn per component
+    down = geodesic_angle(np.broadcast_to(TAG_DOWN, R.shape), pom_in_palm)
+    assert np.all(down <= np.sqrt(3) * spec.pom_tilt + 1e-12)
 
 
 def test_sampled_grasps_satisfy_the_default_spec(model: MotionModel, grasps: list[Grasp]) -> None:

@@ -59,6 +59,15 @@ VEC3 = {
     "additionalProperties": False,
 }
 
+QUAT = {
+    "type": "object",
+    "properties": {
+        k: {"type": "number", "description": f"{k} (unit quaternion, scalar last)"} for k in "xyzw"
+    },
+    "required": list("xyzw"),
+    "additionalProperties": False,
+}
+
 SCHEMAS = {
     "underhand.Estimate": (
         "One iteration of the hand-configuration particle filter (underhand estimate).",
@@ -103,38 +112,84 @@ SCHEMAS = {
         },
     ),
     "underhand.Plan": (
-        "A planned actuation sequence for one waypoint (underhand plan).",
+        "The planned result for one waypoint (underhand plan; docs/planning.md).",
         {
             "timestamp": TIME,
-            "waypoint": integer("Index of the waypoint"),
-            "scored": boolean("Whether the waypoint is scored (false: a pen-up move)"),
+            "waypoint": integer("Index of the waypoint in the path"),
+            "label": text("The character the waypoint belongs to; empty if none"),
+            "scored": boolean("Whether the waypoint is scored (false: a pen-up move or the start)"),
+            "kind": {
+                "type": "string",
+                "enum": ["translation", "se3"],
+                "description": "translation: position targets only (letters); se3: position and orientation",
+            },
             "target_position": VEC3 | {"description": "Target POM position, palm frame, m"},
-            "predicted_position": VEC3 | {"description": "Predicted POM position, palm frame, m"},
-            "iterations": integer("Planner iterations used for this waypoint"),
+            "target_orientation": QUAT
+            | {
+                "description": "Target POM orientation, palm frame (the start orientation for translation paths)"
+            },
+            "predicted_position": VEC3
+            | {"description": "Predicted POM position when the waypoint ends, palm frame, m"},
+            "predicted_orientation": QUAT
+            | {"description": "Predicted POM orientation there, palm frame"},
+            "iterations": integer("Motor commands planned for this waypoint (0..maxIter)"),
             "position_error_m": num("Predicted distance to the target, m"),
-            "orientation_error_rad": num("Predicted orientation error, rad (0 if unscored)"),
+            "orientation_error_rad": num(
+                "Predicted geodesic orientation error, rad (0 for translation paths)"
+            ),
             "reached": boolean("Whether the waypoint was reached within tolerance"),
+            "reason": text(
+                "Why the planner stopped short: max_iterations, joint_limits, tendon_slack, "
+                "motion_solve_failed, singular_jacobian or stalled; empty if reached"
+            ),
             "motor_names": strs("Motor names"),
             "commands": {
                 "type": "array",
                 "items": {"type": "array", "items": {"type": "number"}},
                 "description": "Absolute motor positions commanded for this waypoint, rad",
             },
-            "condition_number": num("Largest Jacobian condition number met at this waypoint"),
+            "condition_number": num(
+                "Largest Jacobian condition number met at this waypoint (-1 if none was formed or it was infinite)"
+            ),
+            "failed_solves": integer(
+                "Motion-model solves that failed while planning this waypoint"
+            ),
         },
     ),
     "underhand.ReplayResult": (
         "Result of replaying one waypoint against the simulated hand (underhand replay).",
         {
             "timestamp": TIME,
-            "waypoint": integer("Index of the waypoint"),
+            "waypoint": integer("Index of the waypoint in the path"),
+            "label": text("The character the waypoint belongs to; empty if none"),
             "scored": boolean("Whether the waypoint is scored"),
-            "target_position": VEC3 | {"description": "Target POM position, palm frame, m"},
-            "achieved_position": VEC3 | {"description": "Achieved POM position, palm frame, m"},
-            "iterations": integer("Iterations taken for this waypoint"),
-            "position_error_m": num("Achieved distance to the target, m"),
-            "orientation_error_rad": num("Achieved orientation error, rad (0 if not scored)"),
-            "reached": boolean("Whether it was reached within tolerance"),
+            "mode": {
+                "type": "string",
+                "enum": ["open_loop", "closed_loop"],
+                "description": "open_loop: the planned commands; closed_loop: Algorithm 3 with perception and tracking",
+            },
+            "target_position": VEC3
+            | {
+                "description": "Target POM position (anchored at the true start pose), palm frame, m"
+            },
+            "achieved_position": VEC3
+            | {"description": "True POM position when the waypoint ended, palm frame, m"},
+            "believed_position": VEC3
+            | {
+                "description": "The controller's estimate of the POM position there, palm frame, m (open loop: the planned prediction)"
+            },
+            "iterations": integer("Motor commands executed for this waypoint"),
+            "position_error_m": num("True distance to the target, m"),
+            "orientation_error_rad": num(
+                "True geodesic orientation error, rad (0 for translation paths)"
+            ),
+            "reached": boolean("Whether the true error is within tolerance"),
+            "reason": text(
+                "Why the controller stopped short (as underhand.Plan); empty if it believed the waypoint reached"
+            ),
+            "failed_solves": integer(
+                "Motion-model solves of the controller that failed for this waypoint"
+            ),
         },
     ),
 }

@@ -25,6 +25,7 @@ from __future__ import annotations
 
 import math
 import os
+from typing import TYPE_CHECKING, Any
 
 import numba
 import numpy as np
@@ -34,6 +35,9 @@ from numba.extending import intrinsic
 
 from underhand_cli.kinematics import HandArrays
 
+if TYPE_CHECKING:
+    from underhand_cli.motion import MotionResult, SolverSettings
+
 __all__ = ["solve_numba"]
 
 FloatArray = npt.NDArray[np.float64]
@@ -41,8 +45,14 @@ FloatArray = npt.NDArray[np.float64]
 _CACHE = os.environ.get("UNDERHAND_NUMBA_CACHE", "1") != "0"
 
 
-_JIT = {"cache": _CACHE, "error_model": "numpy", "fastmath": True, "boundscheck": False}
+_JIT: dict[str, Any] = {
+    "cache": _CACHE,
+    "error_model": "numpy",
+    "fastmath": {"nsz", "arcp", "contract"},
+    "boundscheck": False,
+}
 _JIT_INLINE = dict(_JIT, inline="always")
+
 
 @intrinsic
 def _address(typingctx, arr, offset):  # type: ignore[no-untyped-def]
@@ -67,7 +77,7 @@ def _view(buf, offset, size):  # type: ignore[no-untyped-def]
     by ``carray`` from a raw pointer has no meminfo, so its reference counting is a no-op.
     ``buf`` must outlive the view: it is allocated by :func:`solve_numba`.
     """
-    return numba.carray(_address(buf, offset), size), offset + size
+    return numba.carray(_address(buf, offset), size), offset + size  # type: ignore[call-arg]
 
 
 # A pivot of the L D L^T factorisation of H below this fraction of the largest diagonal
@@ -75,7 +85,7 @@ def _view(buf, offset, size):  # type: ignore[no-untyped-def]
 _LDL_PIVOT = 1e-7
 
 
-@numba.njit(**_JIT_INLINE)
+@numba.njit(**_JIT)
 def _fingers(c, qc, flex, lp, cx, cy, q, J, kin, gram):  # type: ignore[no-untyped-def]
     """Per finger: contact centre q (3,), Jacobian columns J (6,: d/dtheta_p, d/dtheta_d),
     in-plane terms kin = (dX/dtp, dZ/dtp, xt, zt) and the Gram matrix J^T J (3,)."""
@@ -121,10 +131,11 @@ def _fingers(c, qc, flex, lp, cx, cy, q, J, kin, gram):  # type: ignore[no-untyp
         gram[3 * f + 2] = j1x * j1x + j1y * j1y + j1z * j1z
 
 
-@numba.njit(**_JIT_INLINE)
+@numba.njit(**_JIT)
 def _pairs(pf, pg, flex, d, q, kin, ab, h, As):  # type: ignore[no-untyped-def]
     """Rigidity residuals h (P,), (|q_f - q_g|^2 - d^2) / 2d, the nonzeros of their Jacobian
-    As (P, 4: joints 2f, 2f+1, 2g, 2g+1) and ab = (delta.flex_f, delta.flex_g, delta_z)."""
+    As (P, 4: joints 2f, 2f+1, 2g, 2g+1) and ab = (delta.flex_f, delta.flex_g, delta_z);
+    d (2P,) holds the rigid distances and their reciprocals."""
     P = len(pf)
     for k in range(P):
         f = pf[k]
@@ -133,19 +144,20 @@ def _pairs(pf, pg, flex, d, q, kin, ab, h, As):  # type: ignore[no-untyped-def]
         d1 = q[3 * f + 1] - q[3 * g + 1]
         d2 = q[3 * f + 2] - q[3 * g + 2]
         dk = d[k]
-        h[k] = (d0 * d0 + d1 * d1 + d2 * d2 - dk * dk) / (2.0 * dk)
+        di = d[P + k]
+        h[k] = (d0 * d0 + d1 * d1 + d2 * d2 - dk * dk) * (0.5 * di)
         af = d0 * flex[3 * f] + d1 * flex[3 * f + 1] + d2 * flex[3 * f + 2]
         ag = d0 * flex[3 * g] + d1 * flex[3 * g + 1] + d2 * flex[3 * g + 2]
         ab[3 * k] = af
         ab[3 * k + 1] = ag
         ab[3 * k + 2] = d2
-        As[4 * k] = (af * kin[4 * f] + d2 * kin[4 * f + 1]) / dk
-        As[4 * k + 1] = (af * kin[4 * f + 3] - d2 * kin[4 * f + 2]) / dk
-        As[4 * k + 2] = -(ag * kin[4 * g] + d2 * kin[4 * g + 1]) / dk
-        As[4 * k + 3] = -(ag * kin[4 * g + 3] - d2 * kin[4 * g + 2]) / dk
+        As[4 * k] = (af * kin[4 * f] + d2 * kin[4 * f + 1]) * di
+        As[4 * k + 1] = (af * kin[4 * f + 3] - d2 * kin[4 * f + 2]) * di
+        As[4 * k + 2] = -(ag * kin[4 * g] + d2 * kin[4 * g + 1]) * di
+        As[4 * k + 3] = -(ag * kin[4 * g + 3] - d2 * kin[4 * g + 2]) * di
 
 
-@numba.njit(**_JIT_INLINE)
+@numba.njit(**_JIT)
 def _hessian(lp, pf, pg, d, lam, he, J, kin, gram, ab, H):  # type: ignore[no-untyped-def]
     """Lower triangle of H = d2E + sum_k lam_k d2h_k (the exact Lagrangian Hessian), flat
     row-major (n, n)."""
@@ -162,7 +174,7 @@ def _hessian(lp, pf, pg, d, lam, he, J, kin, gram, ab, H):  # type: ignore[no-un
     for k in range(P):
         f = pf[k]
         g = pg[k]
-        w = lam[k] / d[k]
+        w = lam[k] * d[P + k]
         af = ab[3 * k]
         ag = ab[3 * k + 1]
         b = ab[3 * k + 2]
@@ -187,80 +199,122 @@ def _hessian(lp, pf, pg, d, lam, he, J, kin, gram, ab, H):  # type: ignore[no-un
                 H[row + bb] -= w * v
 
 
-@numba.njit(**_JIT_INLINE)
+@numba.njit(**_JIT)
 def _lu_solve(K, rhs, m):  # type: ignore[no-untyped-def]
     """Solve K x = rhs in place, K flat row-major (m, m), Gaussian elimination with partial
-    pivoting. False if singular."""
+    pivoting. False if singular. (Loops over full ranges with the bounds as conditions, so
+    that they unroll completely for a compile-time m.)"""
     for col in range(m):
         piv = col
         best = abs(K[col * m + col])
-        for r in range(col + 1, m):
-            v = abs(K[r * m + col])
-            if v > best:
-                best = v
-                piv = r
-        if best < 1e-300:
+        for r in range(m):
+            if r > col:
+                v = abs(K[r * m + col])
+                if v > best:
+                    best = v
+                    piv = r
+        if not best >= 1e-300:
             return False
         if piv != col:
-            for j in range(col, m):
-                tmp = K[col * m + j]
-                K[col * m + j] = K[piv * m + j]
-                K[piv * m + j] = tmp
+            for j in range(m):
+                if j >= col:
+                    tmp = K[col * m + j]
+                    K[col * m + j] = K[piv * m + j]
+                    K[piv * m + j] = tmp
             tmp = rhs[col]
             rhs[col] = rhs[piv]
             rhs[piv] = tmp
         inv = 1.0 / K[col * m + col]
-        for r in range(col + 1, m):
-            fac = K[r * m + col] * inv
-            for j in range(col + 1, m):
-                K[r * m + j] -= fac * K[col * m + j]
-            rhs[r] -= fac * rhs[col]
-    for col in range(m - 1, -1, -1):
+        K[col * m + col] = inv  # the back substitution multiplies by the reciprocal pivot
+        for r in range(m):
+            if r > col:
+                fac = K[r * m + col] * inv
+                for j in range(m):
+                    if j > col:
+                        K[r * m + j] -= fac * K[col * m + j]
+                rhs[r] -= fac * rhs[col]
+    finite = True
+    for cc in range(m):
+        col = m - 1 - cc
         acc = rhs[col]
-        for j in range(col + 1, m):
-            acc -= K[col * m + j] * rhs[j]
-        rhs[col] = acc / K[col * m + col]
-        if not math.isfinite(rhs[col]):
-            return False
-    return True
+        for j in range(m):
+            if j > col:
+                acc -= K[col * m + j] * rhs[j]
+        rhs[col] = acc * K[col * m + col]
+        finite &= math.isfinite(rhs[col])
+    return finite
 
 
-@numba.njit(**_JIT_INLINE)
+@numba.njit(**_JIT)
 def _kkt_solve(lp, pf, pg, H, As, rhs, L, Dv, B, S, t, K):  # type: ignore[no-untyped-def]
-    """Solve [H A^T; A 0] x = rhs in place (rhs (n + P,)). False if singular.
+    """Solve [H A^T; A 0] x = rhs in place (rhs (n + P,), H lower triangle). False if
+    singular. H is overwritten by H + rho A^T A.
 
-    Schur complement on an L D L^T factorisation of H: with X = H^-1 A^T and
-    x = H^-1 r1, the multiplier step solves (A X) dl = A x - r2 and dc = x - X dl.
+    The system is first augmented, ``H <- H + rho A^T A`` and ``r1 <- r1 + rho A^T r2``
+    (the same solution, since A dc = r2), with rho A^T A of the scale of H: the augmented
+    block is positive definite near a constrained minimum even where H is not, which keeps
+    the factorisation below well conditioned. Then the Schur complement on an L D L^T
+    factorisation of the augmented H: with Y = L^-1 A^T and y = L^-1 r1, the multiplier
+    step solves (Y^T D^-1 Y) dl = Y^T D^-1 y - r2 and dc = L^-T D^-1 (y - Y dl).
+    The loops run over the full index ranges with the triangular bounds as conditions, so
+    that the compiler unrolls them completely.
     """
     n = 2 * len(lp)
     P = len(pf)
     m = n + P
+    w = P + 1
+    amax = 0.0
+    for k in range(P):
+        acc = 0.0
+        for jj in range(4):
+            acc += As[4 * k + jj] * As[4 * k + jj]
+        amax = max(amax, acc)
+    hmax = 0.0
+    for i in range(n):
+        hmax = max(hmax, abs(H[i * n + i]))
+    rho = hmax / amax if amax > 0.0 else 0.0
+    for k in range(P):
+        f = pf[k]
+        g = pg[k]
+        rk = rho * rhs[n + k]
+        for u in range(4):
+            iu = 2 * f + u if u < 2 else 2 * g + u - 2
+            au = As[4 * k + u]
+            rhs[iu] += rk * au
+            vu = rho * au
+            for v in range(4):
+                iv = 2 * f + v if v < 2 else 2 * g + v - 2
+                if iv <= iu:
+                    H[iu * n + iv] += vu * As[4 * k + v]
     hmax = 0.0
     for i in range(n):
         hmax = max(hmax, abs(H[i * n + i]))
     tol = _LDL_PIVOT * hmax
     ldl_ok = hmax > 0.0
     if ldl_ok:
-        # L D L^T of the lower triangle of H (L unit lower, flat (n, n); D in Dv).
+        # L D L^T (L unit lower, flat (n, n); D and 1/D in Dv).
         for j in range(n):
             dj = H[j * n + j]
-            for k in range(j):
-                v = L[j * n + k] * Dv[k]
-                t[k] = v
-                dj -= L[j * n + k] * v
-            if abs(dj) <= tol:
+            for k in range(n):
+                if k < j:
+                    v = L[j * n + k] * Dv[k]
+                    t[k] = v
+                    dj -= L[j * n + k] * v
+            if not abs(dj) > tol:
                 ldl_ok = False
                 break
             Dv[j] = dj
             inv = 1.0 / dj
-            for i in range(j + 1, n):
-                acc = H[i * n + j]
-                for k in range(j):
-                    acc -= L[i * n + k] * t[k]
-                L[i * n + j] = acc * inv
+            Dv[n + j] = inv
+            for i in range(n):
+                if i > j:
+                    acc = H[i * n + j]
+                    for k in range(n):
+                        if k < j:
+                            acc -= L[i * n + k] * t[k]
+                    L[i * n + j] = acc * inv
     if ldl_ok:
-        # Right-hand sides B (n, P + 1): column 0 is r1, column 1 + k is A_k^T.
-        w = P + 1
+        # B (n, P + 1): column 0 is r1, column 1 + k is A_k^T; forward substitution L^-1 B.
         for i in range(n * w):
             B[i] = 0.0
         for i in range(n):
@@ -272,44 +326,41 @@ def _kkt_solve(lp, pf, pg, H, As, rhs, L, Dv, B, S, t, K):  # type: ignore[no-un
             B[(2 * f + 1) * w + 1 + k] = As[4 * k + 1]
             B[(2 * g) * w + 1 + k] = As[4 * k + 2]
             B[(2 * g + 1) * w + 1 + k] = As[4 * k + 3]
-        for i in range(n):  # forward: L y = b
-            for k in range(i):
-                lik = L[i * n + k]
-                for c in range(w):
-                    B[i * w + c] -= lik * B[k * w + c]
         for i in range(n):
-            inv = 1.0 / Dv[i]
-            for c in range(w):
-                B[i * w + c] *= inv
-        for i in range(n - 1, -1, -1):  # backward: L^T x = z
-            for k in range(i + 1, n):
-                lki = L[k * n + i]
-                for c in range(w):
-                    B[i * w + c] -= lki * B[k * w + c]
-        # Schur complement S = A X (P, P) and its right-hand side A x - r2.
-        for k in range(P):
-            i0 = (2 * pf[k]) * w
-            i1 = i0 + w
-            j0 = (2 * pg[k]) * w
-            j1 = j0 + w
-            a0 = As[4 * k]
-            a1 = As[4 * k + 1]
-            a2 = As[4 * k + 2]
-            a3 = As[4 * k + 3]
-            for c in range(P):
-                S[k * P + c] = a0 * B[i0 + 1 + c] + a1 * B[i1 + 1 + c] + a2 * B[j0 + 1 + c] + (
-                    a3 * B[j1 + 1 + c]
-                )
-            t[k] = a0 * B[i0] + a1 * B[i1] + a2 * B[j0] + a3 * B[j1] - rhs[n + k]
+            for k in range(n):
+                if k < i:
+                    lik = L[i * n + k]
+                    for c in range(w):
+                        B[i * w + c] -= lik * B[k * w + c]
+        # Schur complement S = Y^T D^-1 Y (P, P) and its right-hand side.
+        for a in range(P):
+            for b in range(P):
+                acc = 0.0
+                for i in range(n):
+                    acc += B[i * w + 1 + a] * Dv[n + i] * B[i * w + 1 + b]
+                S[a * P + b] = acc
+            acc = 0.0
+            for i in range(n):
+                acc += B[i * w + 1 + a] * Dv[n + i] * B[i * w]
+            t[a] = acc - rhs[n + a]
         if _lu_solve(S, t, P):
+            # dc = L^-T D^-1 (y - Y dl).
             for i in range(n):
                 acc = B[i * w]
-                for c in range(P):
-                    acc -= B[i * w + 1 + c] * t[c]
+                for a in range(P):
+                    acc -= B[i * w + 1 + a] * t[a]
+                rhs[i] = acc * Dv[n + i]
+            for ii in range(n):
+                i = n - 1 - ii
+                acc = rhs[i]
+                for k in range(n):
+                    if k > i:
+                        acc -= L[k * n + i] * rhs[k]
                 rhs[i] = acc
-            for k in range(P):
-                rhs[n + k] = t[k]
+            for a in range(P):
+                rhs[n + a] = t[a]
             return True
+        # rhs[:n] is still r1 + rho A^T r2 (only B was modified): fall through.
     # Fallback: the dense KKT matrix, pivoted LU.
     for i in range(m * m):
         K[i] = 0.0
@@ -328,8 +379,8 @@ def _kkt_solve(lp, pf, pg, H, As, rhs, L, Dv, B, S, t, K):  # type: ignore[no-un
     return _lu_solve(K, rhs, m)
 
 
-@numba.njit(**_JIT_INLINE)
-def _reduced_hessian_pd(lp, pf, pg, H, As, R, hscale):  # type: ignore[no-untyped-def]
+@numba.njit(**_JIT)
+def _reduced_hessian_pd(lp, pf, pg, H, As, R, Dv, t, hscale):  # type: ignore[no-untyped-def]
     """True if the reduced Hessian Z^T H Z (Z spanning the null space of A) is PD.
 
     Debreu's lemma: Z^T H Z is positive definite iff H + rho A^T A is for all large rho.
@@ -361,25 +412,31 @@ def _reduced_hessian_pd(lp, pf, pg, H, As, R, hscale):  # type: ignore[no-untype
                 iv = 2 * f + v if v < 2 else 2 * g + v - 2
                 if iv <= iu:
                     R[iu * n + iv] += vu * As[4 * k + v]
+    # Cholesky in its square-root-free form L D L^T: the pivots d_j are the squares of the
+    # Cholesky diagonal, so ``d_j > tol`` is the test of the Cholesky form.
     tol = 1e-13 * rho * amax
     for j in range(n):
-        s = R[j * n + j]
-        for k in range(j):
-            s -= R[j * n + k] * R[j * n + k]
-        if s <= tol:
+        dj = R[j * n + j]
+        for k in range(n):
+            if k < j:
+                v = R[j * n + k] * Dv[k]
+                t[k] = v
+                dj -= R[j * n + k] * v
+        if not dj > tol:
             return False
-        s = math.sqrt(s)
-        R[j * n + j] = s
-        inv = 1.0 / s
-        for i in range(j + 1, n):
-            t = R[i * n + j]
-            for k in range(j):
-                t -= R[i * n + k] * R[j * n + k]
-            R[i * n + j] = t * inv
+        Dv[j] = dj
+        inv = 1.0 / dj
+        for i in range(n):
+            if i > j:
+                acc = R[i * n + j]
+                for k in range(n):
+                    if k < j:
+                        acc -= R[i * n + k] * t[k]
+                R[i * n + j] = acc * inv
     return True
 
 
-@numba.njit(**_JIT_INLINE)
+@numba.njit(**_JIT)
 def _equilibrium(  # type: ignore[no-untyped-def]
     c0, lp, pf, pg, As, r0, r1, kp, kd, kt, lam0, s0, E, e, G, gv
 ):
@@ -490,7 +547,9 @@ def _solve_one(c0, du, geom, par, ipar, ws):  # type: ignore[no-untyped-def]
     qc, flex, lp, cx, cy, pf, pg = geom
     r0, r1, kp, kd, kt, rm, tol_h, tol_g, max_step, jump_check = par
     max_iter, substeps = ipar
-    c, lam, lam0, s0, tens, d, q, J, kin, gram, ab, h, As, he, H, L, Dv, B, S, t, K, R, rhs = ws[:23]
+    c, lam, lam0, s0, tens, d, q, J, kin, gram, ab, h, As, he, H, L, Dv, B, S, t, K, R, rhs = ws[
+        :23
+    ]
     E, e, G, gv = ws[23:]
     F = len(lp)
     P = len(pf)
@@ -509,6 +568,7 @@ def _solve_one(c0, du, geom, par, ipar, ws):  # type: ignore[no-untyped-def]
             diff = q[3 * f + i] - q[3 * g + i]
             acc += diff * diff
         d[k] = math.sqrt(acc)
+        d[P + k] = 1.0 / d[k]
         if d[k] < 1e-9:
             return False, 0
     _pairs(pf, pg, flex, d, q, kin, ab, h, As)
@@ -586,7 +646,7 @@ def _solve_one(c0, du, geom, par, ipar, ws):  # type: ignore[no-untyped-def]
                 continue  # a large change: confirm it by following the path in sub-steps
             # A true minimum: the reduced Hessian of the Lagrangian is positive definite.
             _hessian(lp, pf, pg, d, lam, he, J, kin, gram, ab, H)
-            if _reduced_hessian_pd(lp, pf, pg, H, As, R, hscale):
+            if _reduced_hessian_pd(lp, pf, pg, H, As, R, Dv, t, hscale):
                 for f in range(F):
                     s = s0[f] + rm * du[f]
                     s -= r0 * (c[2 * f] - c0[2 * f]) + r1 * (c[2 * f + 1] - c0[2 * f + 1])
@@ -604,18 +664,70 @@ def _scratch_size(F, P):  # type: ignore[no-untyped-def]
     m = n + P
     nu = F + P
     return (
-        2 * n + 3 * F + 2 * P  # c0, c, lam, lam0 | du, s0, tens
-        + P + 3 * F + 6 * F + 4 * F + 3 * F + 3 * P + P + 4 * P + 3  # d .. he
-        + 3 * n * n + n + n * (P + 1) + P * P + max(n, P) + m * m + m  # H, L, R .. rhs
-        + max(F * P, n * nu) + max(F, nu) + max(P * P, nu * nu) + max(n, nu)  # E, e, G, gv
+        2 * n
+        + 3 * F
+        + 2 * P  # c0, c, lam, lam0 | du, s0, tens
+        + 2 * P
+        + 3 * F
+        + 6 * F
+        + 4 * F
+        + 3 * F
+        + 3 * P
+        + P
+        + 4 * P
+        + 3  # d .. he
+        + 3 * n * n
+        + 2 * n
+        + n * (P + 1)
+        + P * P
+        + max(n, P)
+        + m * m
+        + m  # H, L, R .. rhs
+        + max(F * P, n * nu)
+        + max(F, nu)
+        + max(P * P, nu * nu)
+        + max(n, nu)  # E, e, G, gv
     )
+
+
+@numba.njit(**_JIT_INLINE)
+def _scratch_stride(F, P):  # type: ignore[no-untyped-def]
+    """Spacing of the threads' scratch buffers: the size rounded up to 16 doubles plus a
+    gap of 16, so that no two threads write to the same cache line."""
+    return (_scratch_size(F, P) + 15) // 16 * 16 + 16
 
 
 @numba.njit(**_JIT)
 def _solve_range(  # type: ignore[no-untyped-def]
-    c0s, dus, qc, flex, lp, cx, cy, pf, pg, r0, r1, kp, kd, kt, rm,
-    max_iter, tol_h, tol_g, max_step, substeps, jump_check, out_c, out_ok, out_it, out_t,
-    start, stop, buf, off,
+    c0s,
+    dus,
+    qc,
+    flex,
+    lp,
+    cx,
+    cy,
+    pf,
+    pg,
+    r0,
+    r1,
+    kp,
+    kd,
+    kt,
+    rm,
+    max_iter,
+    tol_h,
+    tol_g,
+    max_step,
+    substeps,
+    jump_check,
+    out_c,
+    out_ok,
+    out_it,
+    out_t,
+    start,
+    stop,
+    buf,
+    off,
 ):
     """Solve hypotheses start..stop-1, with scratch arrays carved out of buf[off:]. One call
     per thread chunk; the per-hypothesis solve is inlined and its arrays carry no meminfo,
@@ -632,7 +744,7 @@ def _solve_range(  # type: ignore[no-untyped-def]
     lam0, off = _view(buf, off, P)
     s0, off = _view(buf, off, F)
     tens, off = _view(buf, off, F)
-    d, off = _view(buf, off, P)
+    d, off = _view(buf, off, 2 * P)
     q, off = _view(buf, off, 3 * F)
     J, off = _view(buf, off, 6 * F)
     kin, off = _view(buf, off, 4 * F)
@@ -643,7 +755,7 @@ def _solve_range(  # type: ignore[no-untyped-def]
     he, off = _view(buf, off, 3)
     H, off = _view(buf, off, n * n)
     L, off = _view(buf, off, n * n)
-    Dv, off = _view(buf, off, n)
+    Dv, off = _view(buf, off, 2 * n)
     B, off = _view(buf, off, n * (P + 1))
     S, off = _view(buf, off, P * P)
     t, off = _view(buf, off, max(n, P))
@@ -657,8 +769,35 @@ def _solve_range(  # type: ignore[no-untyped-def]
     geom = (qc, flex, lp, cx, cy, pf, pg)
     par = (r0, r1, kp, kd, kt, rm, tol_h, tol_g, max_step, jump_check)
     ipar = (max_iter, substeps)
-    ws = (c, lam, lam0, s0, tens, d, q, J, kin, gram, ab, h, As, he, H, L, Dv, B, S, t, K, R, rhs,
-          E, e, G, gv)
+    ws = (
+        c,
+        lam,
+        lam0,
+        s0,
+        tens,
+        d,
+        q,
+        J,
+        kin,
+        gram,
+        ab,
+        h,
+        As,
+        he,
+        H,
+        L,
+        Dv,
+        B,
+        S,
+        t,
+        K,
+        R,
+        rhs,
+        E,
+        e,
+        G,
+        gv,
+    )
     for p in range(start, stop):
         for i in range(n):
             c0[i] = c0s[p, i]
@@ -673,27 +812,106 @@ def _solve_range(  # type: ignore[no-untyped-def]
             out_t[p, f] = tens[f]
 
 
+@intrinsic
+def _claim(typingctx, counter):  # type: ignore[no-untyped-def]
+    """Atomically increment ``counter[0]`` (int64) and return its previous value."""
+    if not (isinstance(counter, types.Array) and counter.dtype == types.int64):
+        return None
+
+    def codegen(context, builder, sig, args):  # type: ignore[no-untyped-def]
+        ary = context.make_array(sig.args[0])(context, builder, args[0])
+        one = context.get_constant(types.int64, 1)
+        return builder.atomic_rmw("add", ary.data, one, "monotonic")
+
+    return types.int64(counter), codegen
+
+
 @numba.njit(parallel=True, **_JIT)
 def _solve_batch(  # type: ignore[no-untyped-def]
-    c0s, dus, qc, flex, lp, cx, cy, pf, pg, r0, r1, kp, kd, kt, rm,
-    max_iter, tol_h, tol_g, max_step, substeps, jump_check, out_c, out_ok, out_it, out_t,
-    n_chunks, buf,
+    c0s,
+    dus,
+    qc,
+    flex,
+    lp,
+    cx,
+    cy,
+    pf,
+    pg,
+    r0,
+    r1,
+    kp,
+    kd,
+    kt,
+    rm,
+    max_iter,
+    tol_h,
+    tol_g,
+    max_step,
+    substeps,
+    jump_check,
+    out_c,
+    out_ok,
+    out_it,
+    out_t,
+    n_workers,
+    n_chunks,
+    buf,
+    counter,
 ):
+    """One prange iteration per thread; each claims chunks of hypotheses from a shared
+    counter until none are left (dynamic load balance: a thread slowed down by another
+    process on its core does less of the work). Worker w uses scratch buf[w * W:]."""
     N = c0s.shape[0]
-    W = _scratch_size(len(lp), len(pf))
-    for chunk in numba.prange(n_chunks):
-        _solve_range(
-            c0s, dus, qc, flex, lp, cx, cy, pf, pg, r0, r1, kp, kd, kt, rm,
-            max_iter, tol_h, tol_g, max_step, substeps, jump_check, out_c, out_ok, out_it, out_t,
-            chunk * N // n_chunks, (chunk + 1) * N // n_chunks, buf, chunk * W,
-        )
+    W = _scratch_stride(len(lp), len(pf))
+    for w in numba.prange(n_workers):
+        while True:
+            chunk: int = _claim(counter)  # type: ignore[call-arg]
+            if chunk >= n_chunks:
+                break
+            _solve_range(
+                c0s,
+                dus,
+                qc,
+                flex,
+                lp,
+                cx,
+                cy,
+                pf,
+                pg,
+                r0,
+                r1,
+                kp,
+                kd,
+                kt,
+                rm,
+                max_iter,
+                tol_h,
+                tol_g,
+                max_step,
+                substeps,
+                jump_check,
+                out_c,
+                out_ok,
+                out_it,
+                out_t,
+                chunk * N // n_chunks,
+                (chunk + 1) * N // n_chunks,
+                buf,
+                w * W,
+            )
+
+
+# Hypotheses per chunk claimed by a thread (about 0.1-0.3 ms of work).
+_CHUNK = 256
 
 
 def _floats(x: npt.ArrayLike) -> tuple[float, ...]:
     return tuple(float(v) for v in np.asarray(x, dtype=np.float64).ravel())
 
 
-def solve_numba(arrays: HandArrays, c0: FloatArray, du: FloatArray, settings: object) -> object:
+def solve_numba(
+    arrays: HandArrays, c0: FloatArray, du: FloatArray, settings: SolverSettings
+) -> MotionResult:
     """Numba implementation of G; same contract as :func:`underhand_cli.motion.solve_numpy`.
 
     A hypothesis whose rigid distances or equilibrium are degenerate (coincident contact
@@ -711,7 +929,8 @@ def solve_numba(arrays: HandArrays, c0: FloatArray, du: FloatArray, settings: ob
     out_ok = np.zeros(N, dtype=np.bool_)
     out_it = np.zeros(N, dtype=np.int64)
     out_t = np.zeros((N, F))
-    n_chunks = max(1, min(N, 4 * numba.get_num_threads()))
+    n_workers = max(1, min(numba.get_num_threads(), -(-N // _CHUNK)))
+    n_chunks = max(n_workers, -(-N // _CHUNK))
     qc = arrays.bases + arrays.centre_local[:, 2, None] * arrays.axes
     _solve_batch(
         c0,
@@ -739,7 +958,9 @@ def solve_numba(arrays: HandArrays, c0: FloatArray, du: FloatArray, settings: ob
         out_ok,
         out_it,
         out_t,
+        n_workers,
         n_chunks,
-        np.empty(n_chunks * _scratch_size(F, len(arrays.pairs))),
+        np.empty(n_workers * _scratch_stride(F, len(arrays.pairs))),
+        np.zeros(1, dtype=np.int64),
     )
     return MotionResult(c=out_c, ok=out_ok, iterations=out_it, tension=out_t)

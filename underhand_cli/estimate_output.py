@@ -113,6 +113,7 @@ def estimate_summary(
         if result.refined_config is None
         else [float(v) for v in result.refined_config],
         "refine_rms_residual": result.refine_rms,
+        "stiffness_ratio": result.stiffness_ratio,
         "failed_solves": result.failed_solves,
         "seconds_per_iteration": result.seconds_per_iteration,
         "seconds_per_tracking_step": result.seconds_per_tracking_step,
@@ -238,7 +239,9 @@ def plot_estimate(
     it = np.array([r.iteration for r in reports])
     est = np.array([r.mean for r in reports])
     truth = session.truth_config
-    has_truth = truth is not None and bool(np.all(session.truth_observed[[r.state for r in reports]]))
+    has_truth = truth is not None and bool(
+        np.all(session.truth_observed[[r.state for r in reports]])
+    )
     n = hand.n_joints
     fig, axes = plt.subplots(2, 1, figsize=(9, 6.5), sharex=True)
     for j in range(n):

@@ -41,7 +41,7 @@ from __future__ import annotations
 
 import time
 from collections.abc import Iterator
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass
 from typing import Any
 
 import numpy as np
@@ -84,10 +84,13 @@ class EstimatorSettings:
             every prediction is rejected as degenerate.
         respread_after: Re-spread the particles after this many rejected observations.
         max_stages: Most tempering stages per observation (each costs one G step).
+        stage_move: Roughening between tempering stages, as a fraction of each joint's
+            std (the annealed particle filter's diffusion).
         prior_low: ``(n,)`` lower bounds of the uniform prior, rad (None: the hand's).
         prior_high: ``(n,)`` upper bounds of the uniform prior, rad (None: the hand's).
         refine: Run the batch least-squares refinement after the filter.
         refine_candidates: Distinct particle modes refined; the best fit wins.
+        estimate_stiffness: Also estimate the spring ratio ``k_d / k_p`` in the refinement.
     """
 
     particles: int = 10_000
@@ -102,16 +105,18 @@ class EstimatorSettings:
     outlier_sigma: float = 200.0
     respread_after: int = 3
     max_stages: int = 12
+    stage_move: float = 0.3
     prior_low: tuple[float, ...] | None = None
     prior_high: tuple[float, ...] | None = None
     refine: bool = True
     refine_candidates: int = 5
+    estimate_stiffness: bool = False
 
     def validate(self) -> None:
         """Raise :class:`UsageError` for settings that cannot work."""
         if self.particles < 1:
             raise UsageError(f"--particles must be a positive count, found {self.particles}")
-        if not 1 <= self.tracking_particles:
+        if not self.tracking_particles >= 1:
             raise UsageError(
                 f"--tracking-particles must be positive, found {self.tracking_particles}"
             )
@@ -291,8 +296,11 @@ class ParticleFilter(Iterator[StepReport]):
         self.anchor_obs = obs
         self.anchor_state = k
 
-    def _log_likelihood(self, obs: Pose, ok: npt.NDArray[np.bool_]) -> tuple[FloatArray, FloatArray]:
-        assert self.anchor is not None and self.anchor_obs is not None
+    def _log_likelihood(
+        self, obs: Pose, ok: npt.NDArray[np.bool_]
+    ) -> tuple[FloatArray, FloatArray]:
+        assert self.anchor is not None
+        assert self.anchor_obs is not None
         g = self.model.grasp_frames(self.c)
         pred = compose(compose(g, invert(self.anchor)), self.anchor_obs)
         dp = np.linalg.norm(pred.t - obs.t, axis=-1)
@@ -301,12 +309,17 @@ class ParticleFilter(Iterator[StepReport]):
         chi2 = np.where(ok & np.isfinite(chi2), chi2, np.inf)
         return -0.5 * chi2, chi2
 
-    def _roughened(self, c: FloatArray) -> FloatArray:
-        """Roughening of resampled hypotheses (module docstring, step 5)."""
+    def _roughened(self, c: FloatArray, move: float | None = None) -> FloatArray:
+        """Roughening of resampled hypotheses (module docstring, step 5).
+
+        With ``move``, the std is ``move * std_j`` instead (the move between tempering
+        stages, which must keep the cloud from collapsing onto a few ancestors).
+        """
         s = self.settings
         N = len(c)
         std = np.std(c, axis=0)
-        scale = np.maximum(s.roughening * std * N ** (-1.0 / self.n), s.roughening_floor)
+        factor = s.roughening * N ** (-1.0 / self.n) if move is None else move
+        scale = np.maximum(factor * std, s.roughening_floor)
         out = c + self.rng.normal(0.0, 1.0, size=c.shape) * scale
         out = np.clip(out, self.limits[:, 0], self.limits[:, 1])
         if self._project:
@@ -325,10 +338,8 @@ class ParticleFilter(Iterator[StepReport]):
         from underhand_cli.kinematics import contact_points
 
         S = min(200, len(self.c))
-        if np.any(W > 0):
-            pick = systematic(W, np.random.default_rng(self.k), S)
-        else:
-            pick = np.arange(S)
+        # A fixed generator: the drawing subsample must not consume the filter's randomness.
+        pick = systematic(W, np.random.default_rng(self.k), S) if np.any(W > 0) else np.arange(S)
         pts = contact_points(self.model.arrays, self.c[pick])
         return contact_points(self.model.arrays, mean[None])[0], pts
 
@@ -364,7 +375,7 @@ class ParticleFilter(Iterator[StepReport]):
             if beta >= 1.0 - 1e-12 or stages >= s.max_stages or gap:
                 return min(beta, 1.0), stages, extra_failed
             idx = systematic(normalise(self.lw), self.rng, len(self.lw))
-            c_prev = self._roughened(c_prev[idx])
+            c_prev = self._roughened(c_prev[idx], s.stage_move)
             self.lw = np.zeros(len(idx))
             self.anchor = self.model.grasp_frames(c_prev)
             result = self.model.step(c_prev, du)
@@ -397,7 +408,6 @@ class ParticleFilter(Iterator[StepReport]):
         beta = 0.0
         stages = 0
         resampled = False
-        observed = obs is not None
         used = False
         if obs is not None and self.anchor is None:
             self._set_anchor(k, obs)
@@ -520,6 +530,7 @@ class EstimateResult:
         seconds_per_tracking_step: Median wall time of a tracking step, s.
         events: ``(state, message)`` warnings.
         settings: The settings used.
+        stiffness_ratio: The refined ``k_d / k_p`` with ``estimate_stiffness``, else None.
     """
 
     reports: list[StepReport]
@@ -537,7 +548,7 @@ class EstimateResult:
     seconds_per_tracking_step: float | None
     events: list[tuple[int, str]]
     settings: EstimatorSettings
-    extra: dict[str, Any] = field(default_factory=dict)
+    stiffness_ratio: float | None = None
 
     def settings_dict(self) -> dict[str, Any]:
         """The settings as plain data."""
@@ -572,6 +583,7 @@ def run_estimator(
             on_step(report, total)
     mean, spread = pf.estimate()
     refined_config = refined_traj = cost = rms = None
+    stiffness_ratio: float | None = None
     if settings.refine and session.n_observed >= 2:
         from underhand_cli.refine import refine_configuration
 
@@ -579,6 +591,7 @@ def run_estimator(
         if fit is not None:
             refined_traj, cost, rms = fit.trajectory, fit.cost, fit.rms
             refined_config = refined_traj[-1]
+            stiffness_ratio = fit.stiffness_ratio
     return EstimateResult(
         reports=reports,
         converged=pf.converged_at is not None,
@@ -595,4 +608,5 @@ def run_estimator(
         seconds_per_tracking_step=float(np.median(track_times)) if track_times else None,
         events=pf.events,
         settings=settings,
+        stiffness_ratio=stiffness_ratio,
     )

@@ -25,7 +25,8 @@ without the constraint curvature, converged for only 5-7% of hypotheses in the p
 A hypothesis is ``ok`` when the KKT residuals converge (rigidity below 1e-12 m, stationarity
 below 1e-10 N m) **and** the reduced Hessian ``Z^T H Z`` is positive definite, i.e. the
 result is a true energy minimum. A failed solve, or one that moves a joint by more than
-``jump_check``, is redone along the path in smaller motor sub-steps; if that fails the row is flagged ``ok = False`` and the input configuration
+``jump_check``, is redone along the path in smaller motor sub-steps; if that fails
+the row is flagged ``ok = False`` and the input configuration
 is returned unchanged, so no NaN ever leaves this module.
 
 The model is path-consistent: ``G(G(c, a), b) == G(c, a + b)`` on the same branch, because
@@ -135,9 +136,10 @@ def _constraint_terms(arrays: HandArrays, c: FloatArray, d: FloatArray) -> _Term
         + Z[..., None] * UP
         + arrays.centre_local[:, 2, None] * arrays.axes
     )  # (N, F, 3)
-    J = arrays.flex[None, :, :, None] * dX[:, :, None, :] + UP[None, None, :, None] * dZ[
-        :, :, None, :
-    ]  # (N, F, 3, 2)
+    J = (
+        arrays.flex[None, :, :, None] * dX[:, :, None, :]
+        + UP[None, None, :, None] * dZ[:, :, None, :]
+    )  # (N, F, 3, 2)
     P = len(arrays.pairs)
     h = np.empty((N, P))
     A = np.zeros((N, P, n))
@@ -236,9 +238,7 @@ def solve_numpy(
             try:
                 step = np.linalg.solve(K, rhs[..., None])[..., 0]
             except np.linalg.LinAlgError:
-                step = np.stack(
-                    [np.linalg.lstsq(K[i], rhs[i], rcond=None)[0] for i in range(N)]
-                )
+                step = np.stack([np.linalg.lstsq(K[i], rhs[i], rcond=None)[0] for i in range(N)])
         dc = step[:, :n]
         big = np.max(np.abs(dc), axis=1, keepdims=True)
         factor = np.where(big > settings.max_step, settings.max_step / np.maximum(big, 1e-300), 1)
@@ -343,9 +343,7 @@ class MotionModel:
         g_new = self.grasp_frames(c_new)
         return compose(compose(g_new, invert(g_prev)), pom_prev)
 
-    def motion(
-        self, c: FloatArray, du: FloatArray, pom_prev: Pose
-    ) -> tuple[MotionResult, Pose]:
+    def motion(self, c: FloatArray, du: FloatArray, pom_prev: Pose) -> tuple[MotionResult, Pose]:
         """The full motion model ``L(c, du, f)`` of eq. (9): new configurations and POM."""
         result = self.step(c, du)
         return result, self.predict_pom(c, result.c, pom_prev)

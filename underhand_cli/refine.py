@@ -3,14 +3,17 @@
 A filter only uses each observation once, with a spread that roughening keeps open. An offline
 log allows more: the unknown is the configuration at the final state ``c_K``; every earlier
 state follows from it by running the motion model backwards along the logged motor steps
-(``c_{k-1} = G(c_k, -du_k)``, exact because the model is path-consistent). The residuals are
-the POM predictions of eq. (8) between consecutive observed states ``j < k``,
+(``c_{k-1} = G(c_k, -du_k)``, exact because the model is path-consistent). The POM's fixed
+pose in the grasp frame ``T_grasp_pom`` is a second unknown, so every observation is
+predicted absolutely and its independent noise is not differenced (eq. 8 chains
+``f_t = G_t inv(G_{t-1}) f_{t-1}``, which is the same model with ``T_grasp_pom`` eliminated):
 
     r_k = [ (t_pred - t_obs) / sigma_p,  log(R_pred^T R_obs) / sigma_r ],
-    (R_pred, t_pred) = G(c_k) inv(G(c_j)) f_j,
+    (R_pred, t_pred) = G(c_k) T_grasp_pom,
 
 minimised by ``scipy.optimize.least_squares`` (trust-region reflective, bounded by the joint
-limits and the widened prior box) with a forward-difference Jacobian whose ``n + 1`` rollouts run as one batch. It is
+limits and the widened prior box) with a forward-difference Jacobian whose ``n + 1``
+rollouts run as one batch. It is
 started from several distinct filter modes; the best fit wins.
 """
 
@@ -24,7 +27,7 @@ import numpy.typing as npt
 from scipy.optimize import least_squares
 
 from underhand_cli.motion import MotionModel
-from underhand_cli.se3 import Pose, compose, invert, rotvec_from_matrix
+from underhand_cli.se3 import Pose, compose, invert, matrix_from_rotvec, rotvec_from_matrix
 from underhand_cli.session import Session
 
 if TYPE_CHECKING:
@@ -50,12 +53,16 @@ class RefineResult:
         cost: ``sum r^2`` at the optimum (normalised residuals).
         rms: RMS normalised residual.
         start: ``(n,) rad``: the start (final-state configuration) that won.
+        pom_in_grasp: the fitted ``T_grasp_pom``.
+        stiffness_ratio: the fitted ``k_d / k_p`` (None unless estimated).
     """
 
     trajectory: FloatArray
     cost: float
     rms: float
     start: FloatArray
+    pom_in_grasp: Pose
+    stiffness_ratio: float | None = None
 
 
 def rollout_backward(
@@ -73,29 +80,60 @@ def rollout_backward(
     traj[:, -1] = settled.c
     ok = settled.ok.copy()
     for k in range(K1 - 1, 0, -1):
-        result = model.step(traj[:, k], np.broadcast_to(motors[k - 1] - motors[k], (B, motors.shape[1])))
+        result = model.step(
+            traj[:, k], np.broadcast_to(motors[k - 1] - motors[k], (B, motors.shape[1]))
+        )
         traj[:, k - 1] = result.c
         ok &= result.ok
     return traj, ok
 
 
-def _residuals(
-    model: MotionModel, session: Session, traj: FloatArray, ok: npt.NDArray[np.bool_], sp: float, sr: float
-) -> FloatArray:
-    """Normalised residuals ``(B, 6 * pairs)`` of backward rollouts ``(B, K+1, n)``."""
+def _grasp_frames(model: MotionModel, traj: FloatArray) -> Pose:
     B, K1, n = traj.shape
-    obs = np.flatnonzero(session.observed)
-    j, k = obs[:-1], obs[1:]
     g = model.grasp_frames(traj.reshape(B * K1, n))
-    R = g.R.reshape(B, K1, 3, 3)
-    t = g.t.reshape(B, K1, 3)
-    f_j = Pose(session.pom_R[j], session.pom_t[j])
-    pred = compose(compose(Pose(R[:, k], t[:, k]), invert(Pose(R[:, j], t[:, j]))), f_j)
-    dt = (pred.t - session.pom_t[k]) / sp
-    dr = rotvec_from_matrix(np.swapaxes(pred.R, -1, -2) @ session.pom_R[k]) / sr
-    r = np.concatenate([dt, dr], axis=-1).reshape(B, -1)
+    return Pose(g.R.reshape(B, K1, 3, 3), g.t.reshape(B, K1, 3))
+
+
+def _residuals(
+    session: Session,
+    frames: Pose,
+    offset: Pose,
+    ok: npt.NDArray[np.bool_],
+    sp: float,
+    sr: float,
+) -> FloatArray:
+    """Normalised residuals ``(B, 6 * observed)`` of ``f_k = G(c_k) T_grasp_pom``.
+
+    ``frames`` are the grasp frames ``(B, K+1)`` of the rollouts, ``offset`` the POM pose in
+    the grasp frame, ``(B, ...)`` or shared.
+    """
+    obs = np.flatnonzero(session.observed)
+    R = frames.R[:, obs]
+    t = frames.t[:, obs]
+    oR = offset.R[:, None] if offset.R.ndim == 3 else offset.R
+    ot = offset.t[:, None] if offset.t.ndim == 2 else offset.t
+    pred = compose(Pose(R, t), Pose(oR, ot))
+    dt = (pred.t - session.pom_t[obs]) / sp
+    dr = rotvec_from_matrix(np.swapaxes(pred.R, -1, -2) @ session.pom_R[obs]) / sr
+    r = np.concatenate([dt, dr], axis=-1).reshape(len(ok), -1)
     r[~ok] = FAILED_RESIDUAL
     return np.asarray(r, dtype=np.float64)
+
+
+def _offset_guess(session: Session, frames: Pose) -> Pose:
+    """The POM pose in the grasp frame implied by the observations, averaged over states."""
+    obs = np.flatnonzero(session.observed)
+    rel = compose(
+        invert(Pose(frames.R[0, obs], frames.t[0, obs])),
+        Pose(session.pom_R[obs], session.pom_t[obs]),
+    )
+    # Rotation average: project the mean matrix onto SO(3).
+    U, _, Vt = np.linalg.svd(np.mean(rel.R, axis=0))
+    R = U @ Vt
+    if np.linalg.det(R) < 0:
+        U[:, -1] *= -1
+        R = U @ Vt
+    return Pose(R, np.mean(rel.t, axis=0))
 
 
 def refine_configuration(
@@ -105,11 +143,17 @@ def refine_configuration(
     settings: EstimatorSettings,
     *,
     step: float = 1e-5,
-    max_nfev: int = 30,
+    max_nfev: int = 50,
 ) -> RefineResult | None:
     """Refine the final-state configuration from each start ``(m, n)``; the best fit wins.
 
-    Returns None if no start gives a rollout whose motion solves all succeed.
+    The unknowns are ``c_K`` and the POM's fixed pose in the grasp frame ``T_grasp_pom``
+    (rotation vector and translation; the paper leaves it unknown, ``modeling-notes.md``
+    sec. 3), so every observation is compared with an absolute prediction and independent
+    noise is not differenced. With ``settings.estimate_stiffness`` the log of the spring
+    ratio ``k_d / k_p`` is a further unknown (paper sec. 7.2 names the spring constants as
+    the main error source). Returns None if no start gives a rollout whose motion solves all
+    succeed.
     """
     # Bounds: the prior box (which contains every fingertip grasp) widened by REFINE_MARGIN,
     # within the joint limits; it keeps the fit off the far branches (crossed fingers).
@@ -120,32 +164,87 @@ def refine_configuration(
     sp, sr = settings.sigma_position, settings.sigma_rotation
     n = model.n_joints
     motors = session.motors
+    fit_ratio = settings.estimate_stiffness
+    hand = model.hand
+    ratio0 = hand.k_distal / hand.k_proximal
+    models: dict[float, MotionModel] = {}
 
-    def fun(x: FloatArray) -> FloatArray:
-        traj, ok = rollout_backward(model, x[None], motors)
-        return _residuals(model, session, traj, ok, sp, sr)[0]
+    def model_for(x: FloatArray) -> MotionModel:
+        if not fit_ratio:
+            return model
+        key = float(x[n + 6])
+        if key not in models:
+            if len(models) > 64:
+                models.clear()
+            ratio = ratio0 * float(np.exp(key))
+            models[key] = MotionModel(
+                hand.with_parameters(k_distal=hand.k_proximal * ratio),
+                backend=model.backend,
+                settings=model.settings,
+            )
+        return models[key]
 
-    def jac(x: FloatArray) -> FloatArray:
-        h = np.where(x + step <= hi, step, -step)
-        X = np.vstack([x, x + np.diag(h)])
-        traj, ok = rollout_backward(model, X, motors)
-        r = _residuals(model, session, traj, ok, sp, sr)
-        return np.asarray(((r[1:] - r[0]) / h[:, None]).T, dtype=np.float64)
+    def unpack(x: FloatArray, base: Pose) -> Pose:
+        return Pose(base.R @ matrix_from_rotvec(x[n : n + 3]), base.t + x[n + 3 : n + 6])
 
+    def fun_with(x: FloatArray, base: Pose) -> FloatArray:
+        m = model_for(x)
+        traj, ok = rollout_backward(m, x[None, :n], motors)
+        frames = _grasp_frames(m, traj)
+        return _residuals(session, frames, unpack(x, base), ok, sp, sr)[0]
+
+    def jac_with(x: FloatArray, base: Pose) -> FloatArray:
+        m = model_for(x)
+        h = np.where(x[:n] + step <= hi, step, -step)
+        X = np.vstack([x[:n], x[:n] + np.diag(h)])
+        traj, ok = rollout_backward(m, X, motors)
+        frames = _grasp_frames(m, traj)
+        r = _residuals(session, frames, unpack(x, base), ok, sp, sr)
+        cols = [(r[1:] - r[0]) / h[:, None]]
+        f0 = Pose(frames.R[:1], frames.t[:1])
+        for i in range(6):
+            xi = x.copy()
+            xi[n + i] += step
+            ri = _residuals(session, f0, unpack(xi, base), ok[:1], sp, sr)
+            cols.append((ri - r[:1]) / step)
+        if fit_ratio:
+            xi = x.copy()
+            xi[n + 6] += 1e-4
+            cols.append((fun_with(xi, base)[None] - r[:1]) / 1e-4)
+        return np.asarray(np.concatenate(cols, axis=0).T, dtype=np.float64)
+
+    extra = 7 if fit_ratio else 6
+    lo_x = np.concatenate([lo, np.full(6, -np.inf), [-np.log(3.0)] if fit_ratio else []])
+    hi_x = np.concatenate([hi, np.full(6, np.inf), [np.log(3.0)] if fit_ratio else []])
     best: RefineResult | None = None
-    for x0 in np.clip(starts, lo + 1e-9, hi - 1e-9):
-        traj, ok = rollout_backward(model, x0[None], motors)
+    for c0 in np.clip(starts, lo + 1e-9, hi - 1e-9):
+        traj, ok = rollout_backward(model, c0[None], motors)
         if not ok[0]:
             continue
-        fit = least_squares(fun, x0, jac=jac, bounds=(lo, hi), method="trf", max_nfev=max_nfev)
-        traj, ok = rollout_backward(model, fit.x[None], motors)
+        base = _offset_guess(session, _grasp_frames(model, traj))
+        x0 = np.concatenate([c0, np.zeros(extra)])
+        fit = least_squares(
+            fun_with,
+            x0,
+            jac=jac_with,
+            bounds=(lo_x, hi_x),
+            method="trf",
+            max_nfev=max_nfev,
+            args=(base,),
+        )
+        m = model_for(fit.x)
+        traj, ok = rollout_backward(m, fit.x[None, :n], motors)
         if not ok[0]:
             continue
-        r = _residuals(model, session, traj, ok, sp, sr)[0]
+        r = _residuals(session, _grasp_frames(m, traj), unpack(fit.x, base), ok, sp, sr)[0]
         cost = float(r @ r)
         if best is None or cost < best.cost:
             best = RefineResult(
-                trajectory=traj[0], cost=cost, rms=float(np.sqrt(np.mean(r * r))), start=x0
+                trajectory=traj[0],
+                cost=cost,
+                rms=float(np.sqrt(np.mean(r * r))),
+                start=c0,
+                pom_in_grasp=unpack(fit.x, base),
+                stiffness_ratio=ratio0 * float(np.exp(fit.x[n + 6])) if fit_ratio else None,
             )
-    _ = n
     return best

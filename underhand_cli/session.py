@@ -63,11 +63,11 @@ __all__ = [
     "SimulatedSession",
     "load_session",
     "make_metadata",
+    "real_hand_from_metadata",
+    "real_hand_parameters",
     "session_from_log",
     "session_in_memory",
     "simulate_session",
-    "real_hand_from_metadata",
-    "real_hand_parameters",
     "write_simulated_session",
 ]
 
@@ -254,9 +254,7 @@ def session_from_log(log: LogFile, *, pair_tolerance_ns: int) -> Session:
         data = pose_msgs[idx].data or {}
         where = f"topic {TOPIC_POM} message {int(idx)}"
         if data.get("frame_id") not in (None, "palm"):
-            repairs.append(
-                f"{where}: frame_id '{data.get('frame_id')}' taken as the palm frame"
-            )
+            repairs.append(f"{where}: frame_id '{data.get('frame_id')}' taken as the palm frame")
         try:
             R, t, fixed = parse_pose(data.get("pose"), where)
         except LogSchemaError as err:
@@ -270,14 +268,13 @@ def session_from_log(log: LogFile, *, pair_tolerance_ns: int) -> Session:
     if TOPIC_TRUTH_CONFIG in log.channels and log.messages[TOPIC_TRUTH_CONFIG]:
         tmsgs = log.messages[TOPIC_TRUTH_CONFIG]
         tpair = _pair(t_act, _times(log, TOPIC_TRUTH_CONFIG, tmsgs), pair_tolerance_ns)
-        rows = []
+        rows: list[FloatArray | None] = []
         for idx in tpair:
-            data = tmsgs[idx].data if idx >= 0 else None
-            rows.append(
-                np.asarray((data or {}).get("positions", []), dtype=np.float64)
-                if idx >= 0
-                else None
-            )
+            if idx < 0:
+                rows.append(None)
+                continue
+            values = (tmsgs[idx].data or {}).get("positions", [])
+            rows.append(np.asarray(values, dtype=np.float64))
         width = max((len(r) for r in rows if r is not None), default=0)
         truth_config = np.full((K1, width), np.nan)
         for k, r in enumerate(rows):
@@ -490,4 +487,3 @@ def write_simulated_session(
                 frame_transforms(t_obs, session.hand, session.truth_config[k]),
             )
     return counts
-

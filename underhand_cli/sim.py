@@ -156,9 +156,10 @@ def _grasp_ok(model: MotionModel, c: FloatArray, spec: GraspSpec) -> FloatArray:
     g = grasp_frame(p[:, 0], p[:, 1], p[:, 2])
     normals = contact_normals(model.hand, c)  # (N, C, 3)
     to_centre = g.t[:, None, :] - p
-    to_centre[..., :] -= np.sum(to_centre * model.arrays.axes[finger_of], axis=-1)[
-        ..., None
-    ] * model.arrays.axes[finger_of]  # in the finger plane (the T42 tip straddles the centroid)
+    to_centre[..., :] -= (
+        np.sum(to_centre * model.arrays.axes[finger_of], axis=-1)[..., None]
+        * model.arrays.axes[finger_of]
+    )  # in the finger plane (the T42 tip straddles the centroid)
     cosang = np.sum(normals * to_centre, axis=-1) / np.maximum(
         np.linalg.norm(to_centre, axis=-1), 1e-12
     )
@@ -246,6 +247,7 @@ class SimulatedHand:
         grasp: The grasp to hold; sampled with :func:`sample_grasps` from the *real* hand
             when omitted.
         backend: Motion-model backend.
+        spec: What grasp to sample when ``grasp`` is omitted (an "object").
 
     Attributes:
         real_hand: The hand with the profile's parameter errors applied.
@@ -260,6 +262,7 @@ class SimulatedHand:
         rng: np.random.Generator,
         grasp: Grasp | None = None,
         backend: str = "numba",
+        spec: GraspSpec | None = None,
     ) -> None:
         self.nominal = nominal
         self.profile = profile
@@ -267,7 +270,9 @@ class SimulatedHand:
         f = profile.stiffness_fraction
         scale = rng.uniform(1.0 - f, 1.0 + f, size=3) if f > 0 else np.ones(3)
         offsets = (
-            rng.uniform(-1.0, 1.0, size=(nominal.n_contacts, 3)) * profile.contact_offset / np.sqrt(3)
+            rng.uniform(-1.0, 1.0, size=(nominal.n_contacts, 3))
+            * profile.contact_offset
+            / np.sqrt(3)
             if profile.contact_offset > 0
             else np.zeros((nominal.n_contacts, 3))
         )
@@ -278,7 +283,7 @@ class SimulatedHand:
         ).with_contact_offsets(offsets)
         self.model = MotionModel(self.real_hand, backend=backend)  # type: ignore[arg-type]
         if grasp is None:
-            grasp = sample_grasps(self.model, 1, rng)[0]
+            grasp = sample_grasps(self.model, 1, rng, spec)[0]
         self.grasp = grasp
         self.config = grasp.config.copy()
         tension = self.model.equilibrium_tension(self.config[None])[0]
@@ -286,7 +291,9 @@ class SimulatedHand:
         # Motor zero: no tendon wound. u r_m = r_p theta_p + r_d theta_d + stretch.
         tp, td = self.config[0::2], self.config[1::2]
         self.motors = (
-            hand.proximal_pulley_radius * tp + hand.distal_pulley_radius * td + tension / hand.k_tendon
+            hand.proximal_pulley_radius * tp
+            + hand.distal_pulley_radius * td
+            + tension / hand.k_tendon
         ) / hand.spool_radius
         self.failed_steps = 0
 

@@ -6,7 +6,6 @@ library returns: a rich table on stderr, or one JSON object on stdout with ``--j
 
 from __future__ import annotations
 
-import shlex
 from pathlib import Path
 from typing import Annotated, Any
 
@@ -15,9 +14,10 @@ import typer
 from rich.table import Table
 
 from underhand_cli import __version__
-from underhand_cli.cli.common import Ctx, console, run, warn
-from underhand_cli.errors import UsageError
 from underhand_cli.atomic import check_output_path
+from underhand_cli.cli.common import _ctx, console, run, warn
+from underhand_cli.cli.ingest_cmd import register as register_ingest
+from underhand_cli.errors import UsageError
 from underhand_cli.hand import SHIPPED_HANDS, HandModel, load_hand
 from underhand_cli.logio import summarize
 
@@ -35,6 +35,7 @@ app = typer.Typer(
 )
 hands_app = typer.Typer(help="Show the shipped or a custom hand description.", no_args_is_help=True)
 app.add_typer(hands_app, name="hands")
+register_ingest(app)
 
 JsonOpt = Annotated[bool, typer.Option("--json", help="Print one JSON summary on stdout.")]
 ForceOpt = Annotated[bool, typer.Option("--force", help="Overwrite an existing output.")]
@@ -42,33 +43,6 @@ HandOpt = Annotated[
     str, typer.Option("--hand", help=f"Hand: {' | '.join(SHIPPED_HANDS)} | PATH.toml.")
 ]
 SeedOpt = Annotated[int, typer.Option("--seed", help="Seed of the random generator.")]
-
-
-def _command_line(ctx: typer.Context) -> str:
-    """The invocation, rebuilt from the parsed parameters (defaults included)."""
-    parts = [ctx.command_path]
-    for param in ctx.command.params:
-        value = ctx.params.get(param.name or "")
-        if param.param_type_name == "argument":
-            parts.append(str(value))
-            continue
-        opts = sorted(param.opts, key=len)
-        flag = getattr(param, "is_flag", False)
-        if flag:
-            secondary = sorted(getattr(param, "secondary_opts", []), key=len)
-            if value:
-                parts.append(opts[-1])
-            elif secondary:
-                parts.append(secondary[-1])
-        elif value is not None:
-            parts.extend([opts[-1], str(value)])
-    return shlex.join(parts)
-
-
-def _ctx(ctx: typer.Context, json_mode: bool) -> Ctx:
-    obj = ctx.find_root().obj
-    debug = bool(obj.get("debug")) if isinstance(obj, dict) else False
-    return Ctx(debug=debug, json=json_mode, command=_command_line(ctx))
 
 
 def _version(value: bool) -> None:
@@ -80,7 +54,9 @@ def _version(value: bool) -> None:
 @app.callback()
 def _root(
     ctx: typer.Context,
-    debug: Annotated[bool, typer.Option("--debug", help="Show tracebacks of known errors.")] = False,
+    debug: Annotated[
+        bool, typer.Option("--debug", help="Show tracebacks of known errors.")
+    ] = False,
     version: Annotated[
         bool, typer.Option("--version", callback=_version, is_eager=True, help="Show version.")
     ] = False,
@@ -206,7 +182,9 @@ def simulate(
             from underhand_cli.session import SETTLE_NS, START_NS, STEP_NS
 
             times = [START_NS + k * STEP_NS + SETTLE_NS for k in range(steps + 1)]
-            poms = [Pose(R, t) for R, t in zip(session.truth_pom.R, session.truth_pom.t, strict=True)]
+            poms = [
+                Pose(R, t) for R, t in zip(session.truth_pom.R, session.truth_pom.t, strict=True)
+            ]
             frames = write_rendered_frames(render, times, poms, np.random.default_rng([seed, 1]))
             summary["rendered_frames"] = len(frames)
             summary["render_dir"] = str(render)
@@ -238,7 +216,7 @@ def info(
             from underhand_cli.logio import read_log
 
             read_log(file, strict=True)  # raises the refusal
-        topics = [
+        topics: list[dict[str, Any]] = [
             {
                 "topic": t.topic,
                 "schema": t.schema_name,
@@ -322,7 +300,9 @@ def estimate(
         str | None,
         typer.Option("--hand", help="model_o | t42 | PATH.toml (default: the log's hand)."),
     ] = None,
-    particles: Annotated[int, typer.Option("--particles", help="Particles (paper: 10^4).")] = 10_000,
+    particles: Annotated[
+        int, typer.Option("--particles", help="Particles (paper: 10^4).")
+    ] = 10_000,
     tracking_particles: Annotated[
         int, typer.Option("--tracking-particles", help="Particles kept after convergence.")
     ] = 100,
@@ -338,6 +318,12 @@ def estimate(
     refine: Annotated[
         bool, typer.Option("--refine/--no-refine", help="Batch least-squares refinement.")
     ] = True,
+    estimate_stiffness: Annotated[
+        bool,
+        typer.Option(
+            "--estimate-stiffness", help="Also estimate the spring ratio k_d/k_p (refinement)."
+        ),
+    ] = False,
     pair_tolerance: Annotated[
         float, typer.Option("--pair-tolerance", help="Pose-to-actuation pairing window, s.")
     ] = 1.0,
@@ -379,6 +365,7 @@ def estimate(
             sigma_position=max(sp, 1e-5),
             sigma_rotation=max(sr, 1e-4),
             refine=refine,
+            estimate_stiffness=estimate_stiffness,
         )
         settings.validate()
         model = MotionModel(model_hand)
@@ -420,7 +407,7 @@ def estimate(
         if plot is not None:
             plot_estimate(plot, result, session, model_hand, force=force)
             summary["plot"] = str(plot)
-        for k, e in result.events:
+        for _, e in result.events:
             warn(c, e)
         if not c.json:
             _print_estimate(summary, model_hand)
@@ -483,4 +470,3 @@ def _positive(name: str, value: float) -> None:
 def main() -> None:
     """Console-script entry point."""
     app()
-

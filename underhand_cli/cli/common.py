@@ -14,6 +14,7 @@ A command body is a function that returns a summary dict. :func:`run` calls it a
 from __future__ import annotations
 
 import json
+import shlex
 import sys
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -25,7 +26,7 @@ from rich.markup import escape
 
 from underhand_cli.errors import UnderhandError
 
-__all__ = ["Ctx", "console", "run", "warn"]
+__all__ = ["Ctx", "_command_line", "_ctx", "console", "run", "warn"]
 
 #: Human output: stderr, so that stdout carries only the --json object. Written to a pipe or a
 #: file (CI logs), tables get 160 columns instead of rich's 80, so names are not cut.
@@ -45,6 +46,34 @@ class Ctx:
     json: bool = False
     command: str = ""
     warnings: list[str] = field(default_factory=list)
+
+
+def _command_line(ctx: typer.Context) -> str:
+    """The invocation, rebuilt from the parsed parameters (defaults included)."""
+    parts = ctx.command_path.split()  # "underhand ingest frames": one word each
+    for param in ctx.command.params:
+        value = ctx.params.get(param.name or "")
+        if param.param_type_name == "argument":
+            parts.append(str(value))
+            continue
+        opts = sorted(param.opts, key=len)
+        flag = getattr(param, "is_flag", False)
+        if flag:
+            secondary = sorted(getattr(param, "secondary_opts", []), key=len)
+            if value:
+                parts.append(opts[-1])
+            elif secondary:
+                parts.append(secondary[-1])
+        elif value is not None:
+            parts.extend([opts[-1], str(value)])
+    return shlex.join(parts)
+
+
+def _ctx(ctx: typer.Context, json_mode: bool) -> Ctx:
+    """The :class:`Ctx` of a command: ``--debug`` from the root, the rebuilt command line."""
+    obj = ctx.find_root().obj
+    debug = bool(obj.get("debug")) if isinstance(obj, dict) else False
+    return Ctx(debug=debug, json=json_mode, command=_command_line(ctx))
 
 
 def warn(ctx: Ctx, message: str) -> None:

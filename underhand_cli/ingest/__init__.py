@@ -40,7 +40,8 @@ from underhand_cli.ingest.frames import (
     open_frames,
 )
 from underhand_cli.ingest.merge import (
-    DEFAULT_TOLERANCE_NS,
+    DEFAULT_PAIR_WINDOW_NS,
+    DEFAULT_SAME_INSTANT_NS,
     MergeResult,
     Record,
     merge_motors_and_poses,
@@ -61,7 +62,8 @@ from underhand_cli.ingest.session import (
 )
 
 __all__ = [
-    "DEFAULT_TOLERANCE_NS",
+    "DEFAULT_PAIR_WINDOW_NS",
+    "DEFAULT_SAME_INSTANT_NS",
     "DEFAULT_T_PALM_CAMERA",
     "CameraIntrinsics",
     "CornerRefinement",

@@ -260,10 +260,11 @@ def write_rendered_frames(
     T_pom_tag: Pose | None = None,
     settings: RenderSettings | None = None,
 ) -> list[Path]:
-    """Render each POM pose and write ``frame_<index:06d>_<t_ns>.png`` plus the two camera
+    """Render each POM pose and write ``frame_<index:06d>_<t_ns:019d>.png`` plus the two camera
     files into ``folder`` (created if needed): exactly what ``ingest frames DIR --calib
     DIR/camera.yaml --camera-in-palm DIR/camera_in_palm.yaml`` reads back, with the frame
-    times taken from the file names.
+    times taken from the file names (19 digits, zero-padded: the frame-folder reader takes a
+    number of 16 or more digits as nanoseconds, whatever the time).
 
     Args:
         folder: Output folder.
@@ -293,7 +294,7 @@ def write_rendered_frames(
     for i, (t, pom) in enumerate(zip(t_ns, poms_in_palm, strict=True)):
         T_camera_tag = tag_in_camera(pom, T_palm_camera, T_pom_tag)
         image = render_frame(T_camera_tag, intrinsics, rng, settings)
-        path = folder / f"frame_{i:06d}_{int(t)}.png"
+        path = folder / f"frame_{i:06d}_{int(t):019d}.png"
         if not cv2.imwrite(str(path), image):
             raise UsageError(f"cannot write image {path}")
         paths.append(path)

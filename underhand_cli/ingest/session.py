@@ -37,8 +37,9 @@ The summary
 ``frames``, ``detections`` (frames with a POM pose), ``tags_detected`` (all detections),
 ``gaps`` (all ``/pom/gaps`` messages) = ``frames_without_pose`` + ``motor_samples_without_pose``,
 ``median_reprojection_error_px`` (of the POM detections, None if none), ``poses``,
-``actuations``, ``tag_ids_seen``, ``time_range_ns``, ``repairs`` and ``warnings`` (lists of
-lines).
+``actuations``, ``poses_unpaired`` (poses in no motor sample's window, merge rule 5),
+``pair_window_s``, ``tag_ids_seen``, ``time_range_ns``, ``repairs`` and ``warnings`` (lists
+of lines). The pose-log builder's summary has the keys that apply to it.
 """
 
 from __future__ import annotations
@@ -64,7 +65,8 @@ from underhand_cli.ingest.merge import (
     _RANK_DETECTIONS,
     _RANK_IMAGE,
     _RANK_POSE,
-    DEFAULT_TOLERANCE_NS,
+    DEFAULT_PAIR_WINDOW_NS,
+    DEFAULT_SAME_INSTANT_NS,
     SCHEMA_CALIBRATION,
     SCHEMA_DETECTIONS,
     SCHEMA_GAP,
@@ -73,6 +75,7 @@ from underhand_cli.ingest.merge import (
     TOPIC_DETECTIONS,
     TOPIC_GAPS,
     TOPIC_IMAGE,
+    MergeResult,
     Record,
     gap_message,
     merge_motors_and_poses,
@@ -96,7 +99,8 @@ FloatArray = npt.NDArray[np.float64]
 #: Warning added when no camera-in-palm extrinsic is given.
 IDENTITY_EXTRINSIC_WARNING = (
     "no camera-in-palm extrinsic given: POM poses are in the camera frame (identity "
-    "T_palm_camera); the motion model's eq. (8) is only right in the palm frame"
+    "T_palm_camera); the motion model's eq. (8) is only right in the palm frame "
+    "(shared/docs/modeling-notes.md section 3)"
 )
 
 
@@ -208,7 +212,7 @@ def build_session_records(
     T_palm_camera: Pose | None = None,
     T_tag_pom: Pose | None = None,
     motors: MotorSeries | None = None,
-    tolerance_ns: int = DEFAULT_TOLERANCE_NS,
+    window_ns: int = DEFAULT_PAIR_WINDOW_NS,
     embed_images: bool = False,
     workers: int = 2,
     on_frame: Callable[[int, int], None] | None = None,
@@ -224,13 +228,13 @@ def build_session_records(
         T_palm_camera: Camera-in-palm extrinsic; None: identity, with a warning.
         T_tag_pom: POM pose in the tag frame; None: identity.
         motors: Motor samples to merge (merge rule in :mod:`underhand_cli.ingest.merge`).
-        tolerance_ns: Pairing tolerance of the merge, ns.
+        window_ns: Pairing window of the merge, ns (merge rule 3).
         embed_images: Also write each frame as JPEG with the detections drawn.
         workers: Detection threads.
         on_frame: Progress callback ``on_frame(frames done, total or 0)``.
 
     Raises:
-        UsageError: Bad tag size, tolerance or workers.
+        UsageError: Bad tag size, pairing window or workers.
         DetectionError: A frame cannot be read.
     """
     params = detector_params or DetectorParams()
@@ -332,10 +336,11 @@ def build_session_records(
         if pose_t
         else None
     )
-    merged = merge_motors_and_poses(poses, motors, tolerance_ns=tolerance_ns, extra=extra)
+    merged = merge_motors_and_poses(poses, motors, window_ns=window_ns, extra=extra)
     repairs = list(motors.repairs) if motors is not None else []
     if motors is not None and first_t is not None and last_t is not None:
         _warn_on_disjoint_times(motors.t_ns, first_t, last_t, warnings)
+    _warn_on_pairing(merged, window_ns, warnings)
     summary = {
         "frames": frames,
         "detections": len(pose_t),
@@ -346,6 +351,8 @@ def build_session_records(
         "median_reprojection_error_px": float(np.median(errors)) if errors else None,
         "poses": merged.poses,
         "actuations": merged.actuations,
+        "poses_unpaired": merged.unpaired_poses,
+        "pair_window_s": window_ns / 1e9,
         "tag_ids_seen": sorted(ids_seen),
         "time_range_ns": [first_t, last_t] if first_t is not None else None,
         "repairs": repairs,
@@ -384,12 +391,31 @@ def _warn_on_disjoint_times(
         )
 
 
+def _warn_on_pairing(merged: MergeResult, window_ns: int, warnings: list[str]) -> None:
+    """Warnings for merge rules 5 and 6."""
+    if merged.actuations and merged.unpaired_poses:
+        warnings.append(
+            f"{merged.unpaired_poses} of {merged.poses} POM poses observe no motor state: they "
+            f"come before the first motor sample or more than {window_ns / 1e9:g} s after the "
+            "latest one (estimate ignores them)"
+        )
+    same = merged.same_instant_poses
+    if same and 2 * same >= merged.poses and 2 * same >= merged.actuations:
+        warnings.append(
+            f"{merged.same_instant_poses} of {merged.poses} POM poses are at most "
+            f"{DEFAULT_SAME_INSTANT_NS / 1e6:g} ms before or at a motor sample's time: estimate "
+            "pairs a pose with the last motor sample strictly before it, so each of these shows "
+            "the previous motor state; if they show the state logged with them, stamp the motor "
+            "samples before their frames (e.g. the time each command was sent)"
+        )
+
+
 def build_pose_log_records(
     poses: PoseSeries,
     motors: MotorSeries | None = None,
     *,
     T_palm_source: Pose | None = None,
-    tolerance_ns: int = DEFAULT_TOLERANCE_NS,
+    window_ns: int = DEFAULT_PAIR_WINDOW_NS,
 ) -> SessionRecords:
     """Records of a pose log (TUM/CSV/JSONL or ROS bag) merged with motor samples.
 
@@ -398,7 +424,7 @@ def build_pose_log_records(
         motors: Motor samples, or None for a poses-only log.
         T_palm_source: The frame the poses are given in, expressed in the palm frame (e.g.
             ``T_palm_camera`` for camera-frame poses); None: the poses are in the palm frame.
-        tolerance_ns: Pairing tolerance of the merge, ns.
+        window_ns: Pairing window of the merge, ns (merge rule 3).
     """
     if T_palm_source is not None:
         from underhand_cli.se3 import matrix_from_quat_xyzw
@@ -408,13 +434,16 @@ def build_pose_log_records(
             T_palm_source.t
         )
         poses = PoseSeries(poses.t_ns, p, quat_xyzw_from_matrix(R), poses.repairs, poses.lines)
-    merged = merge_motors_and_poses(poses, motors, tolerance_ns=tolerance_ns)
+    merged = merge_motors_and_poses(poses, motors, window_ns=window_ns)
     warnings: list[str] = []
     if motors is not None and len(poses):
         _warn_on_disjoint_times(motors.t_ns, int(poses.t_ns[0]), int(poses.t_ns[-1]), warnings)
+    _warn_on_pairing(merged, window_ns, warnings)
     summary = {
         "poses": merged.poses,
         "actuations": merged.actuations,
+        "poses_unpaired": merged.unpaired_poses,
+        "pair_window_s": window_ns / 1e9,
         "gaps": merged.motor_gaps,
         "motor_samples_without_pose": merged.motor_gaps,
         "time_range_ns": [int(poses.t_ns[0]), int(poses.t_ns[-1])] if len(poses) else None,

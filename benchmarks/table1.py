@@ -1,0 +1,240 @@
+"""Reproduce the paper's Table 1 protocol in simulation and write it into docs/results.md.
+
+Run: ``python benchmarks/table1.py`` (full protocol; about 15 min on the 2-core machine)
+or ``python benchmarks/table1.py --grasps 2 --particles-o 3000`` (a quick look).
+
+Protocol (paper sec. 6.1, Table 1): Model O with 10,000 particles on five objects, T42 with
+1,000 particles on three cuboids, ``--grasps`` random grasps per object (default 5), the
+``paper`` noise profile. Each run simulates a session of ``--steps`` random motor twiddles
+(std ``--twiddle`` rad per motor around the grasp), runs the estimator on it and records:
+iterations until the stop rule (max per-joint weighted std < 0.01 rad), the filter's max
+joint error at convergence, and the max joint error of the refined estimate at the final
+state. A run is in the correct mode when its refined max joint error is <= 0.1 rad.
+
+Objects. The estimator sees only the contacts and the POM, so an object is its grasp width
+(shortest contact-to-contact distance between fingers), its contact layout and its POM
+offset (``GraspSpec``):
+
+==========  =====================  ===========================================
+object      grasp width (mm)       POM
+==========  =====================  ===========================================
+C           50-60                  25-40 mm above the grasp centre, tilt <= 0.2
+SC          50-60                  10-20 mm above, tilt <= 0.2
+TTP         35-45                  15-30 mm above, lateral <= 12 mm, tilt <= 0.5
+TP          35-45                  15-30 mm above, tilt <= 0.1
+DC          40-70                  15-35 mm above, lateral <= 15 mm, tilt <= 0.3
+TC (T42)    15-22                  15-30 mm above, tilt <= 0.2
+MC (T42)    22-30                  15-30 mm above, tilt <= 0.2
+LC (T42)    30-38                  15-30 mm above, tilt <= 0.2
+==========  =====================  ===========================================
+"""
+
+from __future__ import annotations
+
+import argparse
+import re
+import statistics
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from underhand_cli.estimator import EstimatorSettings, run_estimator
+from underhand_cli.hand import load_hand
+from underhand_cli.motion import MotionModel
+from underhand_cli.session import session_in_memory, simulate_session
+from underhand_cli.sim import GraspSpec, SimulatedHand, noise_profile
+
+ROOT = Path(__file__).resolve().parents[1]
+RESULTS = ROOT / "docs" / "results.md"
+
+OBJECTS = {
+    "model_o": {
+        "C": GraspSpec(width_range=(0.05, 0.06), pom_offset_range=(0.025, 0.04), pom_tilt=0.2),
+        "SC": GraspSpec(width_range=(0.05, 0.06), pom_offset_range=(0.01, 0.02), pom_tilt=0.2),
+        "TTP": GraspSpec(
+            width_range=(0.035, 0.045),
+            pom_offset_range=(0.015, 0.03),
+            pom_lateral=0.012,
+            pom_tilt=0.5,
+        ),
+        "TP": GraspSpec(width_range=(0.035, 0.045), pom_offset_range=(0.015, 0.03), pom_tilt=0.1),
+        "DC": GraspSpec(
+            width_range=(0.04, 0.07),
+            pom_offset_range=(0.015, 0.035),
+            pom_lateral=0.015,
+            pom_tilt=0.3,
+        ),
+    },
+    "t42": {
+        "TC": GraspSpec(width_range=(0.015, 0.022), pom_tilt=0.2),
+        "MC": GraspSpec(width_range=(0.022, 0.03), pom_tilt=0.2),
+        "LC": GraspSpec(width_range=(0.03, 0.038), pom_tilt=0.2),
+    },
+}
+
+#: The paper's Table 1 (real hardware): iterations and max joint error (1e-2 rad), mean, std.
+PAPER = {
+    "C": ((9.2, 1.4), (8.2, 2.1)),
+    "SC": ((10.3, 1.0), (9.1, 1.4)),
+    "TTP": ((11.6, 1.6), (12.2, 2.3)),
+    "TP": ((8.7, 1.2), (7.6, 1.1)),
+    "DC": ((9.6, 0.9), (9.5, 1.3)),
+    "TC": ((8.8, 1.9), (5.4, 3.1)),
+    "MC": ((12.1, 2.4), (7.1, 2.2)),
+    "LC": ((9.9, 1.2), (10.8, 2.1)),
+}
+
+
+@dataclass
+class Run:
+    hand: str
+    obj: str
+    seed: int
+    converged: bool
+    iterations: int | None
+    filter_error: float | None
+    refined_error: float
+    filter_final_error: float
+    seconds: float
+    seconds_per_iteration: float | None
+
+
+def run_one(hand_name: str, obj: str, spec: GraspSpec, seed: int, args: argparse.Namespace) -> Run:
+    hand = load_hand(hand_name)
+    profile = noise_profile(args.noise)
+    rng = np.random.default_rng([seed, 11])
+    sim = SimulatedHand(hand, profile, rng, spec=spec)
+    session = session_in_memory(simulate_session(sim, args.steps, args.twiddle, rng), hand, profile)
+    particles = args.particles_o if hand_name == "model_o" else args.particles_t42
+    settings = EstimatorSettings(
+        particles=particles,
+        sigma_position=max(profile.sigma_position, 1e-4),
+        sigma_rotation=max(profile.sigma_rotation, 2e-3),
+    )
+    t0 = time.perf_counter()
+    result = run_estimator(MotionModel(hand), session, settings, np.random.default_rng(seed))
+    seconds = time.perf_counter() - t0
+    truth = session.truth_config
+    assert truth is not None
+    k = result.converged_state
+    filter_error = (
+        float(np.max(np.abs(result.reports[k - 1].mean - truth[k]))) if k is not None else None
+    )
+    refined = result.refined_config if result.refined_config is not None else result.filter_config
+    return Run(
+        hand=hand_name,
+        obj=obj,
+        seed=seed,
+        converged=result.converged,
+        iterations=result.iterations_to_converge,
+        filter_error=filter_error,
+        refined_error=float(np.max(np.abs(refined - truth[-1]))),
+        filter_final_error=float(np.max(np.abs(result.filter_config - truth[-1]))),
+        seconds=seconds,
+        seconds_per_iteration=result.seconds_per_iteration,
+    )
+
+
+def _ms(values: list[float], scale: float = 1.0, fmt: str = ".1f") -> str:
+    if not values:
+        return "—"
+    mean = statistics.fmean(values) * scale
+    std = statistics.pstdev(values) * scale if len(values) > 1 else 0.0
+    return f"{mean:{fmt}} ± {std:{fmt}}"
+
+
+def table(runs: list[Run], args: argparse.Namespace, command: str) -> str:
+    lines = [
+        f"Measured with `{command}` ({args.noise} noise, {args.steps} twiddles of "
+        f"σ = {args.twiddle} rad per session, {args.grasps} grasps per object; Model O "
+        f"{args.particles_o} particles, T42 {args.particles_t42}).",
+        "",
+        "| hand | object | runs | converged | iterations (ours) | iterations (paper) | "
+        "filter error at convergence (1e-2 rad) | refined error (1e-2 rad) | "
+        "paper error (1e-2 rad) | correct mode (≤ 0.1 rad) |",
+        "|---|---|---|---|---|---|---|---|---|---|",
+    ]
+    for hand in OBJECTS:
+        for obj in OBJECTS[hand]:
+            rs = [r for r in runs if r.hand == hand and r.obj == obj]
+            if not rs:
+                continue
+            its = [float(r.iterations) for r in rs if r.iterations is not None]
+            fe = [r.filter_error for r in rs if r.filter_error is not None]
+            re_ = [r.refined_error for r in rs]
+            (pi, pis), (pe, pes) = PAPER[obj]
+            lines.append(
+                f"| {hand} | {obj} | {len(rs)} | {sum(r.converged for r in rs)} | {_ms(its)} | "
+                f"{pi} ± {pis} | {_ms(fe, 100)} | {_ms(re_, 100)} | {pe} ± {pes} | "
+                f"{sum(e <= 0.1 for e in re_)}/{len(rs)} |"
+            )
+    all_it = [float(r.iterations) for r in runs if r.iterations is not None]
+    all_re = [r.refined_error for r in runs]
+    correct = sum(e <= 0.1 for e in all_re)
+    spi = [r.seconds_per_iteration for r in runs if r.seconds_per_iteration is not None]
+    lines += [
+        "",
+        f"* Correct mode (refined max joint error ≤ 0.1 rad): **{correct}/{len(runs)} "
+        f"({100 * correct / len(runs):.0f}%)**; goal ≥ 95%.",
+        f"* Median iterations to converge: **{statistics.median(all_it):g}** over "
+        f"{len(all_it)} converged runs ({len(runs) - len(all_it)} did not converge); goal ≤ 9.",
+        f"* Mean max joint error after refinement: **{statistics.fmean(all_re):.3f} rad**; "
+        "goal ≤ 0.04 rad.",
+        f"* Mean max joint error of the filter alone at the final state: "
+        f"{statistics.fmean([r.filter_final_error for r in runs]):.3f} rad.",
+        f"* Median seconds per filter iteration (all tempering stages): "
+        f"{statistics.median(spi):.3f} s; median wall time per run "
+        f"{statistics.median([r.seconds for r in runs]):.1f} s.",
+    ]
+    return "\n".join(lines)
+
+
+def write_section(name: str, body: str) -> None:
+    start, end = f"<!-- {name}:start -->", f"<!-- {name}:end -->"
+    text = RESULTS.read_text() if RESULTS.exists() else "# Results\n"
+    block = f"{start}\n{body}\n{end}"
+    if start in text and end in text:
+        text = re.sub(re.escape(start) + r".*?" + re.escape(end), lambda _: block, text, flags=re.S)
+    else:
+        text = text.rstrip() + "\n\n" + block + "\n"
+    RESULTS.write_text(text)
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__)
+    parser.add_argument("--grasps", type=int, default=5)
+    parser.add_argument("--particles-o", type=int, default=10_000)
+    parser.add_argument("--particles-t42", type=int, default=1_000)
+    parser.add_argument("--steps", type=int, default=40)
+    parser.add_argument("--twiddle", type=float, default=0.05)
+    parser.add_argument("--noise", default="paper")
+    parser.add_argument("--hands", default="model_o,t42")
+    parser.add_argument("--section", default=None, help="results.md section (default table1-NOISE)")
+    parser.add_argument("--no-write", action="store_true")
+    args = parser.parse_args()
+    import sys
+
+    command = "python benchmarks/table1.py " + " ".join(sys.argv[1:])
+    runs: list[Run] = []
+    for hand in args.hands.split(","):
+        for obj, spec in OBJECTS[hand].items():
+            for g in range(args.grasps):
+                seed = 1000 * list(OBJECTS[hand]).index(obj) + g
+                r = run_one(hand, obj, spec, seed, args)
+                runs.append(r)
+                print(
+                    f"{hand} {obj} seed {seed}: converged {r.converged} it {r.iterations} "
+                    f"filter err {r.filter_error} refined err {r.refined_error:.4f} "
+                    f"({r.seconds:.1f} s)",
+                    flush=True,
+                )
+    body = table(runs, args, command.strip())
+    print(body)
+    if not args.no_write:
+        write_section(args.section or f"table1-{args.noise}", body)
+
+
+if __name__ == "__main__":
+    main()

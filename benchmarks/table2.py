@@ -1,0 +1,604 @@
+"""Reproduce (and try to beat) Table 2 and Fig. 10 of Hang et al. (IJRR 2020).
+
+Run from the repository root::
+
+    .venv/bin/python benchmarks/table2.py            # full: 10 000 particles, 5 x I/J/R, 30 SE(3)
+    .venv/bin/python benchmarks/table2.py --quick    # 1 000 particles, 2 x I/J/R, 6 SE(3)
+
+Protocol (``docs/planning.md`` explains every choice):
+
+* **Handwriting.** For each of "I", "J", "R" and each trial: a fresh simulated Model O grasp
+  under the ``paper`` noise profile (``SimulatedHand``, real springs, tendon and contacts
+  off-nominal), a fresh 40-twiddle session (``simulate_session``), a fresh estimate
+  (``run_estimator``, 10 000 particles, written and read back through the estimate file as
+  ``underhand estimate`` does), a plan from the estimate (``plan_path``) and its replay
+  against the real hand (``replay_plan``), errors against the TRUE POM.
+* **Letter size and grasp selection.** The simulated hand's in-hand workspace around a
+  sampled grasp is a few millimetres (joint limits and tendon slack, measured in the
+  "paper-size letters" table this script writes), so the paper's 30 mm letters are out of
+  reach. Letters are written at ``--size`` (default 6 mm, waypoints ``size / 5`` apart:
+  the paper's letters at 1/5 scale, same waypoint count) and a fresh grasp is kept only if
+  the letter is reachable on the *true* hand from the session's final state (the
+  experimenter places the object where the letter fits); the acceptance rate is reported.
+* **Random SE(3).** ``--se3-trials`` trials, each from a fresh grasp and estimate, one
+  waypoint sampled around the start pose (+-5 mm per axis, +-0.2 rad roll and pitch, no
+  yaw), no selection.
+
+The tables and a Fig. 10-style figure go into ``docs/results.md`` between
+``<!-- table2:start -->`` and ``<!-- table2:end -->`` (the rest of the file is left alone).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import shlex
+import sys
+import tempfile
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+# One BLAS thread: the batched solves are small, and the machine is shared (set before numpy).
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+from underhand_cli.estimate_output import write_estimate  # noqa: E402
+from underhand_cli.estimator import EstimatorSettings, run_estimator  # noqa: E402
+from underhand_cli.hand import load_hand  # noqa: E402
+from underhand_cli.logio import read_log  # noqa: E402
+from underhand_cli.motion import MotionModel  # noqa: E402
+from underhand_cli.paths import WaypointKind, letter_path, random_se3_path  # noqa: E402
+from underhand_cli.planner import (  # noqa: E402
+    PlannerSettings,
+    PlanStart,
+    StepMethod,
+    as_loaded,
+    load_plan_start,
+    plan_path,
+)
+from underhand_cli.replay import Replay, ReplaySettings, replay_plan  # noqa: E402
+from underhand_cli.se3 import Pose, geodesic_angle, matrix_from_rotvec  # noqa: E402
+from underhand_cli.session import (  # noqa: E402
+    make_metadata,
+    session_from_log,
+    simulate_session,
+    write_simulated_session,
+)
+from underhand_cli.sim import SimulatedHand, noise_profile  # noqa: E402
+
+START = "<!-- table2:start -->"
+END = "<!-- table2:end -->"
+RESULTS = ROOT / "docs" / "results.md"
+FIGURE = ROOT / "docs" / "figures" / "table2_fig10.png"
+
+#: The paper's Table 2 (hardware): mean and std of iterations per waypoint and error (mm).
+PAPER = {
+    "I": ((4.2, 2.3), (0.73, 0.47)),
+    "J": ((6.1, 3.0), (1.02, 0.60)),
+    "R": ((7.1, 3.4), (0.96, 0.27)),
+}
+PAPER_SE3 = (1.9, 0.09)
+GOALS = {"iterations": 4.0, "error_mm": 0.5, "se3_mm": 1.0, "se3_rad": 0.05}
+
+#: The variants replayed for every trial: (name, method, closed loop, POM filter).
+VARIANTS = (
+    ("closed loop, DLS, filtered POM (default)", StepMethod.DLS, True, True),
+    ("closed loop, DLS, raw frames (paper's perception)", StepMethod.DLS, True, False),
+    ("closed loop, Jᵀ, filtered POM", StepMethod.JT, True, True),
+    ("closed loop, Jᵀ, raw frames (the paper's Algorithm 3)", StepMethod.JT, True, False),
+    ("open loop, DLS", StepMethod.DLS, False, True),
+    ("open loop, Jᵀ", StepMethod.JT, False, True),
+)
+DEFAULT = VARIANTS[0][0]
+#: Planning on the TRUE hand from the true configuration: the joint limits are exact.
+EXACT = PlannerSettings(limit_allowance_rad=0.0)
+
+
+@dataclass
+class Trial:
+    """One trial: the per-variant replays and what the estimate got."""
+
+    path: str
+    trial: int
+    tries: int
+    estimate_error_rad: float
+    replays: dict[str, Replay] = field(default_factory=dict)
+    plans: dict[str, dict[str, Any]] = field(default_factory=dict)
+    floor: dict[str, Any] = field(default_factory=dict)
+
+
+def fresh_chain(
+    hand: Any,
+    rng: np.random.Generator,
+    folder: Path,
+    particles: int,
+    accept: Any,
+) -> tuple[PlanStart, int, SimulatedHand]:
+    """Sample grasps until ``accept(sim)``; simulate, estimate and load the plan start."""
+    profile = noise_profile("paper")
+    for tries in range(1, 401):
+        sim = SimulatedHand(hand, profile, rng)
+        session = simulate_session(sim, 40, 0.03, rng)
+        if not accept(sim):
+            continue
+        session_path = folder / "session.mcap"
+        meta = make_metadata("benchmarks/table2.py", hand, None, "paper", twiddle_rad="0.03")
+        write_simulated_session(session_path, session, hand, profile, meta, force=True)
+        log = read_log(session_path)
+        parsed = session_from_log(log, pair_tolerance_ns=1_000_000_000)
+        settings = EstimatorSettings(
+            particles=particles,
+            sigma_position=profile.sigma_position,
+            sigma_rotation=profile.sigma_rotation,
+        )
+        model = MotionModel(hand)
+        result = run_estimator(model, parsed, settings, rng)
+        estimate_path = folder / "estimate.mcap"
+        write_estimate(
+            estimate_path,
+            log,
+            parsed,
+            result,
+            hand,
+            make_metadata("benchmarks/table2.py", hand, None, "paper"),
+            force=True,
+        )
+        return load_plan_start(estimate_path), tries, sim
+    raise RuntimeError("no acceptable grasp in 400 tries")
+
+
+def truth_start(sim: SimulatedHand) -> PlanStart:
+    """The plan start a perfect estimate would give (the true hand and configuration)."""
+    return PlanStart(
+        hand=sim.real_hand,
+        config=sim.config.copy(),
+        pom=sim.pom(),
+        motors=sim.motors.copy(),
+        motor_names=sim.real_hand.motor_names,
+    )
+
+
+def closest_reachable(sim: SimulatedHand, waypoints: Any) -> dict[str, float]:
+    """The reachable pose closest to the last waypoint, on the TRUE hand, without noise.
+
+    Searches motor steps ``du`` from the true start (every joint within its limits, every
+    tendon taut, the solve converged) on three nested grids of 15^3 steps: +-0.8 rad, then
+    +-2 grid cells around the best, twice; the error is the planner's weighted SE(3) norm
+    (0.02 m/rad). It is a floor for any controller on this hand and grasp, up to the grid.
+    """
+    model = MotionModel(sim.real_hand)
+    start = truth_start(sim)
+    target = Pose(
+        matrix_from_rotvec(waypoints.rotvecs[-1]) @ start.pom.R,
+        start.pom.t + waypoints.positions[-1],
+    )
+    lim = sim.real_hand.joint_limits
+    w = PlannerSettings().orientation_weight_m_per_rad
+    centre, half = np.zeros(3), 0.8
+    best = (np.inf, 0.0, 0.0)
+    for _ in range(3):
+        axis = np.linspace(-half, half, 15)
+        du = centre + np.stack(np.meshgrid(axis, axis, axis, indexing="ij"), -1).reshape(-1, 3)
+        result, pred = model.motion(np.tile(start.config, (len(du), 1)), du, start.pom)
+        ok = result.ok & np.all((result.c >= lim[:, 0]) & (result.c <= lim[:, 1]), axis=1)
+        ok &= np.all(result.tension >= 0.0, axis=1)
+        dp = np.linalg.norm(pred.t - target.t, axis=1)
+        dr = geodesic_angle(pred.R, target.R)
+        cost = np.where(ok, np.hypot(dp, w * dr), np.inf)
+        k = int(np.argmin(cost))
+        if np.isfinite(cost[k]) and cost[k] < best[0]:
+            best = (float(cost[k]), float(dp[k]), float(dr[k]))
+            centre = du[k]
+        half = 2 * (axis[1] - axis[0])
+    return {"position_mm": best[1] * 1e3, "orientation_rad": best[2]}
+
+
+def run_trial(
+    name: str,
+    waypoints: Any,
+    trial: int,
+    seed: int,
+    particles: int,
+    folder: Path,
+    select: bool,
+) -> Trial:
+    hand = load_hand("model_o")
+    rng = np.random.default_rng([seed, sum(map(ord, name)), trial])
+
+    def accept(sim: SimulatedHand) -> bool:
+        if not select:
+            return True
+        plan = plan_path(MotionModel(sim.real_hand), truth_start(sim), waypoints, EXACT)
+        return all(r.reached for r in plan.results if r.scored)
+
+    start, tries, sim = fresh_chain(hand, rng, folder, particles, accept)
+    assert start.truth is not None
+    out = Trial(name, trial, tries, float(np.max(np.abs(start.config - start.truth.config))))
+    if waypoints.kind is WaypointKind.SE3:
+        out.floor = closest_reachable(sim, waypoints)
+    model = MotionModel(hand)
+    plans = {}
+    for method in StepMethod:
+        plans[method] = plan_path(model, start, waypoints, PlannerSettings(method=method))
+        out.plans[method.value] = plans[method].statistics()
+    for variant, method, closed, filtered in VARIANTS:
+        replay_rng = np.random.default_rng([seed, sum(map(ord, name)), trial, 1])
+        out.replays[variant] = replay_plan(
+            as_loaded(plans[method]),
+            ReplaySettings(closed_loop=closed, pom_filter=filtered),
+            replay_rng,
+            noise="paper",
+        )
+    return out
+
+
+def pooled(trials: list[Trial], variant: str) -> dict[str, float]:
+    """Mean and std over every scored waypoint of every trial (as the paper's Table 2)."""
+    its, errs, oris = [], [], []
+    limit_states = states = 0
+    excess = 0.0
+    for t in trials:
+        stats = t.replays[variant].statistics()
+        limit_states += stats["true_joint_limit_states"]
+        states += len(t.replays[variant].steps)
+        excess = max(excess, stats["max_true_joint_limit_excess_rad"])
+        for r in t.replays[variant].results:
+            if r.scored:
+                its.append(r.iterations)
+                errs.append(r.position_error_m * 1e3)
+                oris.append(r.orientation_error_rad)
+    return {
+        "it_mean": float(np.mean(its)),
+        "it_std": float(np.std(its)),
+        "err_mean": float(np.mean(errs)),
+        "err_std": float(np.std(errs)),
+        "err_max": float(np.max(errs)),
+        "ori_mean": float(np.mean(oris)),
+        "ori_std": float(np.std(oris)),
+        "n": len(errs),
+        "limit": f"{limit_states}/{states} ({excess:.3f})",
+    }
+
+
+def paper_size_reachability(seed: int, grasps: int) -> dict[str, tuple[float, int]]:
+    """Fraction of waypoints of 30 mm letters reachable on the true hand of fresh grasps."""
+    hand = load_hand("model_o")
+    rng = np.random.default_rng([seed, 30])
+    out: dict[str, tuple[float, int]] = {}
+    sims = [SimulatedHand(hand, noise_profile("paper"), rng) for _ in range(grasps)]
+    for letter in "IJR":
+        fractions, full = [], 0
+        for sim in sims:
+            plan = plan_path(
+                MotionModel(sim.real_hand), truth_start(sim), letter_path(letter), EXACT
+            )
+            reached = [r.reached for r in plan.results if r.scored]
+            fractions.append(float(np.mean(reached)))
+            full += all(reached)
+        out[letter] = (float(np.mean(fractions)), full)
+    return out
+
+
+def figure(letter_trials: dict[str, list[Trial]], path: Path) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from underhand_cli.atomic import atomic_path
+    from underhand_cli.planner import draw_path, plot_axes
+
+    panels = [(L, letter_trials[L][0]) for L in "IJR"]
+    if len(letter_trials["R"]) > 1:
+        panels.append(("R", letter_trials["R"][1]))
+    fig, axes = plt.subplots(1, len(panels), figsize=(3.6 * len(panels), 4.2))
+    for ax, (letter, trial) in zip(np.atleast_1d(axes), panels, strict=True):
+        replay = trial.replays[DEFAULT]
+        origin = replay.steps[0].achieved.t
+        achieved = np.stack([s.achieved.t for s in replay.steps]) - origin
+        stats = replay.statistics()
+        draw_path(
+            ax,
+            replay.plan.waypoints.positions,
+            [(achieved, "tab:green", "achieved (true POM)")],
+            plot_axes(replay.plan.waypoints),
+            title=(
+                f'"{letter}" trial {trial.trial}: {stats["mean_position_error_mm"]:.2f} mm, '
+                f"{stats['mean_iterations_per_waypoint']:.1f} it/wp"
+            ),
+        )
+        ax.get_lines()[-1].set_color("k")  # waypoints black on green, as in the paper
+        ax.get_lines()[-1].set_markersize(4)
+    np.atleast_1d(axes)[0].legend(loc="best", fontsize=7)
+    fig.suptitle("Closed-loop replay, paper noise, Model O (cf. the paper's Fig. 10)", fontsize=10)
+    fig.tight_layout()
+    path.parent.mkdir(parents=True, exist_ok=True)
+    with atomic_path(path, force=True) as tmp:
+        fig.savefig(tmp, format="png", dpi=110)
+    plt.close(fig)
+
+
+def pm(mean: float, std: float, digits: int = 2) -> str:
+    return f"{mean:.{digits}f} ± {std:.{digits}f}"
+
+
+def verdict(ok: bool) -> str:
+    return "**met**" if ok else "**not met**"
+
+
+def report(
+    args: argparse.Namespace,
+    command: str,
+    letter_trials: dict[str, list[Trial]],
+    se3_trials: list[Trial],
+    reach: dict[str, tuple[float, int]],
+    seconds: float,
+) -> str:
+    lines: list[str] = []
+    add = lines.append
+    add("## Handwriting and random SE(3) waypoints (paper Table 2, Fig. 10)")
+    add("")
+    add("Written by `benchmarks/table2.py`. Reproduce this section and its figure with:")
+    add("")
+    add("```")
+    add(command)
+    add("```")
+    add("")
+    mode = "quick run" if args.quick else "full run"
+    add(
+        f"This is a **{mode}**: {args.particles} estimation particles, {args.trials} trials per "
+        f"letter, {args.se3_trials} random SE(3) trials, seed {args.seed}; it took "
+        f"{seconds / 60:.0f} min on the 2-core development machine. Every number below was "
+        "measured by that command."
+    )
+    add("")
+    add(
+        f"Protocol: Model O, `paper` noise profile; every trial is a fresh simulated grasp, a "
+        f"fresh 40-twiddle session and a fresh estimate, then `plan` and `replay` (closed loop, "
+        f"maxIter 10 per waypoint, tolerance 0.2 mm). Errors are against the TRUE POM, "
+        f"with the targets anchored at the true start pose. Letters are written "
+        f"{args.size * 1e3:g} mm high with waypoints {args.size / 5 * 1e3:g} mm apart "
+        f'({2 * args.size / 5 * 1e3:g} mm on the long edge of "J"): the paper\'s letters at '
+        f"1/{0.03 / args.size:g} scale, because the simulated hand cannot reach the paper's "
+        "size (see *Paper-size letters* below); a grasp is kept only if the letter is "
+        "reachable on the true hand from where the session ends. Mean ± std are over all "
+        "scored waypoints of all trials of a letter, as in the paper's table."
+    )
+    add("")
+    add("### Table 2: closed loop, default controller (DLS, filtered POM)")
+    add("")
+    add(
+        "| letter | iterations / waypoint | paper | error (mm) | paper | max error (mm) "
+        "| waypoints | grasps tried per accepted | max joint error of the estimates (rad) "
+        "| true hand past a joint limit: states (max rad) |"
+    )
+    add("|---|---|---|---|---|---|---|---|---|---|")
+    for letter in "IJR":
+        trials = letter_trials[letter]
+        s = pooled(trials, DEFAULT)
+        (pi, psd), (pe, pesd) = PAPER[letter]
+        tries = np.mean([t.tries for t in trials])
+        est = max(t.estimate_error_rad for t in trials)
+        add(
+            f"| {letter} | {pm(s['it_mean'], s['it_std'], 1)} | {pi} ± {psd} | "
+            f"{pm(s['err_mean'], s['err_std'])} | {pe} ± {pesd} | {s['err_max']:.2f} | {s['n']} "
+            f"| {tries:.1f} | {est:.3f} | {s['limit']} |"
+        )
+    add("")
+    add("### What each part buys (letters, all trials pooled)")
+    add("")
+    add("| variant | I: it / wp | I: mm | J: it / wp | J: mm | R: it / wp | R: mm |")
+    add("|---|---|---|---|---|---|---|")
+    for variant, *_ in VARIANTS:
+        cells = []
+        for letter in "IJR":
+            s = pooled(letter_trials[letter], variant)
+            cells += [f"{s['it_mean']:.1f}", f"{s['err_mean']:.2f}"]
+        add(f"| {variant} | " + " | ".join(cells) + " |")
+    cells = []
+    for letter in "IJR":
+        pred = [t.plans["dls"] for t in letter_trials[letter]]
+        cells += [
+            f"{np.mean([p['mean_iterations_per_waypoint'] for p in pred]):.1f}",
+            f"{np.mean([p['mean_position_error_mm'] for p in pred]):.2f}",
+        ]
+    add("| plan on the nominal model, DLS (predicted, not executed) | " + " | ".join(cells) + " |")
+    add("")
+    add(
+        "Open loop executes the plan made on the nominal model from the estimate; closed loop "
+        "re-perceives, re-tracks and re-plans every iteration. *Raw frames* believe each "
+        "single camera frame (0.5 mm per axis), as the paper's Algorithm 3 does; *filtered* "
+        "believes the anchored POM Kalman filter of `underhand_cli/replay.py`."
+    )
+    add("")
+    add("### Random SE(3) waypoints")
+    add("")
+    add(
+        "| variant | position error (mm) | orientation error (rad) | iterations "
+        "| true hand past a joint limit: states (max rad) |"
+    )
+    add("|---|---|---|---|---|")
+    for variant, *_ in VARIANTS:
+        s = pooled(se3_trials, variant)
+        err, ori = pm(s["err_mean"], s["err_std"]), pm(s["ori_mean"], s["ori_std"], 3)
+        add(f"| {variant} | {err} | {ori} | {s['it_mean']:.1f} | {s['limit']} |")
+    floor_p = float(np.mean([t.floor["position_mm"] for t in se3_trials]))
+    floor_r = float(np.mean([t.floor["orientation_rad"] for t in se3_trials]))
+    add(
+        f"| closest reachable pose (TRUE hand, no noise, grid search over the motors) "
+        f"| {floor_p:.2f} | {floor_r:.3f} | - | none (searched within the limits) |"
+    )
+    add(f"| paper, on hardware | {PAPER_SE3[0]} | {PAPER_SE3[1]} | - | - |")
+    add("")
+    add(
+        f"{len(se3_trials)} trials, one waypoint each (sampled around the start pose: ±5 mm "
+        "per axis, ±0.2 rad in roll and pitch, no yaw), no grasp selection. The SE(3) error "
+        "weighs 1 mm like 0.05 rad (0.02 m/rad)."
+    )
+    add("")
+    add("### Paper-size letters (30 mm, waypoints 6 mm apart)")
+    add("")
+    add(
+        f"Fraction of waypoints Algorithm 3 reaches on the TRUE hand, from the true "
+        f"configuration, without noise, over {args.reach_grasps} fresh grasps:"
+    )
+    add("")
+    add("| letter | waypoints reached | grasps where the whole letter is reachable |")
+    add("|---|---|---|")
+    for letter in "IJR":
+        frac, full = reach[letter]
+        add(f"| {letter} | {frac * 100:.0f}% | {full} of {args.reach_grasps} |")
+    add("")
+    add("### Goals of issue 4")
+    add("")
+    letters = {L: pooled(letter_trials[L], DEFAULT) for L in "IJR"}
+    it_max = max(s["it_mean"] for s in letters.values())
+    err_max = max(s["err_mean"] for s in letters.values())
+    se3 = pooled(se3_trials, DEFAULT)
+    add("| goal | measured (default controller) | |")
+    add("|---|---|---|")
+    add(
+        f"| letters: mean iterations per waypoint ≤ {GOALS['iterations']:g} | worst letter "
+        f"{it_max:.1f} | {verdict(it_max <= GOALS['iterations'])}, at {args.size * 1e3:g} mm "
+        "letters on selected grasps |"
+    )
+    add(
+        f"| letters: mean positional error ≤ {GOALS['error_mm']:g} mm | worst letter "
+        f"{err_max:.2f} mm | {verdict(err_max <= GOALS['error_mm'])}, at {args.size * 1e3:g} mm "
+        "letters on selected grasps |"
+    )
+    add(
+        f"| random SE(3): mean position error ≤ {GOALS['se3_mm']:g} mm | {se3['err_mean']:.2f} mm "
+        f"| {verdict(se3['err_mean'] <= GOALS['se3_mm'])} |"
+    )
+    add(
+        f"| random SE(3): mean orientation error ≤ {GOALS['se3_rad']:g} rad | "
+        f"{se3['ori_mean']:.3f} rad | {verdict(se3['ori_mean'] <= GOALS['se3_rad'])} |"
+    )
+    add("")
+    add(
+        "Why: the letter goals hold only at the reduced size: the paper's 30 mm letters are "
+        "not reachable by the simulated Model O at all (table above: the grasps the simulator "
+        "samples sit within about 0.1 rad of a joint limit, distal >= 0 or proximal >= -0.1 "
+        "rad, or close to a slack tendon). The random SE(3) goals are limited by the hand, "
+        f"not by the controller: with 3 motors only 3 of the 5 constrained pose coordinates "
+        f"can be met, and the closest pose the true hand can reach at all (within its joint "
+        f"limits, tendons taut) is on average {floor_p:.2f} mm and {floor_r:.3f} rad from the "
+        "target (the *closest reachable pose* row, a floor for any controller)."
+    )
+    add("")
+    rel = os.path.relpath(args.figure.resolve(), args.results.resolve().parent)
+    add(f"![Fig. 10-style: achieved POM paths (green) through the waypoints (black)]({rel})")
+    add("")
+    add(
+        "Default step rule: DLS (`--method dls`), because it measured better than the "
+        "paper's Jᵀ in every letter column of *What each part buys* above (fewer iterations "
+        "at equal or lower error)."
+        if all(
+            pooled(letter_trials[L], VARIANTS[0][0])["it_mean"]
+            <= pooled(letter_trials[L], VARIANTS[2][0])["it_mean"]
+            for L in "IJR"
+        )
+        else "Note: Jᵀ measured fewer iterations than DLS for some letter in this run; "
+        "see *What each part buys*."
+    )
+    return "\n".join(lines) + "\n"
+
+
+def write_section(text: str, path: Path) -> None:
+    """Replace the text between the markers (create the file with them if absent)."""
+    from underhand_cli.atomic import atomic_path
+
+    old = path.read_text(encoding="utf-8") if path.exists() else f"# Results\n\n{START}\n{END}\n"
+    if START not in old or END not in old:
+        old = old.rstrip("\n") + f"\n\n{START}\n{END}\n"
+    head, rest = old.split(START, 1)
+    _, tail = rest.split(END, 1)
+    new = f"{head}{START}\n{text}{END}{tail}"
+    with atomic_path(path, force=True) as tmp:
+        tmp.write_text(new, encoding="utf-8")
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--quick", action="store_true", help="1 000 particles, 2 trials, 6 SE(3)")
+    parser.add_argument("--particles", type=int, default=None)
+    parser.add_argument("--trials", type=int, default=None, help="trials per letter (5)")
+    parser.add_argument("--se3-trials", type=int, default=None, help="random SE(3) trials (30)")
+    parser.add_argument("--size", type=float, default=0.006, help="letter height, m")
+    parser.add_argument("--reach-grasps", type=int, default=20)
+    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--results", type=Path, default=RESULTS)
+    parser.add_argument("--figure", type=Path, default=FIGURE)
+    parser.add_argument("--raw", type=Path, default=None, help="also dump per-trial JSON here")
+    args = parser.parse_args(argv)
+    args.particles = args.particles or (1000 if args.quick else 10_000)
+    args.trials = args.trials or (2 if args.quick else 5)
+    args.se3_trials = args.se3_trials or (6 if args.quick else 30)
+    command = shlex.join([".venv/bin/python", "benchmarks/table2.py", *(argv or sys.argv[1:])])
+    t0 = time.perf_counter()
+    letter_trials: dict[str, list[Trial]] = {}
+    with tempfile.TemporaryDirectory() as tmp:
+        folder = Path(tmp)
+        for letter in "IJR":
+            path = letter_path(letter, size_m=args.size, spacing_m=args.size / 5)
+            letter_trials[letter] = []
+            for k in range(args.trials):
+                trial = run_trial(letter, path, k, args.seed, args.particles, folder, True)
+                letter_trials[letter].append(trial)
+                s = trial.replays[DEFAULT].statistics()
+                print(
+                    f"{letter} trial {k}: {trial.tries} grasps tried, estimate max joint error "
+                    f"{trial.estimate_error_rad:.3f} rad; default: "
+                    f"{s['mean_iterations_per_waypoint']:.2f} it/wp, "
+                    f"{s['mean_position_error_mm']:.3f} mm ({time.perf_counter() - t0:.0f} s)",
+                    flush=True,
+                )
+        se3_trials = []
+        for k in range(args.se3_trials):
+            rng = np.random.default_rng([args.seed, 3, k])
+            path = random_se3_path(1, rng)
+            trial = run_trial("SE3", path, k, args.seed, args.particles, folder, False)
+            se3_trials.append(trial)
+            s = trial.replays[DEFAULT].statistics()
+            print(
+                f"SE(3) trial {k}: {s['mean_position_error_mm']:.2f} mm, "
+                f"{s['mean_orientation_error_rad']:.3f} rad (closest reachable: "
+                f"{trial.floor['position_mm']:.2f} mm, {trial.floor['orientation_rad']:.3f} rad)"
+                f" ({time.perf_counter() - t0:.0f} s)",
+                flush=True,
+            )
+    reach = paper_size_reachability(args.seed, args.reach_grasps)
+    seconds = time.perf_counter() - t0
+    figure(letter_trials, args.figure)
+    text = report(args, command, letter_trials, se3_trials, reach, seconds)
+    write_section(text, args.results)
+    print(text)
+    if args.raw is not None:
+        raw = {
+            name: [
+                {
+                    "trial": t.trial,
+                    "tries": t.tries,
+                    "estimate_error_rad": t.estimate_error_rad,
+                    "plans": t.plans,
+                    "floor": t.floor,
+                    "replays": {v: r.statistics() for v, r in t.replays.items()},
+                }
+                for t in trials
+            ]
+            for name, trials in [*letter_trials.items(), ("SE3", se3_trials)]
+        }
+        args.raw.write_text(json.dumps(raw, indent=1))
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

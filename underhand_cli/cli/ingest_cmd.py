@@ -1,0 +1,498 @@
+"""``underhand ingest``: camera frames (AprilTag), pose logs and ROS 2 bags into the log schema.
+
+Three thin commands over :mod:`underhand_cli.ingest`; each validates its options, calls the
+library, writes the records it returns with :class:`~underhand_cli.logio.LogWriter` (with
+``-o``) and renders the library's summary: a table on stderr, or one JSON object on stdout
+with ``--json``.
+
+* ``ingest frames VIDEO_OR_DIR --calib camera.yaml --tag-family tag36h11 --tag-size 0.025``
+  detects the POM tag in every frame (a rich progress bar shows frames per second);
+* ``ingest poses FILE --format tum|csv|jsonl [--motors motors.csv]`` converts a pose log;
+* ``ingest rosbag BAG.mcap --pose-topic /tag_pose [--motor-topic /joint_states]`` reads a
+  ROS 2 bag recorded as MCAP.
+
+Motors and poses are merged by the rule of :mod:`underhand_cli.ingest.merge`, which is the
+estimator's pairing rule, so ``estimate`` reads the output as intended.
+"""
+
+from __future__ import annotations
+
+import os
+from collections.abc import Sequence
+from pathlib import Path
+from typing import TYPE_CHECKING, Annotated, Any
+
+import typer
+from rich.markup import escape
+from rich.progress import (
+    BarColumn,
+    MofNCompleteColumn,
+    Progress,
+    ProgressColumn,
+    Task,
+    TextColumn,
+    TimeElapsedColumn,
+)
+from rich.table import Table
+from rich.text import Text
+
+from underhand_cli.cli.common import Ctx, _ctx, console, run, warn
+from underhand_cli.errors import UsageError
+
+if TYPE_CHECKING:
+    from underhand_cli.ingest.motors import MotorSeries
+
+__all__ = ["ingest_app", "register"]
+
+ingest_app = typer.Typer(
+    help="Camera frames (AprilTag), pose logs and ROS 2 bags into the common log schema.",
+    no_args_is_help=True,
+)
+
+JsonOpt = Annotated[bool, typer.Option("--json", help="Print one JSON summary on stdout.")]
+ForceOpt = Annotated[bool, typer.Option("--force", help="Overwrite an existing output.")]
+OutputOpt = Annotated[
+    Path | None, typer.Option("-o", "--output", help="Output MCAP (default: none, summary only).")
+]
+MotorsOpt = Annotated[
+    Path | None,
+    typer.Option(
+        "--motors",
+        help="Motor CSV: a time column (t or timestamp in s, or timestamp_ns) and one column "
+        "per motor.",
+    ),
+]
+MotorUnitOpt = Annotated[
+    str,
+    typer.Option(
+        "--motor-unit",
+        help="Unit of the motor columns: rad | deg | ticks:COUNTS_PER_RAD.",
+    ),
+]
+
+#: Worker threads of the frame pipeline: every core (this machine has 2), at most 8.
+WORKERS = max(1, min(os.cpu_count() or 2, 8))
+
+
+def register(app: typer.Typer) -> None:
+    """Add the ``ingest`` sub-app (``frames``, ``poses``, ``rosbag``) to ``app``."""
+    app.add_typer(ingest_app, name="ingest")
+
+
+# ---------------------------------------------------------------------------------------
+# helpers
+# ---------------------------------------------------------------------------------------
+
+
+def _motor_unit(text: str) -> tuple[str, float | None]:
+    """``--motor-unit`` as ``(unit, ticks_per_rad)``; the unit name is checked by the reader."""
+    unit, sep, count = text.strip().lower().partition(":")
+    if unit != "ticks":
+        if sep:
+            raise UsageError(f"--motor-unit {text!r}: only ticks takes a value (ticks:COUNTS)")
+        return unit, None
+    hint = "e.g. ticks:651.9 for 4096 counts per spool turn"
+    if not sep:
+        raise UsageError(
+            "--motor-unit ticks needs the encoder counts per radian: ticks:COUNTS_PER_RAD, " + hint
+        )
+    try:
+        value = float(count)
+    except ValueError:
+        raise UsageError(
+            f"--motor-unit {text!r}: counts per radian must be a number, {hint}"
+        ) from None
+    return unit, value
+
+
+def _read_motors(path: Path | None, unit_text: str) -> MotorSeries | None:
+    from underhand_cli.ingest.motors import read_motor_csv
+
+    unit, ticks_per_rad = _motor_unit(unit_text)
+    if path is None:
+        if unit_text.strip().lower() != "rad":
+            raise UsageError("--motor-unit is given but --motors is not")
+        return None
+    return read_motor_csv(path, unit=unit, ticks_per_rad=ticks_per_rad)
+
+
+def _write_log(
+    output: Path, records: Sequence[Any], meta: dict[str, str], inputs: list[Path], force: bool
+) -> dict[str, int]:
+    """Write ``records`` into ``output``; returns message counts per topic."""
+    from underhand_cli.logio import LogWriter
+
+    counts: dict[str, int] = {}
+    with LogWriter(output, metadata=meta, force=force, inputs=inputs) as writer:
+        for topic, schema_name, log_time_ns, message in records:
+            writer.write(topic, schema_name, log_time_ns, message)
+            counts[topic] = counts.get(topic, 0) + 1
+    return counts
+
+
+def _metadata(c: Ctx, **extra: Any) -> dict[str, str]:
+    from underhand_cli.session import make_metadata
+
+    return make_metadata(c.command, None, None, None, **{k: v for k, v in extra.items() if v})
+
+
+def _relay(c: Ctx, summary: dict[str, Any], motors: Path | None, extra_hint: str = "") -> None:
+    """Print the library's warnings and repairs through :func:`warn` (so JSON has them)."""
+    from underhand_cli.ingest.session import IDENTITY_EXTRINSIC_WARNING
+
+    for line in summary.pop("warnings", []):
+        if line == IDENTITY_EXTRINSIC_WARNING and extra_hint:
+            line = f"{line}; {extra_hint}"
+        warn(c, line)
+    for line in summary.get("repairs", []):
+        warn(c, f"{motors}: repaired: {line}" if motors is not None else f"repaired: {line}")
+
+
+def _seconds(t_ns: int | None) -> str:
+    return "-" if t_ns is None else f"{t_ns / 1e9:.3f}"
+
+
+def _print_summary(title: str, rows: list[tuple[str, str]], summary: dict[str, Any]) -> None:
+    table = Table(title=escape(title), show_header=False)
+    table.add_column("what")
+    table.add_column("value", justify="right")
+    for name, value in rows:
+        table.add_row(name, value)
+    rng = summary.get("time_range_ns")
+    if rng:
+        table.add_row("time range (s)", f"{_seconds(rng[0])} .. {_seconds(rng[1])}")
+    console.print(table)
+    output = summary.get("output")
+    if output is not None:
+        n = sum(summary.get("messages", {}).values())
+        console.print(f"wrote [bold]{escape(str(output))}[/bold]: {n} messages")
+
+
+def _merge_rows(summary: dict[str, Any]) -> list[tuple[str, str]]:
+    rows = [("POM poses", str(summary["poses"]))]
+    if summary["actuations"]:
+        rows += [
+            ("motor samples", str(summary["actuations"])),
+            (
+                "motor samples without a pose (predict-only)",
+                str(summary["motor_samples_without_pose"]),
+            ),
+            ("poses observing no motor state", str(summary["poses_unpaired"])),
+        ]
+    return rows
+
+
+class _FramesPerSecond(ProgressColumn):
+    """The frame rate of a progress task."""
+
+    def render(self, task: Task) -> Text:
+        speed = task.finished_speed or task.speed
+        return Text("-- frames/s" if speed is None else f"{speed:.0f} frames/s")
+
+
+# ---------------------------------------------------------------------------------------
+# frames
+# ---------------------------------------------------------------------------------------
+
+
+@ingest_app.command("frames")
+def frames(
+    ctx: typer.Context,
+    source: Annotated[
+        Path,
+        typer.Argument(
+            metavar="VIDEO_OR_DIR",
+            help="A video file OpenCV reads, or a folder of PNG/JPEG frames (times from the "
+            "file names, or from --fps).",
+        ),
+    ],
+    calib: Annotated[
+        Path,
+        typer.Option(
+            "--calib", help="Camera intrinsics: OpenCV FileStorage YAML/XML or ROS camera_info."
+        ),
+    ],
+    tag_size: Annotated[
+        float, typer.Option("--tag-size", help="Side of the tag's black square, m.")
+    ],
+    tag_family: Annotated[
+        str,
+        typer.Option("--tag-family", help="tag36h11 | tag36h10 | tag25h9 | tag16h5."),
+    ] = "tag36h11",
+    tag_id: Annotated[
+        int | None,
+        typer.Option("--tag-id", help="Id of the POM tag (default: the lowest id in each frame)."),
+    ] = None,
+    camera_in_palm: Annotated[
+        str | None,
+        typer.Option(
+            "--camera-in-palm",
+            metavar="FILE_OR_XYZQUAT",
+            help="T_palm_camera: a YAML/JSON file or 'x,y,z,qx,qy,qz,qw' (m, scalar-last). "
+            "Default: identity, with a warning.",
+        ),
+    ] = None,
+    tag_to_pom: Annotated[
+        str | None,
+        typer.Option(
+            "--tag-to-pom",
+            metavar="FILE_OR_XYZQUAT",
+            help="T_tag_pom, the POM in the tag frame: a file or 'x,y,z,qx,qy,qz,qw'.",
+        ),
+    ] = None,
+    motors: MotorsOpt = None,
+    motor_unit: MotorUnitOpt = "rad",
+    fps: Annotated[
+        float | None,
+        typer.Option(
+            "--fps",
+            help="Frame rate: frame i is at i/fps s (default: video's rate, "
+            "or the frame file names).",
+        ),
+    ] = None,
+    output: OutputOpt = None,
+    embed_images: Annotated[
+        bool,
+        typer.Option("--embed-images", help="Also write each frame as JPEG, detections drawn."),
+    ] = False,
+    json_mode: JsonOpt = False,
+    force: ForceOpt = False,
+) -> None:
+    """Detect the POM's AprilTag in camera frames and write POM poses in the palm frame."""
+    c = _ctx(ctx, json_mode)
+
+    def body() -> dict[str, Any]:
+        from underhand_cli.atomic import check_output_path
+        from underhand_cli.ingest.apriltag import DetectorParams, parse_family
+        from underhand_cli.ingest.calibration import read_extrinsic, read_intrinsics
+        from underhand_cli.ingest.frames import open_frames
+        from underhand_cli.ingest.session import build_session_records
+
+        inputs = [p for p in (source, calib, motors) if p is not None]
+        if output is not None:
+            check_output_path(output, inputs, force=force)
+        family = parse_family(tag_family)
+        if not tag_size > 0 or tag_size == float("inf"):
+            raise UsageError(f"--tag-size must be a positive number of metres, found {tag_size}")
+        if tag_id is not None and tag_id < 0:
+            raise UsageError(f"--tag-id must be >= 0, found {tag_id}")
+        intrinsics = read_intrinsics(calib)
+        T_palm_camera = None if camera_in_palm is None else read_extrinsic(camera_in_palm)
+        T_tag_pom = (
+            None
+            if tag_to_pom is None
+            else read_extrinsic(tag_to_pom, parent_frame="tag", child_frame="pom")
+        )
+        motor_series = _read_motors(motors, motor_unit)
+        frame_source = open_frames(source, fps=fps)
+        total = len(frame_source)
+        with Progress(
+            TextColumn("[bold]ingest[/bold]"),
+            BarColumn(),
+            MofNCompleteColumn(),
+            TextColumn("frames"),
+            _FramesPerSecond(),
+            TimeElapsedColumn(),
+            console=console,
+            transient=True,
+            disable=c.json,
+        ) as progress:
+            task = progress.add_task("frames", total=total or None)
+
+            def on_frame(done: int, of: int) -> None:
+                progress.update(task, completed=done, total=of or None)
+
+            result = build_session_records(
+                frame_source,
+                intrinsics,
+                tag_size,
+                detector_params=DetectorParams(family=family),
+                tag_id=tag_id,
+                T_palm_camera=T_palm_camera,
+                T_tag_pom=T_tag_pom,
+                motors=motor_series,
+                embed_images=embed_images,
+                workers=WORKERS,
+                on_frame=on_frame,
+            )
+        summary: dict[str, Any] = {
+            "input": str(source),
+            "output": None if output is None else str(output),
+            "calibration": str(calib),
+            "tag_family": family.value,
+            "tag_size_m": tag_size,
+            "tag_id": tag_id,
+            "camera_in_palm": camera_in_palm,
+            "tag_to_pom": tag_to_pom,
+            "motors": None if motors is None else str(motors),
+            **result.summary,
+        }
+        _relay(c, summary, motors, "give the extrinsic with --camera-in-palm FILE_OR_XYZQUAT")
+        if summary["frames"] and not summary["detections"]:
+            warn(c, f"{source}: the tag was found in none of the {summary['frames']} frames")
+        if output is not None:
+            meta = _metadata(
+                c,
+                input=str(source),
+                calibration=str(calib),
+                camera_in_palm=camera_in_palm or "identity",
+                tag_to_pom=tag_to_pom,
+                tag_family=family.value,
+                tag_size_m=repr(tag_size),
+                tag_id="" if tag_id is None else str(tag_id),
+                motors="" if motors is None else str(motors),
+                motor_unit=motor_unit if motors is not None else "",
+            )
+            summary["messages"] = _write_log(output, result.records, meta, inputs, force)
+        if not c.json:
+            err = summary["median_reprojection_error_px"]
+            rows = [
+                ("frames read", str(summary["frames"])),
+                ("detections (frames with a POM pose)", str(summary["detections"])),
+                ("tags detected", str(summary["tags_detected"])),
+                ("tag ids seen", ", ".join(map(str, summary["tag_ids_seen"])) or "-"),
+                ("frames without a pose (gaps)", str(summary["frames_without_pose"])),
+                ("median reprojection error (px)", "-" if err is None else f"{err:.3f}"),
+                *_merge_rows(summary)[1:],
+                ("gaps written", str(summary["gaps"])),
+            ]
+            _print_summary(f"ingest frames: {source}", rows, summary)
+        return summary
+
+    run(c, body)
+
+
+# ---------------------------------------------------------------------------------------
+# poses
+# ---------------------------------------------------------------------------------------
+
+
+@ingest_app.command("poses")
+def poses(
+    ctx: typer.Context,
+    file: Annotated[Path, typer.Argument(help="Pose log of the POM, in the palm frame.")],
+    fmt: Annotated[
+        str,
+        typer.Option(
+            "--format",
+            help="tum (t tx ty tz qx qy qz qw) | csv (header t,x,y,z,qx,qy,qz,qw) | jsonl.",
+        ),
+    ],
+    motors: MotorsOpt = None,
+    motor_unit: MotorUnitOpt = "rad",
+    output: OutputOpt = None,
+    json_mode: JsonOpt = False,
+    force: ForceOpt = False,
+) -> None:
+    """Convert a POM pose log (TUM, CSV or JSON lines) and a motor CSV into a session log."""
+    c = _ctx(ctx, json_mode)
+
+    def body() -> dict[str, Any]:
+        from underhand_cli.atomic import check_output_path
+        from underhand_cli.ingest.poselogs import read_pose_log
+        from underhand_cli.ingest.session import build_pose_log_records
+
+        inputs = [p for p in (file, motors) if p is not None]
+        if output is not None:
+            check_output_path(output, inputs, force=force)
+        series = read_pose_log(file, fmt)
+        motor_series = _read_motors(motors, motor_unit)
+        result = build_pose_log_records(series, motor_series)
+        summary: dict[str, Any] = {
+            "input": str(file),
+            "format": fmt.lower(),
+            "output": None if output is None else str(output),
+            "motors": None if motors is None else str(motors),
+            **result.summary,
+        }
+        _relay(c, summary, None)
+        if output is not None:
+            meta = _metadata(
+                c,
+                input=str(file),
+                pose_format=fmt.lower(),
+                motors="" if motors is None else str(motors),
+                motor_unit=motor_unit if motors is not None else "",
+            )
+            summary["messages"] = _write_log(output, result.records, meta, inputs, force)
+        if not c.json:
+            _print_summary(
+                f"ingest poses: {file}",
+                [*_merge_rows(summary), ("gaps written", str(summary["gaps"]))],
+                summary,
+            )
+        return summary
+
+    run(c, body)
+
+
+# ---------------------------------------------------------------------------------------
+# rosbag
+# ---------------------------------------------------------------------------------------
+
+
+@ingest_app.command("rosbag")
+def rosbag(
+    ctx: typer.Context,
+    bag: Annotated[Path, typer.Argument(metavar="BAG.mcap", help="ROS 2 bag recorded as MCAP.")],
+    pose_topic: Annotated[
+        str, typer.Option("--pose-topic", help="geometry_msgs/msg/PoseStamped topic of the POM.")
+    ],
+    motor_topic: Annotated[
+        str | None,
+        typer.Option("--motor-topic", help="sensor_msgs/msg/JointState topic of the motors (rad)."),
+    ] = None,
+    output: OutputOpt = None,
+    json_mode: JsonOpt = False,
+    force: ForceOpt = False,
+) -> None:
+    """Read POM poses and motor states from a ROS 2 bag (MCAP, CDR) into a session log."""
+    c = _ctx(ctx, json_mode)
+
+    def body() -> dict[str, Any]:
+        from underhand_cli.atomic import check_output_path
+        from underhand_cli.ingest.rosbag import read_rosbag
+        from underhand_cli.ingest.session import build_pose_log_records
+
+        if output is not None:
+            check_output_path(output, [bag], force=force)
+        contents = read_rosbag(bag, pose_topic, motor_topic)
+        if contents.partial is not None:
+            warn(c, f"{bag}: the file is not whole: {contents.partial}; read up to there")
+        if contents.pose_frame_id not in ("", "palm"):
+            warn(
+                c,
+                f"{bag}: topic {pose_topic} is in frame {contents.pose_frame_id!r}, written as the "
+                "palm frame; the motion model's eq. (8) is only right in the palm frame "
+                "(shared/docs/modeling-notes.md section 3)",
+            )
+        result = build_pose_log_records(contents.poses, contents.motors)
+        summary: dict[str, Any] = {
+            "input": str(bag),
+            "output": None if output is None else str(output),
+            "pose_topic": pose_topic,
+            "motor_topic": motor_topic,
+            "pose_frame_id": contents.pose_frame_id,
+            "bag_topics": contents.topics,
+            "partial": contents.partial,
+            **result.summary,
+        }
+        _relay(c, summary, None)
+        if output is not None:
+            meta = _metadata(
+                c,
+                input=str(bag),
+                pose_topic=pose_topic,
+                motor_topic=motor_topic,
+                pose_frame_id=contents.pose_frame_id,
+            )
+            summary["messages"] = _write_log(output, result.records, meta, [bag], force)
+        if not c.json:
+            _print_summary(
+                f"ingest rosbag: {bag}",
+                [*_merge_rows(summary), ("gaps written", str(summary["gaps"]))],
+                summary,
+            )
+        return summary
+
+    run(c, body)
