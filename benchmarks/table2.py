@@ -484,30 +484,49 @@ def report(
     )
     add("")
     add(
-        "Why: the letter goals hold only at the reduced size: the paper's 30 mm letters are "
-        "not reachable by the simulated Model O at all (table above: the grasps the simulator "
+        (
+            f"Why: the letter goals are met at {args.size * 1e3:g} mm letters on grasps that "
+            "fit them, not at the paper's 30 mm size, which "
+            if it_max <= GOALS["iterations"] and err_max <= GOALS["error_mm"]
+            else f"Why: the letter goals are not met even at {args.size * 1e3:g} mm (worst "
+            f"letter {it_max:.1f} iterations, {err_max:.2f} mm); and the paper's 30 mm size, "
+        )
+        + "the simulated Model O cannot reach (table above: the grasps the simulator "
         "samples sit within about 0.1 rad of a joint limit, distal >= 0 or proximal >= -0.1 "
         "rad, or close to a slack tendon). The random SE(3) goals are limited by the hand, "
         f"not by the controller: with 3 motors only 3 of the 5 constrained pose coordinates "
         f"can be met, and the closest pose the true hand can reach at all (within its joint "
         f"limits, tendons taut) is on average {floor_p:.2f} mm and {floor_r:.3f} rad from the "
-        "target (the *closest reachable pose* row, a floor for any controller)."
+        "target (the *closest reachable pose* row, a floor for any controller that respects "
+        "the limits)."
+        + (
+            f" The replays end closer than that floor only because the simulated hand does not "
+            f"stop at its joint limits: under the default controller the true hand was past a "
+            f"limit in {se3['limit']} states (max excess in rad), which a real hand cannot do; "
+            "the controller plans within the limits widened by 0.05 rad, the estimate's "
+            "accuracy, and the estimate's own error adds to that."
+            if se3["err_mean"] < floor_p
+            else ""
+        )
     )
     add("")
     rel = os.path.relpath(args.figure.resolve(), args.results.resolve().parent)
     add(f"![Fig. 10-style: achieved POM paths (green) through the waypoints (black)]({rel})")
     add("")
+    dls = {L: pooled(letter_trials[L], VARIANTS[0][0]) for L in "IJR"}
+    jt = {L: pooled(letter_trials[L], VARIANTS[2][0]) for L in "IJR"}
+    fewer = all(dls[L]["it_mean"] < jt[L]["it_mean"] for L in "IJR")
+    its = ", ".join(f"{L} {dls[L]['it_mean']:.1f} vs {jt[L]['it_mean']:.1f}" for L in "IJR")
+    errs = ", ".join(f"{L} {dls[L]['err_mean']:.2f} vs {jt[L]['err_mean']:.2f}" for L in "IJR")
     add(
-        "Default step rule: DLS (`--method dls`), because it measured better than the "
-        "paper's Jᵀ in every letter column of *What each part buys* above (fewer iterations "
-        "at equal or lower error)."
-        if all(
-            pooled(letter_trials[L], VARIANTS[0][0])["it_mean"]
-            <= pooled(letter_trials[L], VARIANTS[2][0])["it_mean"]
-            for L in "IJR"
+        f"Step rule (closed loop, filtered POM, DLS vs Jᵀ): iterations per waypoint {its}; "
+        f"mean error (mm) {errs}. "
+        + (
+            "DLS took fewer iterations for every letter, so it is the default (`--method dls`)."
+            if fewer
+            else "DLS did not take fewer iterations for every letter in this run; the default "
+            "(`--method dls`) should be revisited."
         )
-        else "Note: Jᵀ measured fewer iterations than DLS for some letter in this run; "
-        "see *What each part buys*."
     )
     return "\n".join(lines) + "\n"
 

@@ -6,6 +6,7 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
+import numpy as np
 import pytest
 import typer
 from typer.testing import CliRunner
@@ -76,7 +77,8 @@ def test_plan_letter_json_and_outputs(app: typer.Typer, estimate: Path, tmp_path
     assert "mean_orientation_error_rad" not in summary  # letters are translation only
     assert isinstance(summary["unreachable_waypoints"], list)
     assert summary["waypoints"] == 19 == len(summary["waypoint_results"])
-    assert summary["kind"] == "translation" and summary["method"] == "dls"
+    assert summary["kind"] == "translation"
+    assert summary["method"] == "dls"
     assert summary["hand"] == "model_o"
     assert summary["path"].startswith("letter R (6 mm high, waypoints 1.2 mm apart")
     for entry in summary["unreachable_waypoints"]:
@@ -88,7 +90,8 @@ def test_plan_letter_json_and_outputs(app: typer.Typer, estimate: Path, tmp_path
     assert log.channels["/plan/path"].schema_name == "foxglove.PosesInFrame"
     assert len(log.messages["/hand/actuation"]) == summary["commands"] + 1
     meta = log.metadata["underhand"]
-    assert meta["hand_name"] == "model_o" and meta["seed"] == "0"
+    assert meta["hand_name"] == "model_o"
+    assert meta["seed"] == "0"
     assert meta["tool_version"]
     assert png.read_bytes()[:4] == b"\x89PNG"
 
@@ -99,7 +102,8 @@ def test_plan_prints_a_table(app: typer.Typer, estimate: Path) -> None:
     assert stdout == ""
     assert "plan (errors predicted on the model)" in stderr
     assert "letter I (30 mm high, waypoints 6 mm apart, plane xy)" in stderr
-    assert "predicted: mean" in stderr and "iterations per waypoint" in stderr
+    assert "predicted: mean" in stderr
+    assert "iterations per waypoint" in stderr
 
 
 def test_plan_random_se3_reports_orientation(app: typer.Typer, estimate: Path) -> None:
@@ -109,7 +113,8 @@ def test_plan_random_se3_reports_orientation(app: typer.Typer, estimate: Path) -
     )  # fmt: skip
     assert code == 0, stderr
     summary = json.loads(stdout)
-    assert summary["kind"] == "se3" and summary["method"] == "jt"
+    assert summary["kind"] == "se3"
+    assert summary["method"] == "jt"
     assert "mean_orientation_error_rad" in summary
     assert summary["waypoints"] == 3
 
@@ -168,9 +173,12 @@ def test_plan_missing_from_file(app: typer.Typer, tmp_path: Path) -> None:
     missing = tmp_path / "nope.mcap"
     code, stdout, stderr = invoke(app, "plan", "--letter", "I", "--from", missing, "--json")
     assert code == 2
-    assert stderr.count("\n") == 1 and "file not found" in stderr and str(missing) in stderr
+    assert stderr.count("\n") == 1
+    assert "file not found" in stderr
+    assert str(missing) in stderr
     error = json.loads(stdout)["error"]
-    assert error["type"] == "LogReadError" and error["path"] == str(missing)
+    assert error["type"] == "LogReadError"
+    assert error["path"] == str(missing)
 
 
 def test_plan_from_a_session_without_estimate(app: typer.Typer, estimate: Path) -> None:
@@ -252,7 +260,8 @@ def test_replay_usage_errors(
 ) -> None:
     got, _, stderr = invoke(app, "replay", plan_file, *args)
     assert got == code
-    assert stderr.count("\n") == 1 and match in stderr
+    assert stderr.count("\n") == 1
+    assert match in stderr
 
 
 def test_replay_refuses_a_file_that_is_not_a_plan(app: typer.Typer, estimate: Path) -> None:
@@ -266,3 +275,20 @@ def test_replay_output_may_not_be_the_plan(app: typer.Typer, plan_file: Path) ->
     code, _, stderr = invoke(app, "replay", plan_file, "-o", plan_file, "--force")
     assert code == 1
     assert "the output is also an input" in stderr
+
+
+def test_size_scales_the_spacing_of_the_planned_waypoints(
+    app: typer.Typer, estimate: Path, tmp_path: Path
+) -> None:
+    out = tmp_path / "j.mcap"
+    code, _, stderr = invoke(
+        app, "plan", "--letter", "J", "--size", "0.006", "--from", estimate, "-o", out
+    )
+    assert code == 0, stderr
+    (msg,) = read_log(out).messages["/plan/waypoints"]
+    assert msg.data is not None
+    p = np.array([[q["position"][k] for k in "xyz"] for q in msg.data["poses"]])
+    steps = np.linalg.norm(np.diff(p, axis=0), axis=1)
+    # 1/5 of the paper's size: 1.2 mm apart, 2.4 mm on the long edge of "J" (its first segment).
+    assert steps[0] == pytest.approx(0.0024, abs=1e-9)
+    assert np.all(steps[2:] <= 0.0012 + 1e-9)

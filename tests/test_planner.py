@@ -99,7 +99,8 @@ def test_jacobian_matches_a_finer_finite_difference(model_o: MotionModel, start:
     np.testing.assert_allclose(J, ref, rtol=0, atol=1e-4 * np.abs(ref).max())
     forward = numeric_jacobian(model_o, start.config, start.pom, step_rad=1e-4, central=False)
     np.testing.assert_allclose(forward.J, ref, rtol=0, atol=1e-3 * np.abs(ref).max())
-    assert forward.ok and forward.failed_solves == 0
+    assert forward.ok
+    assert forward.failed_solves == 0
 
 
 def test_jacobian_predicts_a_direct_perturbation_of_L(
@@ -167,7 +168,7 @@ def test_pose_error_rows_match_the_jacobian_convention() -> None:
     R0 = matrix_from_rotvec(np.array([0.1, -0.2, 0.3]))
     current = Pose(R0, np.array([0.01, 0.02, 0.03]))
     rot = np.array([0.05, 0.0, -0.02])
-    target = Pose(matrix_from_rotvec(rot) @ R0, current.t + [1e-3, 0, 0])
+    target = Pose(matrix_from_rotvec(rot) @ R0, current.t + np.array([1e-3, 0.0, 0.0]))
     e = pose_error(current, target, orientation=True, weight_m_per_rad=0.02)
     np.testing.assert_allclose(e[:3], [1e-3, 0, 0], atol=1e-15)
     np.testing.assert_allclose(e[3:], 0.02 * rot, atol=1e-12)
@@ -188,8 +189,10 @@ def test_planner_reaches_a_reachable_waypoint(
     settings = PlannerSettings(method=method)
     plan = plan_path(model_o, start, single(offset), settings)
     first, r = plan.results
-    assert first.reached and first.iterations == 0
-    assert r.reached and r.reason is None
+    assert first.reached
+    assert first.iterations == 0
+    assert r.reached
+    assert r.reason is None
     assert r.position_error_m < settings.tolerance_m
     assert 1 <= r.iterations <= settings.max_iterations
     assert plan.unreachable == []
@@ -342,7 +345,8 @@ def test_linear_plant_converges_in_one_step_with_dls() -> None:
         None,
         PlannerSettings(damping=0.0),
     )
-    assert trace.reached and trace.iterations == 1
+    assert trace.reached
+    assert trace.iterations == 1
 
 
 def test_settings_are_validated() -> None:
@@ -400,7 +404,8 @@ def test_plan_file_round_trip(model_o: MotionModel, start: PlanStart, tmp_path: 
     loaded = read_plan(out)
     np.testing.assert_allclose(loaded.motors, plan.motors, atol=1e-12)
     np.testing.assert_allclose(loaded.waypoints.positions, path.positions)
-    assert loaded.waypoints.rotvecs is not None and path.rotvecs is not None
+    assert loaded.waypoints.rotvecs is not None
+    assert path.rotvecs is not None
     np.testing.assert_allclose(loaded.waypoints.rotvecs, path.rotvecs)
     assert loaded.settings == plan.settings
     np.testing.assert_allclose(loaded.start.config, start.config)
@@ -414,7 +419,7 @@ def test_plan_file_round_trip(model_o: MotionModel, start: PlanStart, tmp_path: 
 
 
 def test_read_plan_refuses_other_files(tmp_path: Path, start: PlanStart) -> None:
-    with pytest.raises(LogReadError, match="not found|does not exist|No such"):
+    with pytest.raises(LogReadError, match="file not found"):
         read_plan(tmp_path / "missing.mcap")
     from underhand_cli.logio import LogWriter
 

@@ -66,7 +66,8 @@ def reachable(model: MotionModel, start: PlanStart, du: np.ndarray) -> Waypoints
     """A start waypoint and one the model reaches with the feasible motor step ``du``."""
     result, pred = model.motion(start.config[None], du[None], start.pom)
     lim = model.hand.joint_limits
-    assert result.ok[0] and np.all((result.c[0] >= lim[:, 0]) & (result.c[0] <= lim[:, 1]))
+    assert result.ok[0]
+    assert np.all((result.c[0] >= lim[:, 0]) & (result.c[0] <= lim[:, 1]))
     return Waypoints(
         positions=np.vstack([np.zeros(3), pred.t[0] - start.pom.t]),
         rotvecs=None,
@@ -113,7 +114,8 @@ def test_closed_loop_replay_reaches_a_reachable_waypoint_under_no_noise(
         noise="none",
         planner=planner,
     )
-    assert replay.origin == "truth" and replay.noise.name == "none"
+    assert replay.origin == "truth"
+    assert replay.noise.name == "none"
     r = replay.results[1]
     assert r.reason is None
     assert r.position_error_m < 5e-5  # 0.05 mm against the TRUE POM

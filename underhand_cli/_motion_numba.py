@@ -1,24 +1,38 @@
 """Numba kernel of the motion model G (see :mod:`underhand_cli.motion` for the formulation).
 
-One hypothesis per loop iteration, allocation-free inside the loop (flat scratch arrays are
-allocated once per thread chunk), parallel over the cores with ``prange``. The batched numpy
-reference :func:`underhand_cli.motion.solve_numpy` computes the same thing and the tests
-compare the two.
+One hypothesis at a time per thread, allocation-free inside the loop, parallel over the
+cores: each thread claims chunks of hypotheses from a shared counter (dynamic load balance).
+The batched numpy reference :func:`underhand_cli.motion.solve_numpy` computes the same thing
+and the tests compare the two. The algorithm (equilibrium at ``c0``, Newton-KKT with the
+exact Lagrangian Hessian, the sub-step retry and the positive-definiteness test of the
+reduced Hessian) is unchanged; the work per hypothesis is organised as follows.
 
-Structure exploited (all of it exact; only rounding differs from the dense formulation):
+Structure exploited (all exact; only rounding differs from the dense formulation):
 
 * forward kinematics is evaluated once per Newton iterate; the evaluation at ``c0`` that
   fixes the rigid distances and the equilibrium is reused by the first Newton iteration;
 * each rigidity row of ``A`` has four nonzeros (two joints of each finger of the pair), so
-  ``A`` is stored as ``(P, 4)`` values; the energy Hessian is 2x2 block diagonal and the
-  Lagrangian Hessian is assembled from per-finger Gram matrices and per-pair blocks;
+  ``A`` is stored as ``(P, 4)`` values; the energy Hessian is one 2x2 block per finger and
+  the Lagrangian Hessian is assembled from per-finger Gram matrices and per-pair blocks;
+  the reciprocals of the rigid distances are computed once per hypothesis;
 * the equilibrium least-squares problem (tensions + multipliers) is reduced analytically:
   each tendon column acts on one finger only, so eliminating the tension leaves one scalar
   equation per finger (the joint torque balance perpendicular to the pulley-radius vector)
   in the ``P`` multipliers: a 3x3 solve for Model O, a 2x1 least squares for the T42;
-* the KKT system ``[H A^T; A 0]`` is solved by the Schur complement: an ``L D L^T``
-  factorisation of ``H`` (``n x n``) and a ``P x P`` solve, with a fallback to a dense
-  pivoted LU of the whole KKT matrix when a pivot of ``H`` is too small.
+* the KKT system ``[H A^T; A 0]`` is augmented to ``H + rho A^T A`` (same solution) and solved
+  by the Schur complement on an ``L D L^T`` factorisation of the ``n x n`` block and a
+  ``P x P`` pivoted LU, with a fallback to a dense pivoted LU of the whole KKT matrix;
+* the positive-definiteness test (Debreu's lemma) uses the square-root-free ``L D L^T``.
+
+Compilation: the hand's sizes and geometry are passed as tuples, so ``F`` and ``P`` are
+compile-time constants (one specialisation per hand shape, cached on disk) and the small
+loops unroll completely. The hot helpers are inlined (``inline="always"``). All scratch
+arrays of a thread are views, without meminfo, into one buffer allocated by
+:func:`solve_numba` (see :func:`_view`): numba's reference counting of arrays passed
+between functions is an atomic operation per array and call, and cost more than the
+arithmetic of this kernel. ``fastmath`` is restricted to ``nsz, arcp, contract`` (no
+reassociation, so no vectorised reductions over these tiny loops; no ``nnan``/``ninf``, so
+the finiteness tests stay).
 """
 
 from __future__ import annotations
@@ -85,7 +99,7 @@ def _view(buf, offset, size):  # type: ignore[no-untyped-def]
 _LDL_PIVOT = 1e-7
 
 
-@numba.njit(**_JIT)
+@numba.njit(**_JIT_INLINE)
 def _fingers(c, qc, flex, lp, cx, cy, q, J, kin, gram):  # type: ignore[no-untyped-def]
     """Per finger: contact centre q (3,), Jacobian columns J (6,: d/dtheta_p, d/dtheta_d),
     in-plane terms kin = (dX/dtp, dZ/dtp, xt, zt) and the Gram matrix J^T J (3,)."""
@@ -131,7 +145,7 @@ def _fingers(c, qc, flex, lp, cx, cy, q, J, kin, gram):  # type: ignore[no-untyp
         gram[3 * f + 2] = j1x * j1x + j1y * j1y + j1z * j1z
 
 
-@numba.njit(**_JIT)
+@numba.njit(**_JIT_INLINE)
 def _pairs(pf, pg, flex, d, q, kin, ab, h, As):  # type: ignore[no-untyped-def]
     """Rigidity residuals h (P,), (|q_f - q_g|^2 - d^2) / 2d, the nonzeros of their Jacobian
     As (P, 4: joints 2f, 2f+1, 2g, 2g+1) and ab = (delta.flex_f, delta.flex_g, delta_z);
@@ -157,7 +171,7 @@ def _pairs(pf, pg, flex, d, q, kin, ab, h, As):  # type: ignore[no-untyped-def]
         As[4 * k + 3] = -(ag * kin[4 * g + 3] - d2 * kin[4 * g + 2]) * di
 
 
-@numba.njit(**_JIT)
+@numba.njit(**_JIT_INLINE)
 def _hessian(lp, pf, pg, d, lam, he, J, kin, gram, ab, H):  # type: ignore[no-untyped-def]
     """Lower triangle of H = d2E + sum_k lam_k d2h_k (the exact Lagrangian Hessian), flat
     row-major (n, n)."""
@@ -199,7 +213,7 @@ def _hessian(lp, pf, pg, d, lam, he, J, kin, gram, ab, H):  # type: ignore[no-un
                 H[row + bb] -= w * v
 
 
-@numba.njit(**_JIT)
+@numba.njit(**_JIT_INLINE)
 def _lu_solve(K, rhs, m):  # type: ignore[no-untyped-def]
     """Solve K x = rhs in place, K flat row-major (m, m), Gaussian elimination with partial
     pivoting. False if singular. (Loops over full ranges with the bounds as conditions, so
@@ -245,7 +259,12 @@ def _lu_solve(K, rhs, m):  # type: ignore[no-untyped-def]
     return finite
 
 
-@numba.njit(**_JIT)
+# The same, compiled as a separate function: for the rare and the once-per-hypothesis solves
+# (the dense KKT fallback, the equilibrium), which need not be inlined.
+_lu_solve_call = numba.njit(**_JIT)(_lu_solve.py_func)
+
+
+@numba.njit(**_JIT_INLINE)
 def _kkt_solve(lp, pf, pg, H, As, rhs, L, Dv, B, S, t, K):  # type: ignore[no-untyped-def]
     """Solve [H A^T; A 0] x = rhs in place (rhs (n + P,), H lower triangle). False if
     singular. H is overwritten by H + rho A^T A.
@@ -376,7 +395,7 @@ def _kkt_solve(lp, pf, pg, H, As, rhs, L, Dv, B, S, t, K):  # type: ignore[no-un
             K[(2 * f + jj) * m + n + k] = As[4 * k + jj]
             K[(n + k) * m + 2 * g + jj] = As[4 * k + 2 + jj]
             K[(2 * g + jj) * m + n + k] = As[4 * k + 2 + jj]
-    return _lu_solve(K, rhs, m)
+    return _lu_solve_call(K, rhs, m)
 
 
 @numba.njit(**_JIT)
@@ -480,7 +499,7 @@ def _equilibrium(  # type: ignore[no-untyped-def]
                 for f in range(F):
                     acc += E[f * P + a] * e[f]
                 lam0[a] = acc
-        if not _lu_solve(G, lam0, P):
+        if not _lu_solve_call(G, lam0, P):
             return False
     else:
         # More distances than fingers: the full column-scaled normal equations (as the
@@ -517,7 +536,7 @@ def _equilibrium(  # type: ignore[no-untyped-def]
             for i in range(n):
                 acc += E[i * nu + a] * (-(kp if i % 2 == 0 else kd) * c0[i])
             gv[a] = acc
-        if not _lu_solve(G, gv, nu):
+        if not _lu_solve_call(G, gv, nu):
             return False
         for f in range(F):
             s0[f] = gv[f] / e[f] / kt
@@ -539,7 +558,7 @@ def _equilibrium(  # type: ignore[no-untyped-def]
 
 
 @numba.njit(**_JIT_INLINE)
-def _solve_one(c0, du, geom, par, ipar, ws):  # type: ignore[no-untyped-def]
+def _solve_one(c0, du, geom, par, ipar, ws1, ws2):  # type: ignore[no-untyped-def]
     """Solve one hypothesis. Returns (ok, iterations); result in c, tensions in tens.
 
     The arguments are bundled in tuples (few arguments, so that the call can be inlined):
@@ -547,10 +566,8 @@ def _solve_one(c0, du, geom, par, ipar, ws):  # type: ignore[no-untyped-def]
     qc, flex, lp, cx, cy, pf, pg = geom
     r0, r1, kp, kd, kt, rm, tol_h, tol_g, max_step, jump_check = par
     max_iter, substeps = ipar
-    c, lam, lam0, s0, tens, d, q, J, kin, gram, ab, h, As, he, H, L, Dv, B, S, t, K, R, rhs = ws[
-        :23
-    ]
-    E, e, G, gv = ws[23:]
+    c, lam, lam0, s0, tens, d, q, J, kin, gram, ab, h, As, he = ws1
+    H, L, Dv, B, S, t, K, R, rhs, E, e, G, gv = ws2
     F = len(lp)
     P = len(pf)
     n = 2 * F
@@ -699,39 +716,13 @@ def _scratch_stride(F, P):  # type: ignore[no-untyped-def]
 
 @numba.njit(**_JIT)
 def _solve_range(  # type: ignore[no-untyped-def]
-    c0s,
-    dus,
-    qc,
-    flex,
-    lp,
-    cx,
-    cy,
-    pf,
-    pg,
-    r0,
-    r1,
-    kp,
-    kd,
-    kt,
-    rm,
-    max_iter,
-    tol_h,
-    tol_g,
-    max_step,
-    substeps,
-    jump_check,
-    out_c,
-    out_ok,
-    out_it,
-    out_t,
-    start,
-    stop,
-    buf,
-    off,
+    c0s, dus, geom, par, ipar, out_c, out_ok, out_it, out_t, start, stop, buf, off
 ):
     """Solve hypotheses start..stop-1, with scratch arrays carved out of buf[off:]. One call
-    per thread chunk; the per-hypothesis solve is inlined and its arrays carry no meminfo,
-    so no reference counting happens per hypothesis."""
+    per chunk; the per-hypothesis solve is inlined and its arrays carry no meminfo, so no
+    reference counting happens per hypothesis. geom, par, ipar: see :func:`_solve_one`."""
+    lp = geom[2]
+    pf = geom[5]
     F = len(lp)
     P = len(pf)
     n = 2 * F
@@ -766,44 +757,14 @@ def _solve_range(  # type: ignore[no-untyped-def]
     e, off = _view(buf, off, max(F, nu))
     G, off = _view(buf, off, max(P * P, nu * nu))
     gv, off = _view(buf, off, max(n, nu))
-    geom = (qc, flex, lp, cx, cy, pf, pg)
-    par = (r0, r1, kp, kd, kt, rm, tol_h, tol_g, max_step, jump_check)
-    ipar = (max_iter, substeps)
-    ws = (
-        c,
-        lam,
-        lam0,
-        s0,
-        tens,
-        d,
-        q,
-        J,
-        kin,
-        gram,
-        ab,
-        h,
-        As,
-        he,
-        H,
-        L,
-        Dv,
-        B,
-        S,
-        t,
-        K,
-        R,
-        rhs,
-        E,
-        e,
-        G,
-        gv,
-    )
+    ws1 = (c, lam, lam0, s0, tens, d, q, J, kin, gram, ab, h, As, he)
+    ws2 = (H, L, Dv, B, S, t, K, R, rhs, E, e, G, gv)
     for p in range(start, stop):
         for i in range(n):
             c0[i] = c0s[p, i]
         for f in range(F):
             du[f] = dus[p, f]
-        ok, it = _solve_one(c0, du, geom, par, ipar, ws)
+        ok, it = _solve_one(c0, du, geom, par, ipar, ws1, ws2)
         out_ok[p] = ok
         out_it[p] = it
         for i in range(n):
@@ -828,76 +789,22 @@ def _claim(typingctx, counter):  # type: ignore[no-untyped-def]
 
 @numba.njit(parallel=True, **_JIT)
 def _solve_batch(  # type: ignore[no-untyped-def]
-    c0s,
-    dus,
-    qc,
-    flex,
-    lp,
-    cx,
-    cy,
-    pf,
-    pg,
-    r0,
-    r1,
-    kp,
-    kd,
-    kt,
-    rm,
-    max_iter,
-    tol_h,
-    tol_g,
-    max_step,
-    substeps,
-    jump_check,
-    out_c,
-    out_ok,
-    out_it,
-    out_t,
-    n_workers,
-    n_chunks,
-    buf,
-    counter,
+    c0s, dus, geom, par, ipar, out_c, out_ok, out_it, out_t, n_workers, n_chunks, buf, counter
 ):
     """One prange iteration per thread; each claims chunks of hypotheses from a shared
     counter until none are left (dynamic load balance: a thread slowed down by another
     process on its core does less of the work). Worker w uses scratch buf[w * W:]."""
     N = c0s.shape[0]
-    W = _scratch_stride(len(lp), len(pf))
+    W = _scratch_stride(len(geom[2]), len(geom[5]))
     for w in numba.prange(n_workers):
         while True:
             chunk: int = _claim(counter)  # type: ignore[call-arg]
             if chunk >= n_chunks:
                 break
+            start = chunk * N // n_chunks
+            stop = (chunk + 1) * N // n_chunks
             _solve_range(
-                c0s,
-                dus,
-                qc,
-                flex,
-                lp,
-                cx,
-                cy,
-                pf,
-                pg,
-                r0,
-                r1,
-                kp,
-                kd,
-                kt,
-                rm,
-                max_iter,
-                tol_h,
-                tol_g,
-                max_step,
-                substeps,
-                jump_check,
-                out_c,
-                out_ok,
-                out_it,
-                out_t,
-                chunk * N // n_chunks,
-                (chunk + 1) * N // n_chunks,
-                buf,
-                w * W,
+                c0s, dus, geom, par, ipar, out_c, out_ok, out_it, out_t, start, stop, buf, w * W
             )
 
 
@@ -931,36 +838,31 @@ def solve_numba(
     out_t = np.zeros((N, F))
     n_workers = max(1, min(numba.get_num_threads(), -(-N // _CHUNK)))
     n_chunks = max(n_workers, -(-N // _CHUNK))
-    qc = arrays.bases + arrays.centre_local[:, 2, None] * arrays.axes
-    _solve_batch(
-        c0,
-        du,
-        _floats(qc),
-        _floats(arrays.flex),
+    geom = (
+        _floats(arrays.bases + arrays.centre_local[:, 2, None] * arrays.axes),  # (F*3,)
+        _floats(arrays.flex),  # (F*3,)
         _floats(arrays.lp),
         _floats(arrays.centre_local[:, 0]),
         _floats(arrays.centre_local[:, 1]),
         tuple(int(i) for i in arrays.pairs[:, 0]),
         tuple(int(i) for i in arrays.pairs[:, 1]),
+    )
+    par = (
         float(arrays.radii[0]),
         float(arrays.radii[1]),
         float(arrays.stiffness[0]),
         float(arrays.stiffness[1]),
         float(arrays.k_tendon),
         float(arrays.spool_radius),
-        settings.max_iterations,
-        settings.tol_rigidity,
-        settings.tol_stationarity,
-        settings.max_step,
-        settings.substeps,
-        settings.jump_check,
-        out_c,
-        out_ok,
-        out_it,
-        out_t,
-        n_workers,
-        n_chunks,
-        np.empty(n_workers * _scratch_stride(F, len(arrays.pairs))),
-        np.zeros(1, dtype=np.int64),
+        float(settings.tol_rigidity),
+        float(settings.tol_stationarity),
+        float(settings.max_step),
+        float(settings.jump_check),
+    )
+    ipar = (int(settings.max_iterations), int(settings.substeps))
+    buf = np.empty(n_workers * _scratch_stride(F, len(arrays.pairs)))
+    counter = np.zeros(1, dtype=np.int64)
+    _solve_batch(
+        c0, du, geom, par, ipar, out_c, out_ok, out_it, out_t, n_workers, n_chunks, buf, counter
     )
     return MotionResult(c=out_c, ok=out_ok, iterations=out_it, tension=out_t)

@@ -105,7 +105,7 @@ class EstimatorSettings:
     outlier_sigma: float = 200.0
     respread_after: int = 3
     max_stages: int = 12
-    stage_move: float = 0.3
+    stage_move: float = 0.05
     prior_low: tuple[float, ...] | None = None
     prior_high: tuple[float, ...] | None = None
     refine: bool = True

@@ -136,7 +136,7 @@ def simulate(
     steps: Annotated[int, typer.Option("--steps", help="Motor twiddles to record.")] = 40,
     twiddle: Annotated[
         float, typer.Option("--twiddle", help="Std of each motor twiddle around the grasp, rad.")
-    ] = 0.03,
+    ] = 0.05,
     render: Annotated[
         Path | None,
         typer.Option(
