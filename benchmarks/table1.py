@@ -18,8 +18,8 @@ offset (``GraspSpec``):
 ==========  =====================  ===========================================
 object      grasp width (mm)       POM
 ==========  =====================  ===========================================
-C           50-60                  25-40 mm above the grasp centre, tilt <= 0.2
-SC          50-60                  10-20 mm above, tilt <= 0.2
+C           45-55                  25-40 mm above the grasp centre, tilt <= 0.2
+SC          45-55                  10-20 mm above, tilt <= 0.2
 TTP         35-45                  15-30 mm above, lateral <= 12 mm, tilt <= 0.5
 TP          35-45                  15-30 mm above, tilt <= 0.1
 DC          40-70                  15-35 mm above, lateral <= 15 mm, tilt <= 0.3
@@ -51,8 +51,8 @@ RESULTS = ROOT / "docs" / "results.md"
 
 OBJECTS = {
     "model_o": {
-        "C": GraspSpec(width_range=(0.05, 0.06), pom_offset_range=(0.025, 0.04), pom_tilt=0.2),
-        "SC": GraspSpec(width_range=(0.05, 0.06), pom_offset_range=(0.01, 0.02), pom_tilt=0.2),
+        "C": GraspSpec(width_range=(0.045, 0.055), pom_offset_range=(0.025, 0.04), pom_tilt=0.2),
+        "SC": GraspSpec(width_range=(0.045, 0.055), pom_offset_range=(0.01, 0.02), pom_tilt=0.2),
         "TTP": GraspSpec(
             width_range=(0.035, 0.045),
             pom_offset_range=(0.015, 0.03),

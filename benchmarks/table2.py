@@ -9,7 +9,8 @@ Protocol (``docs/planning.md`` explains every choice):
 
 * **Handwriting.** For each of "I", "J", "R" and each trial: a fresh simulated Model O grasp
   under the ``paper`` noise profile (``SimulatedHand``, real springs, tendon and contacts
-  off-nominal), a fresh 40-twiddle session (``simulate_session``), a fresh estimate
+  off-nominal), a fresh session of 40 twiddles of 0.05 rad (``simulate_session``, as
+  ``underhand simulate``), a fresh estimate
   (``run_estimator``, 10 000 particles, written and read back through the estimate file as
   ``underhand estimate`` does), a plan from the estimate (``plan_path``) and its replay
   against the real hand (``replay_plan``), errors against the TRUE POM.
@@ -32,6 +33,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import os
 import shlex
 import sys
@@ -87,6 +89,10 @@ PAPER = {
 PAPER_SE3 = (1.9, 0.09)
 GOALS = {"iterations": 4.0, "error_mm": 0.5, "se3_mm": 1.0, "se3_rad": 0.05}
 
+#: Estimation sessions: motor twiddles and their std, rad (``underhand simulate``'s defaults).
+STEPS = 40
+TWIDDLE = 0.05
+
 #: The variants replayed for every trial: (name, method, closed loop, POM filter).
 VARIANTS = (
     ("closed loop, DLS, filtered POM (default)", StepMethod.DLS, True, True),
@@ -125,11 +131,11 @@ def fresh_chain(
     profile = noise_profile("paper")
     for tries in range(1, 401):
         sim = SimulatedHand(hand, profile, rng)
-        session = simulate_session(sim, 40, 0.03, rng)
+        session = simulate_session(sim, STEPS, TWIDDLE, rng)
         if not accept(sim):
             continue
         session_path = folder / "session.mcap"
-        meta = make_metadata("benchmarks/table2.py", hand, None, "paper", twiddle_rad="0.03")
+        meta = make_metadata("benchmarks/table2.py", hand, None, "paper", twiddle_rad=repr(TWIDDLE))
         write_simulated_session(session_path, session, hand, profile, meta, force=True)
         log = read_log(session_path)
         parsed = session_from_log(log, pair_tolerance_ns=1_000_000_000)
@@ -165,13 +171,14 @@ def truth_start(sim: SimulatedHand) -> PlanStart:
     )
 
 
-def closest_reachable(sim: SimulatedHand, waypoints: Any) -> dict[str, float]:
+def closest_reachable(sim: SimulatedHand, waypoints: Any, starts: int = 8) -> dict[str, float]:
     """The reachable pose closest to the last waypoint, on the TRUE hand, without noise.
 
     Searches motor steps ``du`` from the true start (every joint within its limits, every
-    tendon taut, the solve converged) on three nested grids of 15^3 steps: +-0.8 rad, then
-    +-2 grid cells around the best, twice; the error is the planner's weighted SE(3) norm
-    (0.02 m/rad). It is a floor for any controller on this hand and grasp, up to the grid.
+    tendon taut, the solve converged): a grid of 15^3 steps over +-0.8 rad, then, from each
+    of its ``starts`` best cells, three nested 15^3 grids of +-2 cells around the best so
+    far. The error is the planner's weighted SE(3) norm (0.02 m/rad). It is a floor for any
+    controller that respects the limits on this hand and grasp, up to the grid.
     """
     model = MotionModel(sim.real_hand)
     start = truth_start(sim)
@@ -181,22 +188,37 @@ def closest_reachable(sim: SimulatedHand, waypoints: Any) -> dict[str, float]:
     )
     lim = sim.real_hand.joint_limits
     w = PlannerSettings().orientation_weight_m_per_rad
-    centre, half = np.zeros(3), 0.8
-    best = (np.inf, 0.0, 0.0)
-    for _ in range(3):
-        axis = np.linspace(-half, half, 15)
-        du = centre + np.stack(np.meshgrid(axis, axis, axis, indexing="ij"), -1).reshape(-1, 3)
+
+    def evaluate(du: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         result, pred = model.motion(np.tile(start.config, (len(du), 1)), du, start.pom)
         ok = result.ok & np.all((result.c >= lim[:, 0]) & (result.c <= lim[:, 1]), axis=1)
         ok &= np.all(result.tension >= 0.0, axis=1)
         dp = np.linalg.norm(pred.t - target.t, axis=1)
         dr = geodesic_angle(pred.R, target.R)
-        cost = np.where(ok, np.hypot(dp, w * dr), np.inf)
-        k = int(np.argmin(cost))
-        if np.isfinite(cost[k]) and cost[k] < best[0]:
-            best = (float(cost[k]), float(dp[k]), float(dr[k]))
-            centre = du[k]
-        half = 2 * (axis[1] - axis[0])
+        return np.where(ok, np.hypot(dp, w * dr), np.inf), dp, dr
+
+    def grid(centre: np.ndarray, half: float) -> tuple[np.ndarray, float]:
+        axis = np.linspace(-half, half, 15)
+        cells = np.stack(np.meshgrid(axis, axis, axis, indexing="ij"), -1).reshape(-1, 3)
+        return centre + cells, float(axis[1] - axis[0])
+
+    coarse, cell = grid(np.zeros(3), 0.8)
+    cost, dp, dr = evaluate(coarse)
+    best = (np.inf, math.nan, math.nan)
+    for k in np.argsort(cost)[:starts]:
+        if not np.isfinite(cost[k]):
+            break
+        here = (float(cost[k]), float(dp[k]), float(dr[k]))
+        centre, half = coarse[k], 2 * cell
+        for _ in range(3):
+            du, step = grid(centre, half)
+            c2, p2, r2 = evaluate(du)
+            j = int(np.argmin(c2))
+            if c2[j] < here[0]:
+                here = (float(c2[j]), float(p2[j]), float(r2[j]))
+                centre = du[j]
+            half = 2 * step
+        best = min(best, here)
     return {"position_mm": best[1] * 1e3, "orientation_rad": best[2]}
 
 
@@ -325,6 +347,21 @@ def figure(letter_trials: dict[str, list[Trial]], path: Path) -> None:
     plt.close(fig)
 
 
+def model_error(letter_trials: dict[str, list[Trial]]) -> tuple[float, float]:
+    """Median and 90th percentile of |true - predicted| / |predicted| POM displacement per
+    command (closed loop, default controller, commands predicted to move >= 0.1 mm)."""
+    ratios = []
+    for trials in letter_trials.values():
+        for t in trials:
+            steps = t.replays[DEFAULT].steps
+            for k in range(1, len(steps)):
+                pred = steps[k].commanded.t - steps[k - 1].believed.t
+                true = steps[k].achieved.t - steps[k - 1].achieved.t
+                if np.linalg.norm(pred) >= 1e-4:
+                    ratios.append(np.linalg.norm(true - pred) / np.linalg.norm(pred))
+    return float(np.median(ratios)), float(np.percentile(ratios, 90))
+
+
 def pm(mean: float, std: float, digits: int = 2) -> str:
     return f"{mean:.{digits}f} ± {std:.{digits}f}"
 
@@ -361,7 +398,8 @@ def report(
     add("")
     add(
         f"Protocol: Model O, `paper` noise profile; every trial is a fresh simulated grasp, a "
-        f"fresh 40-twiddle session and a fresh estimate, then `plan` and `replay` (closed loop, "
+        f"fresh session ({STEPS} motor twiddles of {TWIDDLE} rad) and a fresh estimate, then "
+        f"`plan` and `replay` (closed loop, "
         f"maxIter 10 per waypoint, tolerance 0.2 mm). Errors are against the TRUE POM, "
         f"with the targets anchored at the true start pose. Letters are written "
         f"{args.size * 1e3:g} mm high with waypoints {args.size / 5 * 1e3:g} mm apart "
@@ -416,6 +454,35 @@ def report(
         "re-perceives, re-tracks and re-plans every iteration. *Raw frames* believe each "
         "single camera frame (0.5 mm per axis), as the paper's Algorithm 3 does; *filtered* "
         "believes the anchored POM Kalman filter of `underhand_cli/replay.py`."
+    )
+    add("")
+    closed = {L: pooled(letter_trials[L], VARIANTS[0][0])["err_mean"] for L in "IJR"}
+    opened = {L: pooled(letter_trials[L], VARIANTS[4][0])["err_mean"] for L in "IJR"}
+    raw = {L: pooled(letter_trials[L], VARIANTS[3][0]) for L in "IJR"}
+    ratio = model_error(letter_trials)
+    similar = all(abs(closed[L] - opened[L]) <= max(0.05, 0.25 * opened[L]) for L in "IJR")
+    if similar:
+        judgement = (
+            "At this letter size the two are within 25% (or 0.05 mm) of each other for every "
+            "letter: the model's error over a letter is small, so the open-loop plan is "
+            "already about as accurate and closing the loop is mostly insurance against a "
+            "poor estimate or a longer path."
+        )
+    elif all(closed[L] < opened[L] for L in "IJR"):
+        judgement = "Closing the loop reduces the error for every letter."
+    else:
+        judgement = "Neither is better for every letter."
+    add(
+        "Closed against open loop (DLS, mean error in mm): "
+        + ", ".join(f"{L} {closed[L]:.2f} vs {opened[L]:.2f}" for L in "IJR")
+        + f". {judgement} The displacement the controller's model predicts for a command is "
+        f"off by a median {ratio[0] * 100:.0f}% of it (90th percentile {ratio[1] * 100:.0f}%) "
+        "over the closed-loop letter commands. The paper's own controller (Jᵀ on raw frames) "
+        "measured "
+        + ", ".join(
+            f"{L} {raw[L]['it_mean']:.1f} iterations, {raw[L]['err_mean']:.2f} mm" for L in "IJR"
+        )
+        + " (paper, on hardware: 4.2-7.1 iterations, 0.73-1.02 mm)."
     )
     add("")
     add("### Random SE(3) waypoints")

@@ -396,6 +396,7 @@ def test_numba_flags_coincident_contact_centres() -> None:
 
 
 @pytest.mark.filterwarnings("ignore:invalid value encountered:RuntimeWarning")
+@pytest.mark.filterwarnings("ignore:divide by zero encountered:RuntimeWarning")
 @pytest.mark.xfail(
     strict=True,
     raises=np.linalg.LinAlgError,

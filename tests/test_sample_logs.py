@@ -2,7 +2,8 @@
 
 The sample logs are made by (README, "Examples"):
 
-    underhand simulate --hand model_o --noise paper --seed 7 --steps 40 -o sample_logs/model_o_paper.mcap
+    underhand simulate --hand model_o --noise paper --seed 7 --steps 40 \
+        -o sample_logs/model_o_paper.mcap
     underhand simulate --hand t42 --noise paper --seed 3 --steps 40 -o sample_logs/t42_paper.mcap
     underhand estimate sample_logs/model_o_paper.mcap -o sample_logs/model_o_estimate.mcap
 """
@@ -66,5 +67,5 @@ def test_estimate_sample() -> None:
     assert len(summary["final_config"]) == 6
     truth = log.messages["/truth/config"][-1].data
     assert truth is not None
-    error = max(abs(a - b) for a, b in zip(summary["final_config"], truth["positions"]))
+    error = max(abs(a - b) for a, b in zip(summary["final_config"], truth["positions"], strict=True))
     assert error < 0.05

@@ -1,7 +1,8 @@
 """Numba kernel of the motion model G (see :mod:`underhand_cli.motion` for the formulation).
 
 One hypothesis at a time per thread, allocation-free inside the loop, parallel over the
-cores: each thread claims chunks of hypotheses from a shared counter (dynamic load balance).
+cores: each thread claims chunks of 256 hypotheses from a shared counter (dynamic load
+balance); a batch of at most one chunk, or a single configured thread, runs serially.
 The batched numpy reference :func:`underhand_cli.motion.solve_numpy` computes the same thing
 and the tests compare the two. The algorithm (equilibrium at ``c0``, Newton-KKT with the
 exact Lagrangian Hessian, the sub-step retry and the positive-definiteness test of the
@@ -26,7 +27,8 @@ Structure exploited (all exact; only rounding differs from the dense formulation
 
 Compilation: the hand's sizes and geometry are passed as tuples, so ``F`` and ``P`` are
 compile-time constants (one specialisation per hand shape, cached on disk) and the small
-loops unroll completely. The hot helpers are inlined (``inline="always"``). All scratch
+loops can unroll completely (they are written with full ranges and the triangular bounds as
+conditions for that). The hot helpers are inlined (``inline="always"``). All scratch
 arrays of a thread are views, without meminfo, into one buffer allocated by
 :func:`solve_numba` (see :func:`_view`): numba's reference counting of arrays passed
 between functions is an atomic operation per array and call, and cost more than the
@@ -259,9 +261,11 @@ def _lu_solve(K, rhs, m):  # type: ignore[no-untyped-def]
     return finite
 
 
-# The same, compiled as a separate function: for the rare and the once-per-hypothesis solves
-# (the dense KKT fallback, the equilibrium), which need not be inlined.
-_lu_solve_call = numba.njit(**_JIT)(_lu_solve.py_func)
+@numba.njit(**_JIT)
+def _lu_solve_call(K, rhs, m):  # type: ignore[no-untyped-def]
+    """:func:`_lu_solve` as a separate (not inlined) function, for the rare and the
+    once-per-hypothesis solves: the dense KKT fallback and the equilibrium."""
+    return _lu_solve(K, rhs, m)
 
 
 @numba.njit(**_JIT_INLINE)
@@ -676,35 +680,15 @@ def _solve_one(c0, du, geom, par, ipar, ws1, ws2):  # type: ignore[no-untyped-de
 
 @numba.njit(**_JIT_INLINE)
 def _scratch_size(F, P):  # type: ignore[no-untyped-def]
-    """Length of the scratch buffer of one thread chunk (see :func:`_solve_range`)."""
+    """Length of the scratch buffer of one thread (the views of :func:`_solve_range`)."""
     n = 2 * F
     m = n + P
     nu = F + P
-    return (
-        2 * n
-        + 3 * F
-        + 2 * P  # c0, c, lam, lam0 | du, s0, tens
-        + 2 * P
-        + 3 * F
-        + 6 * F
-        + 4 * F
-        + 3 * F
-        + 3 * P
-        + P
-        + 4 * P
-        + 3  # d .. he
-        + 3 * n * n
-        + 2 * n
-        + n * (P + 1)
-        + P * P
-        + max(n, P)
-        + m * m
-        + m  # H, L, R .. rhs
-        + max(F * P, n * nu)
-        + max(F, nu)
-        + max(P * P, nu * nu)
-        + max(n, nu)  # E, e, G, gv
-    )
+    state = 2 * n + 3 * F + 2 * P  # c0, c; du, s0, tens; lam, lam0
+    terms = 2 * P + 16 * F + 8 * P + 3  # d; q, J, kin, gram; ab, h, As; he
+    linalg = 3 * n * n + 2 * n + n * (P + 1) + P * P + max(n, P) + m * m + m  # H, L, R .. rhs
+    equil = max(F * P, n * nu) + max(F, nu) + max(P * P, nu * nu) + max(n, nu)  # E, e, G, gv
+    return state + terms + linalg + equil
 
 
 @numba.njit(**_JIT_INLINE)
@@ -723,6 +707,7 @@ def _solve_range(  # type: ignore[no-untyped-def]
     reference counting happens per hypothesis. geom, par, ipar: see :func:`_solve_one`."""
     lp = geom[2]
     pf = geom[5]
+    off0 = off
     F = len(lp)
     P = len(pf)
     n = 2 * F
@@ -757,6 +742,8 @@ def _solve_range(  # type: ignore[no-untyped-def]
     e, off = _view(buf, off, max(F, nu))
     G, off = _view(buf, off, max(P * P, nu * nu))
     gv, off = _view(buf, off, max(n, nu))
+    if off - off0 != _scratch_size(F, P) or off > buf.shape[0]:
+        raise AssertionError("scratch layout out of step with _scratch_size")
     ws1 = (c, lam, lam0, s0, tens, d, q, J, kin, gram, ab, h, As, he)
     ws2 = (H, L, Dv, B, S, t, K, R, rhs, E, e, G, gv)
     for p in range(start, stop):
@@ -771,6 +758,10 @@ def _solve_range(  # type: ignore[no-untyped-def]
             out_c[p, i] = c[i]
         for f in range(F):
             out_t[p, f] = tens[f]
+
+
+# Hypotheses per chunk claimed by a thread (about 0.1-0.3 ms of work).
+_CHUNK = 256
 
 
 @intrinsic
@@ -789,13 +780,16 @@ def _claim(typingctx, counter):  # type: ignore[no-untyped-def]
 
 @numba.njit(parallel=True, **_JIT)
 def _solve_batch(  # type: ignore[no-untyped-def]
-    c0s, dus, geom, par, ipar, out_c, out_ok, out_it, out_t, n_workers, n_chunks, buf, counter
+    c0s, dus, qc, flex, lp, cx, cy, pf, pg, par, ipar, out_c, out_ok, out_it, out_t, buf, counter
 ):
     """One prange iteration per thread; each claims chunks of hypotheses from a shared
     counter until none are left (dynamic load balance: a thread slowed down by another
-    process on its core does less of the work). Worker w uses scratch buf[w * W:]."""
+    process on its core does less of the work). Worker w uses scratch buf[w * W:]. (The
+    geometry tuples are separate arguments: a tuple of tuples cannot enter a prange.)"""
     N = c0s.shape[0]
-    W = _scratch_stride(len(geom[2]), len(geom[5]))
+    W = _scratch_stride(len(lp), len(pf))
+    n_workers = max(1, buf.shape[0] // W)
+    n_chunks = max(n_workers, (N + _CHUNK - 1) // _CHUNK)
     for w in numba.prange(n_workers):
         while True:
             chunk: int = _claim(counter)  # type: ignore[call-arg]
@@ -803,13 +797,10 @@ def _solve_batch(  # type: ignore[no-untyped-def]
                 break
             start = chunk * N // n_chunks
             stop = (chunk + 1) * N // n_chunks
+            geom = (qc, flex, lp, cx, cy, pf, pg)
             _solve_range(
                 c0s, dus, geom, par, ipar, out_c, out_ok, out_it, out_t, start, stop, buf, w * W
             )
-
-
-# Hypotheses per chunk claimed by a thread (about 0.1-0.3 ms of work).
-_CHUNK = 256
 
 
 def _floats(x: npt.ArrayLike) -> tuple[float, ...]:
@@ -837,16 +828,6 @@ def solve_numba(
     out_it = np.zeros(N, dtype=np.int64)
     out_t = np.zeros((N, F))
     n_workers = max(1, min(numba.get_num_threads(), -(-N // _CHUNK)))
-    n_chunks = max(n_workers, -(-N // _CHUNK))
-    geom = (
-        _floats(arrays.bases + arrays.centre_local[:, 2, None] * arrays.axes),  # (F*3,)
-        _floats(arrays.flex),  # (F*3,)
-        _floats(arrays.lp),
-        _floats(arrays.centre_local[:, 0]),
-        _floats(arrays.centre_local[:, 1]),
-        tuple(int(i) for i in arrays.pairs[:, 0]),
-        tuple(int(i) for i in arrays.pairs[:, 1]),
-    )
     par = (
         float(arrays.radii[0]),
         float(arrays.radii[1]),
@@ -860,9 +841,22 @@ def solve_numba(
         float(settings.jump_check),
     )
     ipar = (int(settings.max_iterations), int(settings.substeps))
-    buf = np.empty(n_workers * _scratch_stride(F, len(arrays.pairs)))
-    counter = np.zeros(1, dtype=np.int64)
-    _solve_batch(
-        c0, du, geom, par, ipar, out_c, out_ok, out_it, out_t, n_workers, n_chunks, buf, counter
+    geom = (
+        _floats(arrays.bases + arrays.centre_local[:, 2, None] * arrays.axes),  # (F*3,)
+        _floats(arrays.flex),  # (F*3,)
+        _floats(arrays.lp),
+        _floats(arrays.centre_local[:, 0]),
+        _floats(arrays.centre_local[:, 1]),
+        tuple(int(i) for i in arrays.pairs[:, 0]),
+        tuple(int(i) for i in arrays.pairs[:, 1]),
     )
+    buf = np.empty(n_workers * _scratch_stride(F, len(arrays.pairs)))  # per-thread scratch
+    out = (out_c, out_ok, out_it, out_t)
+    if n_workers == 1:
+        # One thread's worth of work (or one thread): no parallel region, whose launch and
+        # closing barrier cost milliseconds when another process holds the other core.
+        _solve_range(c0, du, geom, par, ipar, *out, 0, N, buf, 0)
+    else:
+        counter = np.zeros(1, dtype=np.int64)  # chunks claimed so far
+        _solve_batch(c0, du, *geom, par, ipar, *out, buf, counter)
     return MotionResult(c=out_c, ok=out_ok, iterations=out_it, tension=out_t)

@@ -176,7 +176,7 @@ def sample_grasps(
     rng: np.random.Generator,
     spec: GraspSpec | None = None,
     *,
-    max_tries: int = 200,
+    max_tries: int = 1000,
 ) -> list[Grasp]:
     """Sample ``n`` random stable fingertip grasps of unknown objects.
 
