@@ -175,8 +175,9 @@ def closest_reachable(sim: SimulatedHand, waypoints: Any, starts: int = 8) -> di
     """The reachable pose closest to the last waypoint, on the TRUE hand, without noise.
 
     Searches motor steps ``du`` from the true start (every joint within its limits, every
-    tendon taut, the solve converged): a grid of 15^3 steps over +-0.8 rad, then, from each
-    of its ``starts`` best cells, three nested 15^3 grids of +-2 cells around the best so
+    tendon taut, the solve converged; the simulated session may have left the hand past a
+    limit, which it then may not exceed further): a grid of 15^3 steps over +-0.8 rad,
+    then, from each of its ``starts`` best cells, three nested 15^3 grids of +-2 cells around the best so
     far. The error is the planner's weighted SE(3) norm (0.02 m/rad). It is a floor for any
     controller that respects the limits on this hand and grasp, up to the grid.
     """
@@ -187,12 +188,17 @@ def closest_reachable(sim: SimulatedHand, waypoints: Any, starts: int = 8) -> di
         start.pom.t + waypoints.positions[-1],
     )
     lim = sim.real_hand.joint_limits
+    # As the planner: a joint (tendon) the session already left past its limit (slack) may
+    # not go further, so du = 0 is always feasible.
+    lo = np.minimum(lim[:, 0], start.config)
+    hi = np.maximum(lim[:, 1], start.config)
+    tmin = np.minimum(0.0, model.equilibrium_tension(start.config[None])[0])
     w = PlannerSettings().orientation_weight_m_per_rad
 
     def evaluate(du: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         result, pred = model.motion(np.tile(start.config, (len(du), 1)), du, start.pom)
-        ok = result.ok & np.all((result.c >= lim[:, 0]) & (result.c <= lim[:, 1]), axis=1)
-        ok &= np.all(result.tension >= 0.0, axis=1)
+        ok = result.ok & np.all((result.c >= lo) & (result.c <= hi), axis=1)
+        ok &= np.all(result.tension >= tmin, axis=1)
         dp = np.linalg.norm(pred.t - target.t, axis=1)
         dr = geodesic_angle(pred.R, target.R)
         return np.where(ok, np.hypot(dp, w * dr), np.inf), dp, dr

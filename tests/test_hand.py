@@ -469,12 +469,6 @@ def test_optional_description(tmp_path: Path) -> None:
     assert load_hand(write_hand(tmp_path, doc)).description == ""
 
 
-@pytest.mark.xfail(
-    strict=True,
-    raises=OverflowError,
-    reason="BUG: _Doc.number/_Doc.vector call float() on TOML integers; an integer beyond the "
-    "float range raises OverflowError instead of HandDescriptionError",
-)
 @pytest.mark.parametrize(
     "change",
     [
@@ -491,12 +485,6 @@ def test_huge_integer_is_a_description_error(tmp_path: Path, change: Any) -> Non
 
 
 @pytest.mark.filterwarnings("ignore:overflow encountered:RuntimeWarning")
-@pytest.mark.xfail(
-    strict=True,
-    raises=AssertionError,
-    reason="BUG: the norm of axis_at_zero_swivel overflows to inf for huge components, so the "
-    "axis is 'normalised' to the zero vector and the hand loads with axis = flex = 0",
-)
 def test_huge_axis_is_normalised_or_rejected(tmp_path: Path) -> None:
     doc = _shipped_doc("model_o")
     doc["fingers"][0]["axis_at_zero_swivel"] = [-1e300, 1e300, 0.0]

@@ -397,13 +397,6 @@ def test_numba_flags_coincident_contact_centres() -> None:
 
 @pytest.mark.filterwarnings("ignore:invalid value encountered:RuntimeWarning")
 @pytest.mark.filterwarnings("ignore:divide by zero encountered:RuntimeWarning")
-@pytest.mark.xfail(
-    strict=True,
-    raises=np.linalg.LinAlgError,
-    reason="BUG: solve_numpy divides by the zero rigid distance of a row whose contact centres "
-    "coincide; the NaNs make np.linalg.svd raise LinAlgError for the whole batch instead of "
-    "flagging that row ok=False",
-)
 def test_numpy_flags_coincident_contact_centres() -> None:
     m = MotionModel(_coincident_hand(), backend="numpy")
     result = m.step(COINCIDENT, np.full((2, 2), 0.01))
@@ -659,12 +652,6 @@ def test_motor_step_broadcasts(hand: HandModel, grasp_configs: FloatArray) -> No
         np.testing.assert_array_equal(m.step(grasp_configs[:5], short).c, full.c)
 
 
-@pytest.mark.xfail(
-    strict=True,
-    raises=ValueError,
-    reason="BUG: MotionModel._check broadcasts du with np.broadcast_to before validating it, so "
-    "a motor step of the wrong shape raises numpy's ValueError, not MotionModelError",
-)
 @pytest.mark.parametrize("du_shape", [(4,), (3, 4), (2, 3)])
 def test_wrong_motor_step_shape(du_shape: tuple[int, ...]) -> None:
     m = MotionModel(load_hand("model_o"))

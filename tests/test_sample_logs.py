@@ -67,5 +67,7 @@ def test_estimate_sample() -> None:
     assert len(summary["final_config"]) == 6
     truth = log.messages["/truth/config"][-1].data
     assert truth is not None
-    error = max(abs(a - b) for a, b in zip(summary["final_config"], truth["positions"], strict=True))
+    error = max(
+        abs(a - b) for a, b in zip(summary["final_config"], truth["positions"], strict=True)
+    )
     assert error < 0.05

@@ -248,14 +248,6 @@ def test_model_o_real_hand_keeps_its_object_rigid() -> None:
     np.testing.assert_allclose(end, start, rtol=0, atol=1e-9)
 
 
-@pytest.mark.xfail(
-    strict=True,
-    raises=AssertionError,
-    reason="BUG: SimulatedHand offsets the T42's two split-tip contacts independently; the "
-    "motion model holds only the finger-centre distance rigid (hand_arrays), which keeps "
-    "all contact distances only when the split is along the joint axis, so the real T42's "
-    "contact triangle deforms (~1e-4 m over 20 twiddles)",
-)
 def test_t42_real_hand_keeps_its_object_rigid() -> None:
     hand = load_hand("t42")
     sim = SimulatedHand(hand, noise_profile("paper"), np.random.default_rng(3))

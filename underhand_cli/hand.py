@@ -232,7 +232,10 @@ class _Doc:
         value = self.get(key)
         if isinstance(value, bool) or not isinstance(value, int | float):
             raise self.fail(key, f"expected a number, found {type(value).__name__}")
-        number = float(value)
+        try:
+            number = float(value)
+        except OverflowError:
+            raise self.fail(key, f"expected a finite number, found {value}") from None
         if not math.isfinite(number):
             raise self.fail(key, f"expected a finite number, found {value}")
         if positive and number <= 0:
@@ -249,7 +252,10 @@ class _Doc:
             or not all(isinstance(v, int | float) and not isinstance(v, bool) for v in value)
         ):
             raise self.fail(key, f"expected a list of {length} numbers, found {value!r}")
-        array = np.asarray(value, dtype=np.float64)
+        try:
+            array = np.asarray([float(v) for v in value], dtype=np.float64)
+        except OverflowError:
+            raise self.fail(key, f"expected finite numbers, found {value!r}") from None
         if not np.all(np.isfinite(array)):
             raise self.fail(key, f"expected finite numbers, found {value!r}")
         return array
@@ -265,6 +271,7 @@ def _parse_finger(doc: _Doc, abduction: float) -> Finger:
     name = doc.text("name")
     base = doc.vector("base_position", 3)
     axis0 = doc.vector("axis_at_zero_swivel", 3)
+    axis0 = axis0 / max(float(np.max(np.abs(axis0))), 1e-300)  # scale first: no overflow
     norm = float(np.linalg.norm(axis0))
     if norm < 1e-9 or abs(axis0[2]) > 1e-9 * max(norm, 1.0):
         raise doc.fail("axis_at_zero_swivel", "expected a non-zero vector in the palm plane")

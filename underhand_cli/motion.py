@@ -204,6 +204,23 @@ def solve_numpy(
     N, n = c0.shape
     F, P = len(arrays.lp), len(arrays.pairs)
     d = _pair_distances(arrays, c0)
+    degenerate = np.any(d < 1e-9, axis=1)  # coinciding contact centres: no rigid grasp
+    if np.any(degenerate):
+        if np.all(degenerate):
+            zeros = np.zeros(N, dtype=np.int64)
+            return MotionResult(
+                c=c0.copy(), ok=~degenerate, iterations=zeros, tension=np.zeros((N, F))
+            )
+        # Solve the good rows with placeholders (a good row) in the degenerate ones.
+        c_safe = np.where(degenerate[:, None], c0[np.flatnonzero(~degenerate)[0]], c0)
+        inner = solve_numpy(arrays, np.ascontiguousarray(c_safe), du, settings)
+        ok = inner.ok & ~degenerate
+        return MotionResult(
+            c=np.where(ok[:, None], inner.c, c0),
+            ok=ok,
+            iterations=inner.iterations,
+            tension=np.where(ok[:, None], inner.tension, 0.0),
+        )
     tension0, lam = _equilibrium_numpy(arrays, c0)
     s0 = tension0 / arrays.k_tendon
     kdiag = np.tile(arrays.stiffness, F)
@@ -298,7 +315,13 @@ class MotionModel:
             raise MotionModelError(
                 f"configurations must have shape (N, {self.n_joints}), found {c.shape}"
             )
-        du = np.ascontiguousarray(np.broadcast_to(du, (c.shape[0], self.hand.n_fingers)))
+        F = self.hand.n_fingers
+        if du.shape not in ((F,), (1, F), (c.shape[0], F)):
+            raise MotionModelError(
+                f"motor steps must have shape ({F},) or (N, {F}) with N = {c.shape[0]}, "
+                f"found {du.shape}"
+            )
+        du = np.ascontiguousarray(np.broadcast_to(du, (c.shape[0], F)))
         if not (np.all(np.isfinite(c)) and np.all(np.isfinite(du))):
             raise MotionModelError("configurations and motor steps must be finite")
         return c, du

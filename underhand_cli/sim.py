@@ -27,7 +27,7 @@ import numpy.typing as npt
 
 from underhand_cli.errors import UsageError
 from underhand_cli.hand import HandModel
-from underhand_cli.kinematics import contact_normals, contact_points
+from underhand_cli.kinematics import contact_normals, contact_points, hand_arrays
 from underhand_cli.motion import MotionModel
 from underhand_cli.se3 import Pose, compose, grasp_frame, matrix_from_rotvec
 
@@ -269,13 +269,15 @@ class SimulatedHand:
         self.rng = rng
         f = profile.stiffness_fraction
         scale = rng.uniform(1.0 - f, 1.0 + f, size=3) if f > 0 else np.ones(3)
-        offsets = (
-            rng.uniform(-1.0, 1.0, size=(nominal.n_contacts, 3))
-            * profile.contact_offset
-            / np.sqrt(3)
+        # One offset per finger, shared by its contacts (the T42's split tip moves as one),
+        # so the real grasp stays rigid.
+        per_finger = (
+            rng.uniform(-1.0, 1.0, size=(nominal.n_fingers, 3))
+            * (profile.contact_offset / np.sqrt(3))
             if profile.contact_offset > 0
-            else np.zeros((nominal.n_contacts, 3))
+            else np.zeros((nominal.n_fingers, 3))
         )
+        offsets = per_finger[hand_arrays(nominal).contact_finger]
         self.real_hand = nominal.with_parameters(
             k_proximal=nominal.k_proximal * scale[0],
             k_distal=nominal.k_distal * scale[1],

@@ -17,6 +17,7 @@ from underhand_cli import __version__
 from underhand_cli.atomic import check_output_path
 from underhand_cli.cli.common import _ctx, console, run, warn
 from underhand_cli.cli.ingest_cmd import register as register_ingest
+from underhand_cli.cli.plan_cmd import register as register_plan
 from underhand_cli.errors import UsageError
 from underhand_cli.hand import SHIPPED_HANDS, HandModel, load_hand
 from underhand_cli.logio import summarize
@@ -36,6 +37,7 @@ app = typer.Typer(
 hands_app = typer.Typer(help="Show the shipped or a custom hand description.", no_args_is_help=True)
 app.add_typer(hands_app, name="hands")
 register_ingest(app)
+register_plan(app)
 
 JsonOpt = Annotated[bool, typer.Option("--json", help="Print one JSON summary on stdout.")]
 ForceOpt = Annotated[bool, typer.Option("--force", help="Overwrite an existing output.")]
