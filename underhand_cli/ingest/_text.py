@@ -16,7 +16,7 @@ from pathlib import Path
 import numpy as np
 import numpy.typing as npt
 
-from underhand_cli.errors import InputFormatError
+from underhand_cli.errors import InputFormatError, UnderhandError
 
 _NUMBER = re.compile(r"[-+]?(?:[0-9]+\.?[0-9]*|\.[0-9]+)(?:[eE][-+]?[0-9]+)?", re.ASCII)
 _INTEGER = re.compile(r"[-+]?[0-9]+", re.ASCII)
@@ -33,20 +33,22 @@ def where(line: int, field: str) -> str:
     return f"line {line}, field {field!r}"
 
 
-def read_text(path: Path) -> str:
-    """The file's text (UTF-8, BOM allowed), or InputFormatError naming the file."""
+def read_text(
+    path: Path, error: type[UnderhandError] = InputFormatError, what: str = "a file"
+) -> str:
+    """The file's text (UTF-8, BOM allowed), or ``error`` naming the file."""
     try:
         data = path.read_bytes()
     except FileNotFoundError:
-        raise InputFormatError("file not found", path) from None
+        raise error("file not found", path) from None
     except IsADirectoryError:
-        raise InputFormatError("is a directory, expected a file", path) from None
+        raise error(f"is a directory, expected {what}", path) from None
     except OSError as err:
-        raise InputFormatError(f"cannot read file: {err.strerror}", path) from err
+        raise error(f"cannot read file: {err.strerror}", path) from err
     try:
         return data.decode("utf-8-sig")
     except UnicodeDecodeError as err:
-        raise InputFormatError(f"not UTF-8 text (byte {err.start})", path) from None
+        raise error(f"not UTF-8 text (byte {err.start})", path) from None
 
 
 def parse_float(text: str, line: int, field: str) -> float:

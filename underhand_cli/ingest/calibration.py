@@ -67,6 +67,7 @@ import numpy as np
 import numpy.typing as npt
 
 from underhand_cli.errors import CalibrationError
+from underhand_cli.ingest._text import read_text
 from underhand_cli.se3 import Pose, matrix_from_quat_xyzw, quat_xyzw_from_matrix
 
 __all__ = [
@@ -205,18 +206,7 @@ def read_intrinsics(path: str | Path) -> CameraIntrinsics:
 
 
 def _read_text(path: Path) -> str:
-    try:
-        data = path.read_bytes()
-    except FileNotFoundError:
-        raise CalibrationError("file not found", path) from None
-    except IsADirectoryError:
-        raise CalibrationError("is a directory, expected a calibration file", path) from None
-    except OSError as err:
-        raise CalibrationError(f"cannot read file: {err.strerror}", path) from err
-    try:
-        return data.decode("utf-8-sig")
-    except UnicodeDecodeError as err:
-        raise CalibrationError(f"not UTF-8 text (byte {err.start})", path) from None
+    return read_text(path, CalibrationError, "a calibration file")
 
 
 class _YamlLoader:
