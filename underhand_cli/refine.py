@@ -33,7 +33,7 @@ from underhand_cli.session import Session
 if TYPE_CHECKING:
     from underhand_cli.estimator import EstimatorSettings
 
-__all__ = ["RefineResult", "refine_configuration", "rollout_backward"]
+__all__ = ["RefineResult", "refine_configuration", "rollout_backward", "rollout_forward"]
 
 FloatArray = npt.NDArray[np.float64]
 
@@ -52,7 +52,7 @@ class RefineResult:
         trajectory: ``(K+1, n) rad``: the refined configuration at every state.
         cost: ``sum r^2`` at the optimum (normalised residuals).
         rms: RMS normalised residual.
-        start: ``(n,) rad``: the start (final-state configuration) that won.
+        start: ``(n,) rad``: the initial-state configuration the winning fit started from.
         pom_in_grasp: the fitted ``T_grasp_pom``.
         stiffness_ratio: the fitted ``k_d / k_p`` (None unless estimated).
     """
@@ -84,6 +84,30 @@ def rollout_backward(
             traj[:, k], np.broadcast_to(motors[k - 1] - motors[k], (B, motors.shape[1]))
         )
         traj[:, k - 1] = result.c
+        ok &= result.ok
+    return traj, ok
+
+
+def rollout_forward(
+    model: MotionModel, c_initial: FloatArray, motors: FloatArray
+) -> tuple[FloatArray, npt.NDArray[np.bool_]]:
+    """Configurations at every state from initial ones, ``(B, K+1, n)``, and ``ok (B,)``.
+
+    The initial configurations are first settled onto the hand's equilibria (``G(c, 0)``).
+    Forward is the direction the hand moved in, so near a fold of the motion model this
+    follows the branch the hand took, which a backward rollout need not.
+    """
+    B = len(c_initial)
+    K1 = len(motors)
+    traj = np.empty((B, K1, c_initial.shape[1]))
+    settled = model.settle(c_initial)
+    traj[:, 0] = settled.c
+    ok = settled.ok.copy()
+    for k in range(1, K1):
+        result = model.step(
+            traj[:, k - 1], np.broadcast_to(motors[k] - motors[k - 1], (B, motors.shape[1]))
+        )
+        traj[:, k] = result.c
         ok &= result.ok
     return traj, ok
 
@@ -189,7 +213,7 @@ def refine_configuration(
 
     def fun_with(x: FloatArray, base: Pose) -> FloatArray:
         m = model_for(x)
-        traj, ok = rollout_backward(m, x[None, :n], motors)
+        traj, ok = rollout_forward(m, x[None, :n], motors)
         frames = _grasp_frames(m, traj)
         return _residuals(session, frames, unpack(x, base), ok, sp, sr)[0]
 
@@ -197,7 +221,7 @@ def refine_configuration(
         m = model_for(x)
         h = np.where(x[:n] + step <= hi, step, -step)
         X = np.vstack([x[:n], x[:n] + np.diag(h)])
-        traj, ok = rollout_backward(m, X, motors)
+        traj, ok = rollout_forward(m, X, motors)
         frames = _grasp_frames(m, traj)
         r = _residuals(session, frames, unpack(x, base), ok, sp, sr)
         cols = [(r[1:] - r[0]) / h[:, None]]
@@ -217,8 +241,11 @@ def refine_configuration(
     lo_x = np.concatenate([lo, np.full(6, -np.inf), [-np.log(3.0)] if fit_ratio else []])
     hi_x = np.concatenate([hi, np.full(6, np.inf), [np.log(3.0)] if fit_ratio else []])
     best: RefineResult | None = None
-    for c0 in np.clip(starts, lo + 1e-9, hi - 1e-9):
-        traj, ok = rollout_backward(model, c0[None], motors)
+    # Starts are final-state configurations; the unknown is the initial one, reached by a
+    # backward rollout (then fitted with forward rollouts).
+    back, back_ok = rollout_backward(model, np.clip(starts, lo, hi), motors)
+    for c0 in np.clip(back[back_ok, 0], lo + 1e-9, hi - 1e-9):
+        traj, ok = rollout_forward(model, c0[None], motors)
         if not ok[0]:
             continue
         base = _offset_guess(session, _grasp_frames(model, traj))
@@ -233,7 +260,7 @@ def refine_configuration(
             args=(base,),
         )
         m = model_for(fit.x)
-        traj, ok = rollout_backward(m, fit.x[None, :n], motors)
+        traj, ok = rollout_forward(m, fit.x[None, :n], motors)
         if not ok[0]:
             continue
         r = _residuals(session, _grasp_frames(m, traj), unpack(fit.x, base), ok, sp, sr)[0]
