@@ -174,12 +174,12 @@ def truth_start(sim: SimulatedHand) -> PlanStart:
 def closest_reachable(sim: SimulatedHand, waypoints: Any, starts: int = 8) -> dict[str, float]:
     """The reachable pose closest to the last waypoint, on the TRUE hand, without noise.
 
-    Searches motor steps ``du`` from the true start (every joint within its limits, every
-    tendon taut, the solve converged; the simulated session may have left the hand past a
-    limit, which it then may not exceed further): a grid of 15^3 steps over +-0.8 rad,
-    then, from each of its ``starts`` best cells, three nested 15^3 grids of +-2 cells around the best so
-    far. The error is the planner's weighted SE(3) norm (0.02 m/rad). It is a floor for any
-    controller that respects the limits on this hand and grasp, up to the grid.
+    Searches motor steps ``du`` from the true start: every joint within its limits, every
+    tendon taut, the solve converged (the simulated session may have left the hand past a
+    limit; it may then not go further). A grid of 15^3 steps over +-0.8 rad, then, from
+    each of its ``starts`` best cells, three nested 15^3 grids of +-2 cells around the best
+    so far. The error is the planner's weighted SE(3) norm (0.02 m/rad). It is a floor for
+    any controller that respects the limits on this hand and grasp, up to the grid.
     """
     model = MotionModel(sim.real_hand)
     start = truth_start(sim)
