@@ -573,7 +573,7 @@ def report(
         "target (the *closest reachable pose* row, a floor for any controller that respects "
         "the limits)."
         + (
-            f" The replays end closer than that floor only because the simulated hand does not "
+            f" The replays can end closer than that floor because the simulated hand does not "
             f"stop at its joint limits: under the default controller the true hand was past a "
             f"limit in {se3['limit']} states (max excess in rad), which a real hand cannot do; "
             "the controller plans within the limits widened by 0.05 rad, the estimate's "

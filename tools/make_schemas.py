@@ -121,12 +121,14 @@ SCHEMAS = {
             "kind": {
                 "type": "string",
                 "enum": ["translation", "se3"],
-                "description": "translation: position targets only (letters); se3: position and orientation",
+                "description": "translation: position targets only (letters); se3: position and "
+                "orientation",
             },
             "target_position": VEC3 | {"description": "Target POM position, palm frame, m"},
             "target_orientation": QUAT
             | {
-                "description": "Target POM orientation, palm frame (the start orientation for translation paths)"
+                "description": "Target POM orientation, palm frame (the start orientation for "
+                "translation paths)"
             },
             "predicted_position": VEC3
             | {"description": "Predicted POM position when the waypoint ends, palm frame, m"},
@@ -149,7 +151,8 @@ SCHEMAS = {
                 "description": "Absolute motor positions commanded for this waypoint, rad",
             },
             "condition_number": num(
-                "Largest Jacobian condition number met at this waypoint (-1 if none was formed or it was infinite)"
+                "Largest Jacobian condition number met at this waypoint (-1 if none was formed "
+                "or it was infinite)"
             ),
             "failed_solves": integer(
                 "Motion-model solves that failed while planning this waypoint"
@@ -166,17 +169,20 @@ SCHEMAS = {
             "mode": {
                 "type": "string",
                 "enum": ["open_loop", "closed_loop"],
-                "description": "open_loop: the planned commands; closed_loop: Algorithm 3 with perception and tracking",
+                "description": "open_loop: the planned commands; closed_loop: Algorithm 3 with "
+                "perception and tracking",
             },
             "target_position": VEC3
             | {
-                "description": "Target POM position (anchored at the true start pose), palm frame, m"
+                "description": "Target POM position (anchored at the true start pose), palm "
+                "frame, m"
             },
             "achieved_position": VEC3
             | {"description": "True POM position when the waypoint ended, palm frame, m"},
             "believed_position": VEC3
             | {
-                "description": "The controller's estimate of the POM position there, palm frame, m (open loop: the planned prediction)"
+                "description": "The controller's estimate of the POM position there, palm frame, "
+                "m (open loop: the planned prediction)"
             },
             "iterations": integer("Motor commands executed for this waypoint"),
             "position_error_m": num("True distance to the target, m"),
@@ -185,7 +191,8 @@ SCHEMAS = {
             ),
             "reached": boolean("Whether the true error is within tolerance"),
             "reason": text(
-                "Why the controller stopped short (as underhand.Plan); empty if it believed the waypoint reached"
+                "Why the controller stopped short (as underhand.Plan); empty if it believed the "
+                "waypoint reached"
             ),
             "failed_solves": integer(
                 "Motion-model solves of the controller that failed for this waypoint"
