@@ -233,7 +233,7 @@ def plot_estimate(
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from underhand_cli.atomic import atomic_path
+    from underhand_cli.atomic import save_figure
 
     reports = [r for r in result.reports if r.observed]
     it = np.array([r.iteration for r in reports])
@@ -272,6 +272,4 @@ def plot_estimate(
         axes[1].set_ylabel("max joint spread (rad)")
     axes[1].set_xlabel("iteration")
     fig.tight_layout()
-    with atomic_path(path, [session.path], force=force) as tmp:
-        fig.savefig(tmp, format="png", dpi=110)
-    plt.close(fig)
+    save_figure(fig, path, [session.path], force=force)

@@ -72,8 +72,8 @@ vector fonts, but its glyphs are lists of strokes with pen lifts (e.g. "R" is 3 
 Resampling rule
 ---------------
 Each polyline segment ``j`` of length ``L_j`` (m) with spacing bound ``s_j`` is split into
-``k_j = max(1, ceil(L_j / s_j - 1e-9))`` equal steps, i.e. the fewest equal steps of at most
-``s_j`` (the ``1e-9`` step absorbs floating-point rounding, so a 24 mm edge at 12 mm gives 2
+``k_j = max(1, ceil(L_j / (s_j + 1e-9 m)))`` equal steps, i.e. the fewest equal steps of at
+most ``s_j`` (the 1e-9 m absorbs floating-point rounding, so a 24 mm edge at 12 mm gives 2
 steps, not 3). Consequently
 
 * every corner of the polyline is a waypoint, and consecutive waypoints on segment ``j`` are
@@ -346,7 +346,7 @@ if set(STROKE_FONT) != set(SUPPORTED_CHARACTERS):  # pragma: no cover - table in
 def resample_polyline(corners: npt.ArrayLike, max_spacings: npt.ArrayLike) -> FloatArray:
     """Resample a polyline so that every corner is kept and steps are equal per segment.
 
-    Segment ``j`` of length ``L_j`` is split into ``k_j = max(1, ceil(L_j / s_j - 1e-9))``
+    Segment ``j`` of length ``L_j`` is split into ``k_j = max(1, ceil(L_j / (s_j + 1e-9)))``
     equal steps of ``L_j / k_j <= s_j``, the fewest that respect ``s_j``
     (see "Resampling rule" in the module docstring).
 
@@ -373,7 +373,7 @@ def resample_polyline(corners: npt.ArrayLike, max_spacings: npt.ArrayLike) -> Fl
         length = float(np.linalg.norm(b - a))
         if length == 0.0:
             raise ValueError(f"segment {j} has zero length")
-        k = max(1, math.ceil(length / spacings[j] - _STEP_ROUNDING))
+        k = max(1, math.ceil(length / (spacings[j] + _STEP_ROUNDING)))
         t = np.arange(1, k + 1, dtype=np.float64)[:, None] / k
         seg = a + (b - a) * t
         seg[-1] = b  # the corner itself, free of rounding

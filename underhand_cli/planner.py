@@ -1598,7 +1598,7 @@ def plot_plan(path: str | Path, plan: Plan, *, force: bool = False) -> None:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from underhand_cli.atomic import atomic_path
+    from underhand_cli.atomic import save_figure
 
     origin = plan.start.pom.t
     axes = plot_axes(plan.waypoints)
@@ -1619,6 +1619,4 @@ def plot_plan(path: str | Path, plan: Plan, *, force: bool = False) -> None:
     ax.legend(loc="best", fontsize=8)
     fig.tight_layout()
     inputs = [plan.start.source] if plan.start.source is not None else []
-    with atomic_path(path, inputs, force=force) as tmp:
-        fig.savefig(tmp, format="png", dpi=110)
-    plt.close(fig)
+    save_figure(fig, path, inputs, force=force)

@@ -829,7 +829,7 @@ def plot_replay(path: str | Path, replay: Replay, *, force: bool = False) -> Non
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from underhand_cli.atomic import atomic_path
+    from underhand_cli.atomic import save_figure
     from underhand_cli.planner import draw_path, plot_axes
 
     origin = replay.steps[0].achieved.t
@@ -857,6 +857,4 @@ def plot_replay(path: str | Path, replay: Replay, *, force: bool = False) -> Non
     ax.legend(loc="best", fontsize=8)
     fig.tight_layout()
     inputs = [replay.plan.path] if replay.plan.path is not None else []
-    with atomic_path(path, inputs, force=force) as tmp:
-        fig.savefig(tmp, format="png", dpi=110)
-    plt.close(fig)
+    save_figure(fig, path, inputs, force=force)
