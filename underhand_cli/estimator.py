@@ -90,6 +90,8 @@ class EstimatorSettings:
         prior_high: ``(n,)`` upper bounds of the uniform prior, rad (None: the hand's).
         refine: Run the batch least-squares refinement after the filter.
         refine_candidates: Distinct particle modes refined; the best fit wins.
+        refine_screen: Initial configurations drawn from the prior and scored in one batched
+            rollout; the ``refine_candidates`` best are refined too (0: off).
         estimate_stiffness: Also estimate the spring ratio ``k_d / k_p`` in the refinement.
     """
 
@@ -110,6 +112,7 @@ class EstimatorSettings:
     prior_high: tuple[float, ...] | None = None
     refine: bool = True
     refine_candidates: int = 5
+    refine_screen: int = 2000
     estimate_stiffness: bool = False
 
     def validate(self) -> None:
@@ -585,9 +588,32 @@ def run_estimator(
     refined_config = refined_traj = cost = rms = None
     stiffness_ratio: float | None = None
     if settings.refine and session.n_observed >= 2:
-        from underhand_cli.refine import refine_configuration
+        from underhand_cli.refine import refine_configuration, screen_starts
 
-        fit = refine_configuration(model, session, pf.modes(settings.refine_candidates), settings)
+        # Starts: distinct modes at the final state, and the filter's mean at a few earlier
+        # observed states (a shorter roll back to the initial state is less likely to cross
+        # a fold of the motion model).
+        modes = pf.modes(settings.refine_candidates)
+        observed = [r for r in reports if r.observed]
+        picks = observed[:: max(1, len(observed) // settings.refine_candidates)]
+        starts = np.vstack([modes, *[r.mean[None] for r in picks]])
+        states = np.array(
+            [session.n_states - 1] * len(modes) + [r.state for r in picks], dtype=np.int64
+        )
+        screened = None
+        if settings.refine_screen > 0:
+            screened = screen_starts(
+                model,
+                session,
+                rng,
+                settings.refine_screen,
+                settings.refine_candidates,
+                settings.sigma_position,
+                settings.sigma_rotation,
+            )
+        fit = refine_configuration(
+            model, session, starts, settings, start_states=states, initial_starts=screened
+        )
         if fit is not None:
             refined_traj, cost, rms = fit.trajectory, fit.cost, fit.rms
             refined_config = refined_traj[-1]

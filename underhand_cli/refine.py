@@ -144,20 +144,55 @@ def _residuals(
     return np.asarray(r, dtype=np.float64)
 
 
-def _offset_guess(session: Session, frames: Pose) -> Pose:
-    """The POM pose in the grasp frame implied by the observations, averaged over states."""
+def _offset_guesses(session: Session, frames: Pose) -> Pose:
+    """Per rollout ``(B, ...)``, the POM pose in the grasp frame implied by the observations,
+    averaged over the observed states (rotations: the mean matrix projected onto SO(3))."""
     obs = np.flatnonzero(session.observed)
     rel = compose(
-        invert(Pose(frames.R[0, obs], frames.t[0, obs])),
+        invert(Pose(frames.R[:, obs], frames.t[:, obs])),
         Pose(session.pom_R[obs], session.pom_t[obs]),
     )
-    # Rotation average: project the mean matrix onto SO(3).
-    U, _, Vt = np.linalg.svd(np.mean(rel.R, axis=0))
-    R = U @ Vt
-    if np.linalg.det(R) < 0:
-        U[:, -1] *= -1
-        R = U @ Vt
-    return Pose(R, np.mean(rel.t, axis=0))
+    U, _, Vt = np.linalg.svd(np.mean(rel.R, axis=1))
+    flip = np.linalg.det(U @ Vt) < 0
+    U[flip, :, -1] *= -1
+    return Pose(U @ Vt, np.mean(rel.t, axis=1))
+
+
+def _offset_guess(session: Session, frames: Pose) -> Pose:
+    """:func:`_offset_guesses` of the first rollout."""
+    g = _offset_guesses(session, Pose(frames.R[:1], frames.t[:1]))
+    return Pose(g.R[0], g.t[0])
+
+
+def screen_starts(
+    model: MotionModel,
+    session: Session,
+    rng: np.random.Generator,
+    count: int,
+    keep: int,
+    sp: float,
+    sr: float,
+) -> FloatArray:
+    """The ``keep`` best of ``count`` initial configurations drawn from the prior box.
+
+    One batched forward rollout scores them all (each with its own offset guess), so the
+    refinement also starts in basins the filter may have lost.
+    """
+    box = model.hand.prior_ranges
+    c = rng.uniform(box[:, 0], box[:, 1], size=(count, model.n_joints))
+    traj, ok = rollout_forward(model, c, session.motors)
+    frames = _grasp_frames(model, traj)
+    r = _residuals(session, frames, _offset_guesses(session, frames), ok, sp, sr)
+    cost = np.sum(r * r, axis=1)
+    picked: list[FloatArray] = []
+    for i in np.argsort(cost):
+        if not ok[i]:
+            break
+        if all(np.max(np.abs(traj[i, 0] - p)) > 0.05 for p in picked):
+            picked.append(traj[i, 0])
+        if len(picked) >= keep:
+            break
+    return np.array(picked).reshape(-1, model.n_joints)
 
 
 def refine_configuration(
@@ -166,10 +201,15 @@ def refine_configuration(
     starts: FloatArray,
     settings: EstimatorSettings,
     *,
+    start_states: npt.NDArray[np.int64] | None = None,
+    initial_starts: FloatArray | None = None,
     step: float = 1e-5,
     max_nfev: int = 50,
 ) -> RefineResult | None:
-    """Refine the final-state configuration from each start ``(m, n)``; the best fit wins.
+    """Refine the configuration from each start ``(m, n)``; the best fit wins.
+
+    Start ``i`` is a configuration at state ``start_states[i]`` (default: the final state);
+    it is rolled back to the initial state, which is the unknown of the fit.
 
     The unknowns are ``c_K`` and the POM's fixed pose in the grasp frame ``T_grasp_pom``
     (rotation vector and translation; the paper leaves it unknown, ``modeling-notes.md``
@@ -243,8 +283,19 @@ def refine_configuration(
     best: RefineResult | None = None
     # Starts are final-state configurations; the unknown is the initial one, reached by a
     # backward rollout (then fitted with forward rollouts).
-    back, back_ok = rollout_backward(model, np.clip(starts, lo, hi), motors)
-    for c0 in np.clip(back[back_ok, 0], lo + 1e-9, hi - 1e-9):
+    states = (
+        np.full(len(starts), len(motors) - 1, dtype=np.int64)
+        if start_states is None
+        else np.asarray(start_states, dtype=np.int64)
+    )
+    initial = []
+    for k in np.unique(states):
+        rows = np.clip(starts[states == k], lo, hi)
+        back, back_ok = rollout_backward(model, rows, motors[: k + 1])
+        initial.extend(back[back_ok, 0])
+    if initial_starts is not None:
+        initial.extend(initial_starts)
+    for c0 in np.clip(np.array(initial).reshape(-1, n), lo + 1e-9, hi - 1e-9):
         traj, ok = rollout_forward(model, c0[None], motors)
         if not ok[0]:
             continue
