@@ -15,23 +15,8 @@ from underhand_cli.ingest.rosbag import read_rosbag
 
 mcap_ros2_writer = pytest.importorskip("mcap_ros2.writer")
 
-_TIME = "int32 sec\nuint32 nanosec\n"
-_HEADER = "builtin_interfaces/Time stamp\nstring frame_id\n"
-_SEP = "=" * 80 + "\n"
-POSE_STAMPED_DEF = (
-    "std_msgs/Header header\ngeometry_msgs/Pose pose\n"
-    f"{_SEP}MSG: std_msgs/Header\n{_HEADER}"
-    f"{_SEP}MSG: builtin_interfaces/Time\n{_TIME}"
-    f"{_SEP}MSG: geometry_msgs/Pose\nPoint position\nQuaternion orientation\n"
-    f"{_SEP}MSG: geometry_msgs/Point\nfloat64 x\nfloat64 y\nfloat64 z\n"
-    f"{_SEP}MSG: geometry_msgs/Quaternion\nfloat64 x 0\nfloat64 y 0\nfloat64 z 0\nfloat64 w 1\n"
-)
-JOINT_STATE_DEF = (
-    "std_msgs/Header header\nstring[] name\nfloat64[] position\n"
-    "float64[] velocity\nfloat64[] effort\n"
-    f"{_SEP}MSG: std_msgs/Header\n{_HEADER}"
-    f"{_SEP}MSG: builtin_interfaces/Time\n{_TIME}"
-)
+from underhand_cli.ingest.rosbag import JOINT_STATE_DEF, POSE_STAMPED_DEF  # noqa: E402
+
 STRING_DEF = "string data\n"
 
 S = 1_000_000_000

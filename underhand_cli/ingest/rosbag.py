@@ -34,7 +34,14 @@ from underhand_cli.errors import InputFormatError, LogReadError, UsageError
 from underhand_cli.ingest.motors import MotorSeries
 from underhand_cli.ingest.poselogs import PoseSeries, normalise_quaternions
 
-__all__ = ["JOINT_STATE", "POSE_STAMPED", "RosbagContents", "read_rosbag"]
+__all__ = [
+    "JOINT_STATE",
+    "JOINT_STATE_DEF",
+    "POSE_STAMPED",
+    "POSE_STAMPED_DEF",
+    "RosbagContents",
+    "read_rosbag",
+]
 
 POSE_STAMPED = "geometry_msgs/msg/PoseStamped"
 JOINT_STATE = "sensor_msgs/msg/JointState"
@@ -270,3 +277,24 @@ def _motors(messages: list[tuple[int, Any]], topic: str) -> MotorSeries:
         repairs=tuple(f"{topic}: {r}" for r in repairs),
         lines=index_arr[order],
     )
+
+
+# ros2msg definitions (with their dependencies) of the two message types this module reads,
+# for writing test and sample bags with ``mcap_ros2.writer``.
+_TIME = "int32 sec\nuint32 nanosec\n"
+_HEADER = "builtin_interfaces/Time stamp\nstring frame_id\n"
+_SEP = "=" * 80 + "\n"
+POSE_STAMPED_DEF = (
+    "std_msgs/Header header\ngeometry_msgs/Pose pose\n"
+    f"{_SEP}MSG: std_msgs/Header\n{_HEADER}"
+    f"{_SEP}MSG: builtin_interfaces/Time\n{_TIME}"
+    f"{_SEP}MSG: geometry_msgs/Pose\nPoint position\nQuaternion orientation\n"
+    f"{_SEP}MSG: geometry_msgs/Point\nfloat64 x\nfloat64 y\nfloat64 z\n"
+    f"{_SEP}MSG: geometry_msgs/Quaternion\nfloat64 x 0\nfloat64 y 0\nfloat64 z 0\nfloat64 w 1\n"
+)
+JOINT_STATE_DEF = (
+    "std_msgs/Header header\nstring[] name\nfloat64[] position\n"
+    "float64[] velocity\nfloat64[] effort\n"
+    f"{_SEP}MSG: std_msgs/Header\n{_HEADER}"
+    f"{_SEP}MSG: builtin_interfaces/Time\n{_TIME}"
+)
