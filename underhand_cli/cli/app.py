@@ -15,7 +15,7 @@ from rich.table import Table
 
 from underhand_cli import __version__
 from underhand_cli.atomic import check_output_path
-from underhand_cli.cli.common import _ctx, console, run, warn
+from underhand_cli.cli.common import ForceOpt, JsonOpt, SeedOpt, _ctx, console, run, warn
 from underhand_cli.cli.ingest_cmd import register as register_ingest
 from underhand_cli.cli.plan_cmd import register as register_plan
 from underhand_cli.errors import UsageError
@@ -39,12 +39,9 @@ app.add_typer(hands_app, name="hands")
 register_ingest(app)
 register_plan(app)
 
-JsonOpt = Annotated[bool, typer.Option("--json", help="Print one JSON summary on stdout.")]
-ForceOpt = Annotated[bool, typer.Option("--force", help="Overwrite an existing output.")]
 HandOpt = Annotated[
     str, typer.Option("--hand", help=f"Hand: {' | '.join(SHIPPED_HANDS)} | PATH.toml.")
 ]
-SeedOpt = Annotated[int, typer.Option("--seed", help="Seed of the random generator.")]
 
 
 def _version(value: bool) -> None:

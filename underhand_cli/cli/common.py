@@ -18,7 +18,7 @@ import shlex
 import sys
 from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Annotated, Any
 
 import typer
 from rich.console import Console
@@ -26,7 +26,22 @@ from rich.markup import escape
 
 from underhand_cli.errors import UnderhandError
 
-__all__ = ["Ctx", "_command_line", "_ctx", "console", "run", "warn"]
+__all__ = [
+    "Ctx",
+    "ForceOpt",
+    "JsonOpt",
+    "SeedOpt",
+    "_command_line",
+    "_ctx",
+    "console",
+    "run",
+    "warn",
+]
+
+#: Options every command spells the same way.
+JsonOpt = Annotated[bool, typer.Option("--json", help="Print one JSON summary on stdout.")]
+ForceOpt = Annotated[bool, typer.Option("--force", help="Overwrite existing outputs.")]
+SeedOpt = Annotated[int, typer.Option("--seed", help="Seed of the random generator.")]
 
 #: Human output: stderr, so that stdout carries only the --json object. Written to a pipe or a
 #: file (CI logs), tables get 160 columns instead of rich's 80, so names are not cut.

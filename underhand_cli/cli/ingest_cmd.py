@@ -36,7 +36,7 @@ from rich.progress import (
 from rich.table import Table
 from rich.text import Text
 
-from underhand_cli.cli.common import Ctx, _ctx, console, run, warn
+from underhand_cli.cli.common import Ctx, ForceOpt, JsonOpt, _ctx, console, run, warn
 from underhand_cli.errors import UsageError
 
 if TYPE_CHECKING:
@@ -49,8 +49,6 @@ ingest_app = typer.Typer(
     no_args_is_help=True,
 )
 
-JsonOpt = Annotated[bool, typer.Option("--json", help="Print one JSON summary on stdout.")]
-ForceOpt = Annotated[bool, typer.Option("--force", help="Overwrite an existing output.")]
 OutputOpt = Annotated[
     Path | None, typer.Option("-o", "--output", help="Output MCAP (default: none, summary only).")
 ]

@@ -16,7 +16,7 @@ import numpy as np
 import typer
 from rich.table import Table
 
-from underhand_cli.cli.common import Ctx, console, run, warn
+from underhand_cli.cli.common import Ctx, ForceOpt, JsonOpt, SeedOpt, console, run, warn
 from underhand_cli.errors import UsageError
 
 if TYPE_CHECKING:
@@ -24,9 +24,6 @@ if TYPE_CHECKING:
 
 __all__ = ["register"]
 
-JsonOpt = Annotated[bool, typer.Option("--json", help="Print one JSON summary on stdout.")]
-ForceOpt = Annotated[bool, typer.Option("--force", help="Overwrite existing outputs.")]
-SeedOpt = Annotated[int, typer.Option("--seed", help="Seed of the random generator.")]
 
 #: Rows of the per-waypoint table printed before it is abbreviated.
 _TABLE_ROWS = 60
@@ -155,6 +152,9 @@ def _print_statistics(stats: dict[str, Any], what: str) -> None:
         console.print(f"[yellow]unreachable waypoints:[/yellow] {preview}{more}")
 
 
+PlotOpt = Annotated[Path | None, typer.Option("--plot", help="Write a Fig. 10-style PNG.")]
+
+
 def register(app: typer.Typer) -> None:
     """Add the ``plan`` and ``replay`` commands to ``app``."""
 
@@ -201,9 +201,7 @@ def register(app: typer.Typer) -> None:
         output: Annotated[
             Path | None, typer.Option("-o", "--output", help="Output plan MCAP.")
         ] = None,
-        plot: Annotated[
-            Path | None, typer.Option("--plot", help="Write a Fig. 10-style PNG.")
-        ] = None,
+        plot: PlotOpt = None,
         method: Annotated[
             str, typer.Option("--method", help="Step rule: dls (default) | jt (paper's).")
         ] = "dls",
@@ -323,9 +321,7 @@ def register(app: typer.Typer) -> None:
         output: Annotated[
             Path | None, typer.Option("-o", "--output", help="Output replay MCAP.")
         ] = None,
-        plot: Annotated[
-            Path | None, typer.Option("--plot", help="Write a Fig. 10-style PNG.")
-        ] = None,
+        plot: PlotOpt = None,
         raw_perception: Annotated[
             bool,
             typer.Option(
