@@ -16,7 +16,7 @@ sec. 4 and documented in ``docs/estimator.md``):
    ``f_t = G(c_t) inv(G_a) f_a`` (eq. 8; with no gap ``a = t-1``). The log-likelihood is
    ``-1/2 (|dp|^2 / sigma_p^2 + theta^2 / sigma_r^2)`` with ``theta`` the geodesic angle.
 3. **Temper.** The likelihood is very peaked; it is raised to the largest ``beta <= 1`` that
-   keeps ``ESS >= temper_target * N`` (bisection in log space), so one update never
+   keeps ``ESS >= temper_target * N`` (bisection on ``log10 beta``), so one update never
    collapses the particle set.
 4. **Resample** systematically when ``ESS < ess_resample * N``.
 5. **Roughen**: add ``N(0, (roughening * std_j * N^(-1/d))^2)`` per joint ``j`` (``d`` the
@@ -177,18 +177,24 @@ class StepReport:
 
 
 def _temper(lw: FloatArray, ll: FloatArray, target: float) -> float:
-    """Largest beta in (0, 1] with ESS(lw + beta ll) >= target * N (bisection)."""
+    """Largest beta in (0, 1] with ESS(lw + beta ll) >= target * N.
+
+    Bisection on ``log10(beta)`` over ``[-12, 0]``, 24 halvings: beta is found to a
+    relative precision of about 2e-6, at any scale.
+    """
     N = len(lw)
     if ess(lw + ll) >= target * N:
         return 1.0
-    lo, hi = 0.0, 1.0
-    for _ in range(40):
+    lo, hi = -12.0, 0.0
+    if ess(lw + 10.0**lo * ll) < target * N:
+        return 1e-12
+    for _ in range(24):
         mid = 0.5 * (lo + hi)
-        if ess(lw + mid * ll) >= target * N:
+        if ess(lw + 10.0**mid * ll) >= target * N:
             lo = mid
         else:
             hi = mid
-    return max(lo, 1e-12)
+    return float(10.0**lo)
 
 
 class ParticleFilter(Iterator[StepReport]):
@@ -278,8 +284,8 @@ class ParticleFilter(Iterator[StepReport]):
         self.failed_solves = 0
         self.rejected_in_row = 0
         self.events: list[tuple[int, str]] = []
-        self.anchor: Pose | None = None  # per-particle grasp frame at the last observation
-        self.anchor_obs: Pose | None = None
+        self.anchor: Pose | None = None  # per-particle T_grasp_pom at the last observation
+        self.anchor_obs: Pose | None = None  # the observation it was computed from
         self.anchor_state = -1
 
     # -- helpers ---------------------------------------------------------------------
@@ -294,21 +300,33 @@ class ParticleFilter(Iterator[StepReport]):
     def _obs(self, k: int) -> Pose:
         return Pose(self.session.pom_R[k], self.session.pom_t[k])
 
-    def _set_anchor(self, k: int, obs: Pose) -> None:
-        self.anchor = self.model.grasp_frames(self.c)
+    def _set_anchor(self, k: int, obs: Pose, c: FloatArray | None = None) -> None:
+        """Anchor the POM predictions at the observation ``obs`` of state ``k``.
+
+        Each hypothesis keeps the POM pose the observation implies in its grasp frame,
+        ``T_grasp_pom = inv(G_a) f_a`` (eq. 8 with ``a`` the anchor state), computed once.
+        """
+        g = self.model.grasp_frames(self.c if c is None else c)
+        self.anchor = compose(invert(g), Pose(obs.R[None], obs.t[None]))
         self.anchor_obs = obs
         self.anchor_state = k
 
     def _log_likelihood(
         self, obs: Pose, ok: npt.NDArray[np.bool_]
     ) -> tuple[FloatArray, FloatArray]:
+        """Log-likelihood and chi-square of ``obs`` for every hypothesis (module docstring)."""
         assert self.anchor is not None
-        assert self.anchor_obs is not None
         g = self.model.grasp_frames(self.c)
-        pred = compose(compose(g, invert(self.anchor)), self.anchor_obs)
-        dp = np.linalg.norm(pred.t - obs.t, axis=-1)
-        dr = geodesic_angle(pred.R, obs.R)
-        chi2 = (dp / self.settings.sigma_position) ** 2 + (dr / self.settings.sigma_rotation) ** 2
+        s = self.settings
+        if self.model.backend == "numpy":
+            pred = compose(g, self.anchor)
+            dp = np.linalg.norm(pred.t - obs.t, axis=-1)
+            dr = geodesic_angle(pred.R, obs.R)
+            chi2 = (dp / s.sigma_position) ** 2 + (dr / s.sigma_rotation) ** 2
+        else:
+            from underhand_cli._kin_numba import pom_chi2_numba
+
+            chi2 = pom_chi2_numba(g, self.anchor, obs, s.sigma_position, s.sigma_rotation)
         chi2 = np.where(ok & np.isfinite(chi2), chi2, np.inf)
         return -0.5 * chi2, chi2
 
@@ -380,7 +398,8 @@ class ParticleFilter(Iterator[StepReport]):
             idx = systematic(normalise(self.lw), self.rng, len(self.lw))
             c_prev = self._roughened(c_prev[idx], s.stage_move)
             self.lw = np.zeros(len(idx))
-            self.anchor = self.model.grasp_frames(c_prev)
+            assert self.anchor_obs is not None
+            self._set_anchor(self.anchor_state, self.anchor_obs, c_prev)
             result = self.model.step(c_prev, du)
             extra_failed += result.failed
             self.c = result.c

@@ -355,7 +355,11 @@ class MotionModel:
 
     def grasp_frames(self, c: FloatArray) -> Pose:
         """``T_palm_grasp`` (eq. 5) for configurations ``(N, n_joints)``."""
-        return grasp_frames(self.arrays, np.asarray(c, dtype=np.float64))
+        if self.backend == "numpy":
+            return grasp_frames(self.arrays, np.asarray(c, dtype=np.float64))
+        from underhand_cli._kin_numba import grasp_frames_numba
+
+        return grasp_frames_numba(self.arrays, np.asarray(c, dtype=np.float64))
 
     def predict_pom(self, c_prev: FloatArray, c_new: FloatArray, pom_prev: Pose) -> Pose:
         """Eq. (8): ``f_t = G_t inv(G_{t-1}) f_{t-1}``, all in the palm frame.
