@@ -35,6 +35,7 @@ __all__ = [
     "RecordScanner",
     "SalvageInfo",
     "check_input_file",
+    "cut_short_error",
     "open_input",
 ]
 
@@ -60,6 +61,15 @@ class SalvageInfo(NamedTuple):
     valid_bytes: int
     file_size: int
     reason: str
+
+
+def cut_short_error(path: Path, salvage: SalvageInfo) -> LogReadError:
+    """The refusal of a file cut short, for readers called with ``strict=True``."""
+    return LogReadError(
+        f"the file was cut short: {salvage.reason}; "
+        f"{salvage.messages_recovered} complete messages precede the cut",
+        path,
+    )
 
 
 def check_input_file(path: Path) -> int:

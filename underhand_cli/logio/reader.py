@@ -15,13 +15,23 @@ decodes the messages of ``json`` channels. It makes one linear pass with mcap's
 A file cut short (no footer) is read up to the cut and flagged with :class:`SalvageInfo`;
 ``strict=True`` refuses it. A corrupt file (a chunk or data-section CRC mismatch, or
 damage in a file that ends like a whole one) is always refused.
+
+Messages are returned in log-time order. A topic whose messages are not in log-time order
+in the file (a recorder writing from several threads, a file merged from others) is sorted,
+and :attr:`LogFile.reordered` counts, per topic, the messages that come after a message with
+a later log time; callers report it (``underhand estimate`` warns). "Message
+``i``" in every error counts from 0 in that log-time order, the order in which ``mcap cat``
+prints a topic.
+
+JSON bodies are decoded strictly: ``NaN``, ``Infinity`` and ``-Infinity``, which Python's
+``json`` would accept, are refused, naming the field that holds them.
 """
 
 from __future__ import annotations
 
 import json
 from collections.abc import Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, NamedTuple
 
@@ -30,7 +40,13 @@ from mcap.records import Message as McapMessage
 from mcap.well_known import MessageEncoding
 
 from underhand_cli.errors import LogReadError, LogSchemaError
-from underhand_cli.logio._scan import RecordScanner, SalvageInfo, check_input_file, open_input
+from underhand_cli.logio._scan import (
+    RecordScanner,
+    SalvageInfo,
+    check_input_file,
+    cut_short_error,
+    open_input,
+)
 
 __all__ = ["ChannelInfo", "LogFile", "Message", "read_log", "require_topic"]
 
@@ -77,6 +93,9 @@ class LogFile:
         messages: Topic to its messages in log-time order (ties keep file order); every
             topic of ``channels`` is present, possibly with an empty list.
         salvage: ``None`` for a whole file; for a file cut short, how much was read.
+        reordered: Topic to the number of its messages that were out of log-time order in
+            the file (that come after a message of the topic with a later log time) and
+            were sorted; only topics with at least one such message are listed.
     """
 
     path: Path
@@ -84,6 +103,7 @@ class LogFile:
     channels: dict[str, ChannelInfo]
     messages: dict[str, list[Message]]
     salvage: SalvageInfo | None = None
+    reordered: dict[str, int] = field(default_factory=dict)
 
 
 def read_log(path: str | Path, *, strict: bool = False) -> LogFile:
@@ -116,11 +136,7 @@ def read_log(path: str | Path, *, strict: bool = False) -> LogFile:
             elif isinstance(record, Metadata):
                 metadata.setdefault(record.name, {}).update(record.metadata)
     if scanner.salvage is not None and strict:
-        raise LogReadError(
-            f"the file was cut short: {scanner.salvage.reason}; "
-            f"{scanner.salvage.messages_recovered} complete messages precede the cut",
-            path,
-        )
+        raise cut_short_error(path, scanner.salvage)
 
     resolved = resolve_channels(path, channels, schemas)
     by_topic: dict[str, ChannelInfo] = {}
@@ -139,13 +155,26 @@ def read_log(path: str | Path, *, strict: bool = False) -> LogFile:
         topic: _messages(path, topic, by_topic[topic].message_encoding, records)
         for topic, records in grouped.items()
     }
+    reordered = {topic: n for topic, records in grouped.items() if (n := _backwards(records))}
     return LogFile(
         path=path,
         metadata=metadata,
         channels=by_topic,
         messages=messages,
         salvage=scanner.salvage,
+        reordered=reordered,
     )
+
+
+def _backwards(records: Sequence[McapMessage]) -> int:
+    """How many records come after a record with a later log time (in file order)."""
+    late = 0
+    latest = -1
+    for record in records:
+        if record.log_time < latest:
+            late += 1
+        latest = max(latest, record.log_time)
+    return late
 
 
 def resolve_channels(
@@ -203,12 +232,46 @@ def _reject_constant(name: str) -> Any:
     raise ValueError(f"{name} is not valid JSON")
 
 
+class _Constant(str):
+    """Marks where ``NaN`` or ``Infinity`` stood, to name the field in the error."""
+
+
+def _constant_field(text: str) -> str | None:
+    """The dotted path (``pose.position.x``, ``positions[2]``) of the first NaN/Infinity."""
+    try:
+        value = json.loads(text, parse_constant=_Constant)
+    except ValueError:
+        return None
+
+    def find(node: Any, where: str) -> str | None:
+        if isinstance(node, _Constant):
+            return where or "(the message itself)"
+        items: list[tuple[str, Any]] = []
+        if isinstance(node, dict):
+            items = [(f"{where}.{k}" if where else str(k), v) for k, v in node.items()]
+        elif isinstance(node, list):
+            items = [(f"{where}[{i}]", v) for i, v in enumerate(node)]
+        for name, child in items:
+            found = find(child, name)
+            if found is not None:
+                return found
+        return None
+
+    return find(value, "")
+
+
 def _decode_json(path: Path, topic: str, index: int, record: McapMessage) -> dict[str, Any]:
     where = f"message {index} on topic {topic} (log time {record.log_time} ns)"
     try:
-        value = json.loads(record.data.decode("utf-8"), parse_constant=_reject_constant)
+        text = record.data.decode("utf-8")
+        value = json.loads(text, parse_constant=_reject_constant)
     except ValueError as err:  # JSONDecodeError and UnicodeDecodeError are ValueErrors
-        raise LogSchemaError(f"{where} is not valid JSON: {err}", path) from err
+        detail = str(err)
+        if not isinstance(err, json.JSONDecodeError | UnicodeError):  # from _reject_constant
+            constant = _constant_field(record.data.decode("utf-8"))
+            if constant is not None:
+                detail += f" (field '{constant}'; values must be finite numbers)"
+        raise LogSchemaError(f"{where} is not valid JSON: {detail}", path) from err
     if not isinstance(value, dict):
         raise LogSchemaError(
             f"{where} is a JSON {type(value).__name__}, expected a JSON object", path

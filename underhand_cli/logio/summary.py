@@ -7,15 +7,20 @@ decodes no message.
 For a whole file whose summary section is complete (statistics, schemas and channels
 repeated, message indexes for every chunk and a metadata index for every metadata record)
 the answer comes from the summary and the message indexes, through
-``mcap.reader.make_reader``, without decompressing any chunk: fast on large files, but
-chunk CRCs are not checked. Otherwise, and whenever the summary disagrees with itself,
-it comes from the same linear pass as :func:`~underhand_cli.logio.read_log`, which checks
-every CRC and reports a file cut short in :attr:`LogSummary.salvage`.
+``mcap.reader.make_reader``, without decompressing any chunk: fast on large files. The
+file's data-section CRC (in its ``DataEnd`` record) is still checked, with one CRC-32 pass
+over the raw bytes, so a flipped byte anywhere in the data is found; a file whose
+``DataEnd`` holds no CRC (0) is taken on trust, as ``mcap info`` takes every file.
+Otherwise, and whenever the summary disagrees with itself or the CRC does not match, the
+answer comes from the same linear pass as :func:`~underhand_cli.logio.read_log`, which
+checks every CRC (so it names the damaged chunk) and reports a file cut short in
+:attr:`LogSummary.salvage`.
 """
 
 from __future__ import annotations
 
 import struct
+import zlib
 from collections import Counter
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -32,6 +37,7 @@ from underhand_cli.logio._scan import (
     RecordScanner,
     SalvageInfo,
     check_input_file,
+    cut_short_error,
     open_input,
 )
 from underhand_cli.logio.reader import ChannelInfo, resolve_channels
@@ -110,19 +116,26 @@ class LogSummary:
         return self.end_time_ns - self.start_time_ns
 
 
-def summarize(path: str | Path) -> LogSummary:
+def summarize(path: str | Path, *, strict: bool = False) -> LogSummary:
     """Summarize an MCAP file; the file is only read.
 
+    Args:
+        path: The MCAP file.
+        strict: Always make the linear pass, which checks every chunk's CRC (also in a
+            file without a data-section CRC), and refuse a file that was cut short.
+
     Raises:
-        LogReadError: The file is missing, a directory, empty, not MCAP, corrupt, or
-            refers to a channel or schema it does not define.
+        LogReadError: The file is missing, a directory, empty, not MCAP, corrupt, refers
+            to a channel or schema it does not define, or (with ``strict``) cut short.
     """
     path = Path(path)
     size = check_input_file(path)
     with open_input(path) as stream:
-        summary = _summary_from_index(path, CappedReader(stream, size).as_io())
+        summary = None if strict else _summary_from_index(path, CappedReader(stream, size).as_io())
         if summary is None:
             summary = _summary_from_scan(path, stream, size)
+    if strict and summary.salvage is not None:
+        raise cut_short_error(path, summary.salvage)
     return summary
 
 
@@ -159,7 +172,7 @@ def _summary_from_index(path: Path, stream: IO[bytes]) -> LogSummary | None:
                 c.schema_id == 0 or c.schema_id in index.schemas for c in index.channels.values()
             )
         )
-        if not complete:
+        if not complete or not _data_section_intact(stream):
             return None
         tally = _Tally()
         for chunk_index in index.chunk_indexes:
@@ -189,6 +202,48 @@ def _summary_from_index(path: Path, stream: IO[bytes]) -> LogSummary | None:
         salvage=None,
         from_index=True,
     )
+
+
+#: Footer record: opcode, length, summary_start, summary_offset_start, summary_crc.
+_FOOTER = struct.Struct("<BQQQI")
+#: DataEnd record: opcode, length, data_section_crc.
+_DATA_END = struct.Struct("<BQI")
+_OP_FOOTER = 0x02
+_OP_DATA_END = 0x0F
+_CRC_BLOCK = 1 << 20
+
+
+def _data_section_intact(stream: IO[bytes]) -> bool:
+    """Whether the data section matches the CRC in its ``DataEnd`` record.
+
+    True also when the record holds no CRC (0). False when it does not match, or when the
+    footer or ``DataEnd`` are not where an unpadded file has them (the linear pass then
+    reads the file).
+    """
+    size = stream.seek(0, 2)
+    if size < 8 + _FOOTER.size + 8:
+        return False
+    stream.seek(size - 8 - _FOOTER.size)
+    opcode, length, summary_start, _, _ = _FOOTER.unpack(stream.read(_FOOTER.size))
+    if opcode != _OP_FOOTER or length != _FOOTER.size - 9 or summary_start < _DATA_END.size:
+        return False
+    data_end = summary_start - _DATA_END.size
+    stream.seek(data_end)
+    opcode, length, expected = _DATA_END.unpack(stream.read(_DATA_END.size))
+    if opcode != _OP_DATA_END or length != 4:
+        return False
+    if expected == 0:
+        return True
+    stream.seek(0)
+    crc = 0
+    left = data_end
+    while left > 0:
+        block = stream.read(min(_CRC_BLOCK, left))
+        if not block:
+            return False
+        crc = zlib.crc32(block, crc)
+        left -= len(block)
+    return crc == expected
 
 
 def _summary_from_scan(path: Path, stream: BinaryIO, size: int) -> LogSummary:
