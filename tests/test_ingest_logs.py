@@ -132,7 +132,7 @@ def test_repairs_normalise_and_sort() -> None:
         ),
         (
             "tum",
-            "0.5 0 0 0 0 0 0 1\n0.5 0 0 0 0 0 0 1\n",
+            "0.5 0 0 0 0 0 0 1\n0.5 0.1 0 0 0 0 0 1\n",
             r"lines 1 and 2: duplicate timestamp 500000000 ns",
         ),
         ("tum", "-1.0 0 0 0 0 0 0 1\n", r"line 1, field 't': times must be >= 0 s"),

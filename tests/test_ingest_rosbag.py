@@ -152,7 +152,7 @@ def test_unreadable_files(tmp_path: Path, bag: Path) -> None:
         read_rosbag(tmp_path / "missing.mcap", "/tag_pose")
     junk = tmp_path / "junk.mcap"
     junk.write_bytes(b"not an mcap file at all" * 10)
-    with pytest.raises(LogReadError, match="not a readable MCAP file"):
+    with pytest.raises(LogReadError, match="not an MCAP file: it does not start with the MCAP"):
         read_rosbag(junk, "/tag_pose")
     # A recorder that crashed: no footer. Complete records are still read.
     cut = tmp_path / "cut.mcap"

@@ -22,6 +22,17 @@ treats step ``k`` as predict-only. Step ``k >= 1`` is the motor change
 ``du_k = u_k - u_{k-1}`` between states ``k-1`` and ``k``; it is scored against the last
 observed state before it, so a missed detection costs information but breaks nothing.
 Truth messages pair with states by the same rule.
+
+Repairs and refusals (``docs/robustness.md`` lists the exact messages):
+
+* Messages out of log-time order in the file are sorted by :func:`~underhand_cli.logio.read_log`;
+  the session notes how many per topic in :attr:`Session.repairs`.
+* Two messages of a topic at the same log time: an exact copy (same bytes, as a recorder that
+  wrote a message twice leaves) is dropped and noted; two *different* messages at one time
+  are refused, since neither the pairing rule nor a person can tell which is right.
+* A non-unit quaternion is normalised and noted; a zero-norm one, NaN, Inf, a missing field
+  or a value of the wrong type is refused, naming the topic, the message index (from 0, in
+  log-time order) and the field.
 """
 
 from __future__ import annotations
@@ -40,7 +51,7 @@ import numpy.typing as npt
 from underhand_cli import __version__
 from underhand_cli.errors import LogSchemaError, UsageError
 from underhand_cli.hand import HandModel
-from underhand_cli.logio import LogFile, LogWriter, read_log, require_topic
+from underhand_cli.logio import LogFile, LogWriter, Message, read_log, require_topic
 from underhand_cli.messages import (
     actuation,
     configuration,
@@ -130,7 +141,8 @@ class Session:
         hand_name: The hand the session was recorded with, if the file says.
         sigma_position: Perception noise from the metadata, m, or None.
         sigma_rotation: Perception noise from the metadata, rad, or None.
-        repairs: Human-readable notes on repaired values (renormalised quaternions...).
+        repairs: Human-readable notes on repairs (messages sorted into log-time order,
+            exact duplicates dropped, quaternions normalised), one line each.
         salvaged: A note if the file was cut short and salvaged.
     """
 
@@ -184,48 +196,106 @@ def load_session(
     Raises:
         LogReadError: unreadable, corrupt, or (``strict``) truncated file.
         LogSchemaError: a missing topic, a wrong schema, a malformed message (the topic,
-            the message index and the field are named), or timestamps that repeat.
+            the message index and the field are named), or two different messages of a topic
+            at one log time.
     """
     log = read_log(path, strict=strict)
     return session_from_log(log, pair_tolerance_ns=pair_tolerance_ns)
 
 
-def _times(log: LogFile, topic: str, msgs: Sequence[Any]) -> IntArray:
-    t = np.array([m.log_time_ns for m in msgs], dtype=np.int64)
-    dup = np.flatnonzero(np.diff(t) == 0)
-    if len(dup):
-        raise LogSchemaError(
-            f"topic {topic} message {int(dup[0]) + 1}: duplicated log time {int(t[dup[0]])} ns",
-            log.path,
+def _times(msgs: Sequence[Message]) -> IntArray:
+    return np.array([m.log_time_ns for m in msgs], dtype=np.int64)
+
+
+def _unique(
+    log: LogFile, topic: str, msgs: Sequence[Message], repairs: list[str]
+) -> tuple[list[Message], list[int]]:
+    """The messages with exact copies dropped, and each kept message's index in ``msgs``.
+
+    Raises:
+        LogSchemaError: two different messages share a log time.
+    """
+    kept: list[Message] = []
+    index: list[int] = []
+    dropped: list[int] = []
+    for i, msg in enumerate(msgs):
+        if kept and msg.log_time_ns == kept[-1].log_time_ns:
+            if msg.raw == kept[-1].raw:
+                dropped.append(i)
+                continue
+            raise LogSchemaError(
+                f"topic {topic} messages {index[-1]} and {i}: two different messages at the "
+                f"same log time {msg.log_time_ns} ns; each state needs its own time (an exact "
+                "copy would be dropped)",
+                log.path,
+            )
+        kept.append(msg)
+        index.append(i)
+    if dropped:
+        repairs.append(
+            f"topic {topic}: dropped {len(dropped)} exact duplicate message(s) (same log time "
+            f"and bytes as the message before; first: message {dropped[0]})"
         )
-    return t
+    return kept, index
+
+
+def _require(log: LogFile, topic: str, schema_name: str) -> list[Message]:
+    """:func:`require_topic`, saying so when the topic may be in the lost part of a cut file."""
+    try:
+        return require_topic(log, topic, schema_name)
+    except LogSchemaError as err:
+        if log.salvage is None or log.messages.get(topic):
+            raise
+        raise LogSchemaError(
+            f"{err.message}; the file was cut short ({log.salvage.reason}) and only "
+            f"{log.salvage.messages_recovered} messages precede the cut",
+            log.path,
+        ) from err
+
+
+def _number_list(log: LogFile, values: Any, field: str, where: str) -> list[float]:
+    if not isinstance(values, list):
+        raise LogSchemaError(f"{where}: field '{field}' must be a list of numbers", log.path)
+    out = []
+    for j, v in enumerate(values):
+        if isinstance(v, bool) or not isinstance(v, int | float) or not np.isfinite(v):
+            raise LogSchemaError(
+                f"{where}: field '{field}[{j}]' is {v!r}, expected a finite number", log.path
+            )
+        out.append(float(v))
+    return out
 
 
 def session_from_log(log: LogFile, *, pair_tolerance_ns: int) -> Session:
     """Build a :class:`Session` from an already-read log (see :func:`load_session`)."""
-    act_msgs = require_topic(log, TOPIC_ACTUATION, "underhand.Actuation")
-    if TOPIC_POM not in log.channels:
-        raise LogSchemaError(f"topic {TOPIC_POM} is missing", log.path)
-    pose_msgs = require_topic(log, TOPIC_POM, "foxglove.PoseInFrame")
-    repairs: list[str] = []
+    repairs = [
+        f"topic {topic}: {n} message(s) out of log-time order in the file, sorted"
+        for topic, n in log.reordered.items()
+    ]
+    act_msgs, act_index = _unique(
+        log, TOPIC_ACTUATION, _require(log, TOPIC_ACTUATION, "underhand.Actuation"), repairs
+    )
+    pose_msgs, pose_index = _unique(
+        log, TOPIC_POM, _require(log, TOPIC_POM, "foxglove.PoseInFrame"), repairs
+    )
     names: tuple[str, ...] | None = None
     motors = []
-    for i, msg in enumerate(act_msgs):
+    for i, msg in zip(act_index, act_msgs, strict=True):
         where = f"topic {TOPIC_ACTUATION} message {i}"
         data = msg.data or {}
         mn = data.get("motor_names")
         pos = data.get("positions")
-        if not isinstance(mn, list) or not all(isinstance(x, str) for x in mn):
-            raise LogSchemaError(f"{where}: field 'motor_names' must be a list of strings")
+        if not isinstance(mn, list) or not mn or not all(isinstance(x, str) for x in mn):
+            raise LogSchemaError(
+                f"{where}: field 'motor_names' must be a non-empty list of strings, found {mn!r}",
+                log.path,
+            )
         if not isinstance(pos, list) or len(pos) != len(mn):
             raise LogSchemaError(
-                f"{where}: field 'positions' must be a list of {len(mn)} numbers", log.path
+                f"{where}: field 'positions' must be a list of {len(mn)} numbers, found {pos!r}",
+                log.path,
             )
-        values = []
-        for j, v in enumerate(pos):
-            if isinstance(v, bool) or not isinstance(v, int | float) or not np.isfinite(v):
-                raise LogSchemaError(f"{where}: field 'positions[{j}]' is {v!r}", log.path)
-            values.append(float(v))
+        values = _number_list(log, pos, "positions", where)
         if names is None:
             names = tuple(mn)
         elif tuple(mn) != names:
@@ -235,13 +305,15 @@ def session_from_log(log: LogFile, *, pair_tolerance_ns: int) -> Session:
             )
         motors.append(values)
     assert names is not None
-    t_act = _times(log, TOPIC_ACTUATION, act_msgs)
-    t_pose = _times(log, TOPIC_POM, pose_msgs)
+    t_act = _times(act_msgs)
+    t_pose = _times(pose_msgs)
     pair = _pair(t_act, t_pose, pair_tolerance_ns)
     if not np.any(pair >= 0):
         raise LogSchemaError(
-            f"topic {TOPIC_POM}: no pose follows any actuation message within "
-            f"{pair_tolerance_ns / 1e9:g} s",
+            f"topic {TOPIC_POM}: no pose follows any of the {len(t_act)} {TOPIC_ACTUATION} "
+            f"messages within {pair_tolerance_ns / 1e9:g} s (poses at "
+            f"{t_pose[0] / 1e9:.3f}..{t_pose[-1] / 1e9:.3f} s, actuation at "
+            f"{t_act[0] / 1e9:.3f}..{t_act[-1] / 1e9:.3f} s); nothing to estimate from",
             log.path,
         )
     K1 = len(t_act)
@@ -252,7 +324,7 @@ def session_from_log(log: LogFile, *, pair_tolerance_ns: int) -> Session:
         if idx < 0:
             continue
         data = pose_msgs[idx].data or {}
-        where = f"topic {TOPIC_POM} message {int(idx)}"
+        where = f"topic {TOPIC_POM} message {pose_index[idx]}"
         if data.get("frame_id") not in (None, "palm"):
             repairs.append(f"{where}: frame_id '{data.get('frame_id')}' taken as the palm frame")
         try:
@@ -262,19 +334,20 @@ def session_from_log(log: LogFile, *, pair_tolerance_ns: int) -> Session:
         renorm += fixed
         pom_R[k], pom_t[k] = R, t
     if renorm:
-        repairs.append(f"topic {TOPIC_POM}: {renorm} non-unit quaternions normalised")
+        repairs.append(f"topic {TOPIC_POM}: {renorm} non-unit quaternion(s) normalised")
     truth_config = None
     truth_observed = np.zeros(K1, dtype=bool)
     if TOPIC_TRUTH_CONFIG in log.channels and log.messages[TOPIC_TRUTH_CONFIG]:
-        tmsgs = log.messages[TOPIC_TRUTH_CONFIG]
-        tpair = _pair(t_act, _times(log, TOPIC_TRUTH_CONFIG, tmsgs), pair_tolerance_ns)
+        tmsgs, tindex = _unique(log, TOPIC_TRUTH_CONFIG, log.messages[TOPIC_TRUTH_CONFIG], repairs)
+        tpair = _pair(t_act, _times(tmsgs), pair_tolerance_ns)
         rows: list[FloatArray | None] = []
         for idx in tpair:
             if idx < 0:
                 rows.append(None)
                 continue
-            values = (tmsgs[idx].data or {}).get("positions", [])
-            rows.append(np.asarray(values, dtype=np.float64))
+            where = f"topic {TOPIC_TRUTH_CONFIG} message {tindex[idx]}"
+            truth_values = (tmsgs[idx].data or {}).get("positions")
+            rows.append(np.asarray(_number_list(log, truth_values, "positions", where)))
         width = max((len(r) for r in rows if r is not None), default=0)
         truth_config = np.full((K1, width), np.nan)
         for k, r in enumerate(rows):

@@ -41,6 +41,8 @@ from underhand_cli.errors import UsageError
 
 if TYPE_CHECKING:
     from underhand_cli.ingest.motors import MotorSeries
+    from underhand_cli.ingest.poselogs import PoseSeries
+    from underhand_cli.ingest.session import SessionRecords
 
 __all__ = ["ingest_app", "register"]
 
@@ -134,16 +136,34 @@ def _metadata(c: Ctx, **extra: Any) -> dict[str, str]:
     return make_metadata(c.command, None, None, None, **{k: v for k, v in extra.items() if v})
 
 
-def _relay(c: Ctx, summary: dict[str, Any], motors: Path | None, extra_hint: str = "") -> None:
-    """Print the library's warnings and repairs through :func:`warn` (so JSON has them)."""
+def _relay(
+    c: Ctx,
+    summary: dict[str, Any],
+    repairs: Sequence[tuple[Path, Sequence[str]]],
+    extra_hint: str = "",
+) -> None:
+    """Print the library's warnings, then each input's repairs prefixed with its file, through
+    :func:`warn` (so the JSON summary has them too)."""
     from underhand_cli.ingest.session import IDENTITY_EXTRINSIC_WARNING
 
     for line in summary.pop("warnings", []):
         if line == IDENTITY_EXTRINSIC_WARNING and extra_hint:
             line = f"{line}; {extra_hint}"
         warn(c, line)
-    for line in summary.get("repairs", []):
-        warn(c, f"{motors}: repaired: {line}" if motors is not None else f"repaired: {line}")
+    for path, lines in repairs:
+        for line in lines:
+            warn(c, f"{path}: repaired: {line}")
+
+
+def _merge(poses: PoseSeries, motors: MotorSeries | None, path: Path) -> SessionRecords:
+    """:func:`build_pose_log_records`, naming ``path`` in an error about the merge."""
+    from underhand_cli.errors import InputFormatError
+    from underhand_cli.ingest.session import build_pose_log_records
+
+    try:
+        return build_pose_log_records(poses, motors)
+    except InputFormatError as err:
+        raise InputFormatError(err.message, err.path or path) from err
 
 
 def _seconds(t_ns: int | None) -> str:
@@ -293,7 +313,7 @@ def frames(
             TimeElapsedColumn(),
             console=console,
             transient=True,
-            disable=c.json,
+            disable=c.json or not console.is_terminal,  # piped: no stray blank line
         ) as progress:
             task = progress.add_task("frames", total=total or None)
 
@@ -325,7 +345,12 @@ def frames(
             "motors": None if motors is None else str(motors),
             **result.summary,
         }
-        _relay(c, summary, motors, "give the extrinsic with --camera-in-palm FILE_OR_XYZQUAT")
+        _relay(
+            c,
+            summary,
+            [] if motors is None or motor_series is None else [(motors, motor_series.repairs)],
+            "give the extrinsic with --camera-in-palm FILE_OR_XYZQUAT",
+        )
         if summary["frames"] and not summary["detections"]:
             warn(c, f"{source}: the tag was found in none of the {summary['frames']} frames")
         if output is not None:
@@ -388,14 +413,13 @@ def poses(
     def body() -> dict[str, Any]:
         from underhand_cli.atomic import check_output_path
         from underhand_cli.ingest.poselogs import read_pose_log
-        from underhand_cli.ingest.session import build_pose_log_records
 
         inputs = [p for p in (file, motors) if p is not None]
         if output is not None:
             check_output_path(output, inputs, force=force)
         series = read_pose_log(file, fmt)
         motor_series = _read_motors(motors, motor_unit)
-        result = build_pose_log_records(series, motor_series)
+        result = _merge(series, motor_series, motors if motors is not None else file)
         summary: dict[str, Any] = {
             "input": str(file),
             "format": fmt.lower(),
@@ -403,7 +427,10 @@ def poses(
             "motors": None if motors is None else str(motors),
             **result.summary,
         }
-        _relay(c, summary, None)
+        repairs = [(file, series.repairs)]
+        if motors is not None and motor_series is not None:
+            repairs.append((motors, motor_series.repairs))
+        _relay(c, summary, repairs)
         if output is not None:
             meta = _metadata(
                 c,
@@ -450,13 +477,17 @@ def rosbag(
     def body() -> dict[str, Any]:
         from underhand_cli.atomic import check_output_path
         from underhand_cli.ingest.rosbag import read_rosbag
-        from underhand_cli.ingest.session import build_pose_log_records
 
         if output is not None:
             check_output_path(output, [bag], force=force)
         contents = read_rosbag(bag, pose_topic, motor_topic)
-        if contents.partial is not None:
-            warn(c, f"{bag}: the file is not whole: {contents.partial}; read up to there")
+        cut = contents.salvage
+        if cut is not None:
+            warn(
+                c,
+                f"{bag}: the file is not whole: recovered {cut.messages_recovered} messages; "
+                f"it breaks at byte {cut.valid_bytes} ({cut.reason})",
+            )
         if contents.pose_frame_id not in ("", "palm"):
             warn(
                 c,
@@ -464,7 +495,7 @@ def rosbag(
                 "palm frame; the motion model's eq. (8) is only right in the palm frame "
                 "(shared/docs/modeling-notes.md section 3)",
             )
-        result = build_pose_log_records(contents.poses, contents.motors)
+        result = _merge(contents.poses, contents.motors, bag)
         summary: dict[str, Any] = {
             "input": str(bag),
             "output": None if output is None else str(output),
@@ -475,7 +506,10 @@ def rosbag(
             "partial": contents.partial,
             **result.summary,
         }
-        _relay(c, summary, None)
+        bag_repairs = list(contents.poses.repairs)
+        if contents.motors is not None:
+            bag_repairs += contents.motors.repairs
+        _relay(c, summary, [(bag, bag_repairs)])
         if output is not None:
             meta = _metadata(
                 c,

@@ -159,26 +159,52 @@ def check_header(header: Sequence[str], line: int) -> None:
 
 
 def order_by_time(
-    t_ns: npt.NDArray[np.int64], lines: npt.NDArray[np.int64], what: str, label: str = "line"
+    t_ns: npt.NDArray[np.int64],
+    lines: npt.NDArray[np.int64],
+    what: str,
+    label: str = "line",
+    values: npt.NDArray[np.float64] | None = None,
 ) -> tuple[npt.NDArray[np.intp], list[str]]:
-    """A stable time order, the repairs to report, or InputFormatError on equal times.
+    """A stable time order without exact duplicates, and the repairs to report.
+
+    * Samples out of time order are sorted; the note counts the samples that come after a
+      sample with a later time (in file order).
+    * Two samples with the same time and the same ``values`` (``(N, k)``, a row repeated
+      byte for byte) are one sample written twice: the later one is dropped, with a note.
+    * Two samples with the same time and different values (or any equal times when
+      ``values`` is None) raise :class:`InputFormatError` naming both ``label`` numbers:
+      neither can be chosen.
 
     Returns:
-        ``(order, repairs)``: indices that sort the samples by time, and a one-line note if
-        any sample was out of order.
+        ``(order, repairs)``: indices that sort the kept samples by time, and one line per
+        repair.
     """
     repairs: list[str] = []
-    backwards = int(np.count_nonzero(np.diff(t_ns) < 0))
+    late = 0
+    if t_ns.size > 1:
+        late = int(np.count_nonzero(t_ns[1:] < np.maximum.accumulate(t_ns)[:-1]))
     order = np.argsort(t_ns, kind="stable")
-    if backwards:
-        repairs.append(f"sorted {what} by time: {backwards} were out of order")
+    if late:
+        repairs.append(f"sorted {what} by time: {late} were out of order")
     sorted_t = t_ns[order]
     dup = np.flatnonzero(np.diff(sorted_t) == 0)
-    if dup.size:
-        i = int(dup[0])
-        a, b = sorted(int(x) for x in lines[order][[i, i + 1]])
+    drop: list[int] = []
+    for i in dup.tolist():
+        a, b = int(order[i]), int(order[i + 1])
+        if values is not None and np.array_equal(values[a], values[b]):
+            drop.append(i + 1)
+            continue
+        first, second = sorted((int(lines[a]), int(lines[b])))
         raise InputFormatError(
-            f"{label}s {a} and {b}: duplicate timestamp {int(sorted_t[i])} ns; every sample needs "
-            "its own time"
+            f"{label}s {first} and {second}: duplicate timestamp {int(sorted_t[i])} ns with "
+            "different values; every sample needs its own time (an exact repeat would be "
+            "dropped)"
         )
+    if drop:
+        first_drop = int(lines[order[drop[0]]])
+        repairs.append(
+            f"dropped {len(drop)} exact repeat(s) of {what} (same time and values as another; "
+            f"first: {label} {first_drop})"
+        )
+        order = np.delete(order, drop)
     return order, repairs

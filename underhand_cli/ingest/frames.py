@@ -35,6 +35,7 @@ from __future__ import annotations
 
 import itertools
 import math
+import os
 import re
 from collections import deque
 from collections.abc import Callable, Iterator
@@ -227,12 +228,20 @@ def _time_from_name(path: Path) -> int:
     )
 
 
+def _quiet_ffmpeg() -> None:
+    """Keep FFmpeg's own log lines (e.g. ``[mp3 @ 0x...] Failed to find two consecutive MPEG
+    audio frames`` for a file that is no video) off stderr, where the CLI prints one line per
+    error; ``OPENCV_FFMPEG_LOGLEVEL`` set by the user (e.g. 32 to debug) is kept."""
+    os.environ.setdefault("OPENCV_FFMPEG_LOGLEVEL", "-8")  # AV_LOG_QUIET
+
+
 class VideoSource(FrameSource):
     """A video file read with ``cv2.VideoCapture`` (module docstring)."""
 
     def __init__(self, path: str | Path, *, fps: float | None = None, start_ns: int = 0) -> None:
         import cv2
 
+        _quiet_ffmpeg()
         self.path = Path(path)
         if not self.path.is_file():
             raise DetectionError("video file not found", self.path)
@@ -259,6 +268,7 @@ class VideoSource(FrameSource):
     def __iter__(self) -> Iterator[tuple[FrameRef, Callable[[], UInt8Array]]]:
         import cv2
 
+        _quiet_ffmpeg()
         capture = cv2.VideoCapture(str(self.path))
         if not capture.isOpened():
             raise DetectionError("cannot open video: not a format OpenCV can read", self.path)

@@ -17,8 +17,9 @@ Layout
 * Unit of the motor columns, chosen by ``unit``: ``rad`` (default), ``deg``, or ``ticks``
   (encoder counts, with ``ticks_per_rad`` counts per radian of spool rotation).
 * Repairs and refusals are those of the pose logs (:mod:`underhand_cli.ingest.poselogs`):
-  rows out of time order are sorted and counted in :attr:`MotorSeries.repairs`; NaN, Inf,
-  non-numbers, duplicate times, missing columns and short rows raise
+  rows out of time order are sorted and an exactly repeated row is dropped, both noted in
+  :attr:`MotorSeries.repairs`; NaN, Inf, non-numbers, two rows with one time and different
+  values, missing columns and short rows raise
   :class:`~underhand_cli.errors.InputFormatError` naming the file, line and field.
 """
 
@@ -179,9 +180,10 @@ def _parse(text: str, scale: float) -> MotorSeries:
         raise InputFormatError("no motor samples found")
     line_arr = np.array(lines, dtype=np.int64)
     t_arr = np.array(times, dtype=np.int64)
-    order, repairs = _text.order_by_time(t_arr, line_arr, "motor samples")
+    raw = np.array(rows, dtype=np.float64)
+    order, repairs = _text.order_by_time(t_arr, line_arr, "motor samples", values=raw)
     with np.errstate(over="ignore"):
-        positions = np.array(rows, dtype=np.float64)[order] * scale
+        positions = raw[order] * scale
     if not np.all(np.isfinite(positions)):
         i = int(np.flatnonzero(~np.all(np.isfinite(positions), axis=1))[0])
         raise InputFormatError(f"line {int(line_arr[order][i])}: motor position overflows in rad")

@@ -27,9 +27,11 @@ Repairs and refusals
 * A quaternion whose norm differs from 1 by more than 1e-6 is normalised, and the repair is
   reported in :attr:`PoseSeries.repairs`; every quaternion is normalised exactly.
 * Samples out of time order are sorted (stably), and the count is reported.
+* A line repeated exactly (same time, same values) is dropped, and the drop is reported.
 * Refused with :class:`~underhand_cli.errors.InputFormatError` naming the file, the line and
   the field: a value that is not a number, NaN or Inf, a zero-norm quaternion, two samples
-  with the same time, a missing column, a short line, and a file without poses.
+  with the same time and different values, a missing column, a short line, and a file
+  without poses.
 """
 
 from __future__ import annotations
@@ -270,7 +272,7 @@ def _series(rows: list[_Row]) -> PoseSeries:
     values = np.array([r[2] for r in rows], dtype=np.float64)
     position, quat = values[:, :3], values[:, 3:]
     quat, repairs = normalise_quaternions(quat, lines)
-    order, order_repairs = _text.order_by_time(t, lines, "poses")
+    order, order_repairs = _text.order_by_time(t, lines, "poses", values=values)
     return PoseSeries(
         t_ns=t[order],
         position=position[order],

@@ -13,12 +13,15 @@ Needs the optional package ``mcap-ros2-support`` (extra ``ros``:
 * A message's time is its ``header.stamp``; a zero stamp (never set) falls back to the
   bag's log time.
 * Values get the pose logs' repairs and refusals (:mod:`underhand_cli.ingest.poselogs`):
-  quaternions are normalised, messages out of time order sorted, both reported; NaN/Inf,
-  zero quaternions and duplicate times are refused, naming the topic, the message index
-  (0-based, in file order) and the field.
+  quaternions are normalised, messages out of time order sorted, exact repeats (same stamp,
+  same values) dropped, all reported; NaN/Inf, zero quaternions and two different messages
+  with one stamp are refused, naming the topic, the message index (0-based, in file order)
+  and the field.
 
-The file is read with the MCAP stream reader, so bags without an index or footer (a
-recorder that crashed) are read up to their last complete record.
+The file is read by the same linear pass as every other MCAP input
+(:mod:`underhand_cli.logio._scan`): a bag without a footer (a recorder that crashed) is read
+up to its last complete record and :attr:`RosbagContents.partial` says where it breaks; a
+corrupt bag (a chunk failing its CRC, damage in a file that ends whole) is refused.
 """
 
 from __future__ import annotations
@@ -30,9 +33,10 @@ from typing import Any
 
 import numpy as np
 
-from underhand_cli.errors import InputFormatError, LogReadError, UsageError
+from underhand_cli.errors import InputFormatError, UsageError
 from underhand_cli.ingest.motors import MotorSeries
 from underhand_cli.ingest.poselogs import PoseSeries, normalise_quaternions
+from underhand_cli.logio import SalvageInfo
 
 __all__ = [
     "JOINT_STATE",
@@ -57,8 +61,9 @@ class RosbagContents:
         motors: The motor samples, or None without ``motor_topic``.
         pose_frame_id: The ``header.frame_id`` of the first pose message.
         topics: Every topic in the bag and its schema name.
-        partial: None if the whole file was read; else where it broke (a truncated or corrupt
-            file, e.g. a recorder that crashed): the messages before that point are used.
+        partial: None if the whole file was read; else where a file cut short breaks (a
+            recorder that crashed): the messages before that point are used.
+        salvage: The same for a file cut short, as numbers (None for a whole file).
     """
 
     poses: PoseSeries
@@ -66,6 +71,7 @@ class RosbagContents:
     pose_frame_id: str
     topics: dict[str, str]
     partial: str | None = None
+    salvage: SalvageInfo | None = None
 
 
 def _require_ros_support() -> Any:
@@ -86,46 +92,41 @@ def read_rosbag(
 
     Raises:
         UsageError: mcap-ros2-support is not installed.
-        LogReadError: The file is missing or not an MCAP file.
+        LogReadError: The file is missing, a directory, empty, not an MCAP file, or corrupt.
         InputFormatError: A topic is missing (the message lists the bag's topics), has the
             wrong type, or a message holds a bad value.
     """
     factory_type = _require_ros_support()
     from mcap.records import Channel, Message, Schema
-    from mcap.stream_reader import StreamReader
+
+    from underhand_cli.logio._scan import RecordScanner, check_input_file, open_input
 
     path = Path(path)
-    if not path.is_file():
-        raise LogReadError("file not found" if not path.exists() else "not a file", path)
+    size = check_input_file(path)
     schemas: dict[int, Schema] = {}
     channels: dict[int, Channel] = {}
     wanted = {pose_topic: POSE_STAMPED}
     if motor_topic is not None:
         wanted[motor_topic] = JOINT_STATE
     raw: dict[str, list[Message]] = {topic: [] for topic in wanted}
+    with open_input(path) as stream:
+        scanner = RecordScanner(path, stream, size)
+        for record in scanner.records():
+            if isinstance(record, Schema):
+                schemas.setdefault(record.id, record)
+            elif isinstance(record, Channel):
+                channels.setdefault(record.id, record)
+            elif isinstance(record, Message):
+                channel = channels.get(record.channel_id)
+                if channel is not None and channel.topic in raw:
+                    raw[channel.topic].append(record)
     partial: str | None = None
-    try:
-        with path.open("rb") as stream:
-            try:
-                for record in StreamReader(stream, validate_crcs=True).records:
-                    if isinstance(record, Schema):
-                        schemas[record.id] = record
-                    elif isinstance(record, Channel):
-                        channels[record.id] = record
-                    elif isinstance(record, Message):
-                        channel = channels.get(record.channel_id)
-                        if channel is not None and channel.topic in raw:
-                            raw[channel.topic].append(record)
-            except OSError:
-                raise
-            except Exception as err:
-                # Corrupt bytes raise many kinds (McapError, struct.error, decompression
-                # errors, ...): keep the records that came before.
-                if not channels:
-                    raise LogReadError(f"not a readable MCAP file ({err!r})", path) from None
-                partial = f"the file breaks at byte {stream.tell()} ({type(err).__name__})"
-    except OSError as err:
-        raise LogReadError(f"cannot read file: {err.strerror}", path) from err
+    if scanner.salvage is not None:
+        partial = (
+            f"the file breaks at byte {scanner.salvage.valid_bytes} "
+            f"({scanner.salvage.reason}); {scanner.salvage.messages_recovered} complete "
+            "messages precede the cut"
+        )
 
     topics = {
         c.topic: (schemas[c.schema_id].name if c.schema_id in schemas else "")
@@ -136,8 +137,10 @@ def read_rosbag(
             listing = (
                 ", ".join(f"{t} ({s or 'no schema'})" for t, s in sorted(topics.items())) or "none"
             )
+            cut = "" if partial is None else f"; the bag was cut short: {partial}"
             raise InputFormatError(
-                f"topic {topic!r} ({schema_name}) is not in the bag; its topics are: {listing}",
+                f"topic {topic!r} ({schema_name}) is not in the bag; its topics are: {listing}"
+                + cut,
                 path,
             )
         if topics[topic] != schema_name:
@@ -156,7 +159,7 @@ def read_rosbag(
             )
     except InputFormatError as err:
         raise InputFormatError(err.message, path) from None
-    return RosbagContents(poses, motors, frame_id, topics, partial)
+    return RosbagContents(poses, motors, frame_id, topics, partial, scanner.salvage)
 
 
 def _decode(
@@ -221,7 +224,7 @@ def _poses(messages: list[tuple[int, Any]], topic: str) -> tuple[PoseSeries, str
         quat, repairs = normalise_quaternions(arr[:, 3:], index_arr, "message")
     except InputFormatError as err:
         raise InputFormatError(f"topic {topic!r}, {err.message}") from None
-    order, order_repairs = _order(np.array(t, dtype=np.int64), index_arr, topic, "poses")
+    order, order_repairs = _order(np.array(t, dtype=np.int64), index_arr, topic, "poses", arr)
     series = PoseSeries(
         t_ns=np.array(t, dtype=np.int64)[order],
         position=arr[order, :3],
@@ -232,11 +235,11 @@ def _poses(messages: list[tuple[int, Any]], topic: str) -> tuple[PoseSeries, str
     return series, str(messages[0][1].header.frame_id)
 
 
-def _order(t: Any, index: Any, topic: str, what: str) -> tuple[Any, list[str]]:
+def _order(t: Any, index: Any, topic: str, what: str, values: Any) -> tuple[Any, list[str]]:
     from underhand_cli.ingest import _text
 
     try:
-        return _text.order_by_time(t, index, what, "message")
+        return _text.order_by_time(t, index, what, "message", values)
     except InputFormatError as err:
         raise InputFormatError(f"topic {topic!r}, {err.message}") from None
 
@@ -269,11 +272,12 @@ def _motors(messages: list[tuple[int, Any]], topic: str) -> MotorSeries:
         )
         t.append(_stamp_ns(msg, log_time, topic, index))
     index_arr = np.arange(len(t), dtype=np.int64)
-    order, repairs = _order(np.array(t, dtype=np.int64), index_arr, topic, "motor samples")
+    raw = np.array(rows, dtype=np.float64)
+    order, repairs = _order(np.array(t, dtype=np.int64), index_arr, topic, "motor samples", raw)
     return MotorSeries(
         t_ns=np.array(t, dtype=np.int64)[order],
         names=tuple(names),
-        positions=np.array(rows, dtype=np.float64)[order],
+        positions=raw[order],
         repairs=tuple(f"{topic}: {r}" for r in repairs),
         lines=index_arr[order],
     )

@@ -425,6 +425,10 @@ def build_pose_log_records(
         T_palm_source: The frame the poses are given in, expressed in the palm frame (e.g.
             ``T_palm_camera`` for camera-frame poses); None: the poses are in the palm frame.
         window_ns: Pairing window of the merge, ns (merge rule 3).
+
+    Raises:
+        InputFormatError: with motors, no motor sample has a pose in its window (an
+            actuation stream with no poses after it); the caller adds the file.
     """
     if T_palm_source is not None:
         from underhand_cli.se3 import matrix_from_quat_xyzw
@@ -435,6 +439,18 @@ def build_pose_log_records(
         )
         poses = PoseSeries(poses.t_ns, p, quat_xyzw_from_matrix(R), poses.repairs, poses.lines)
     merged = merge_motors_and_poses(poses, motors, window_ns=window_ns)
+    if motors is not None and merged.actuations and merged.motor_gaps == merged.actuations:
+        pose_times = (
+            f"poses at {poses.t_ns[0] / 1e9:.3f}..{poses.t_ns[-1] / 1e9:.3f} s"
+            if len(poses)
+            else "no poses"
+        )
+        raise InputFormatError(
+            f"no POM pose follows any of the {merged.actuations} motor samples within "
+            f"{window_ns / 1e9:g} s (motors at {motors.t_ns[0] / 1e9:.3f}.."
+            f"{motors.t_ns[-1] / 1e9:.3f} s, {pose_times}): estimate would have nothing to "
+            "score; check that both logs use the same clock"
+        )
     warnings: list[str] = []
     if motors is not None and len(poses):
         _warn_on_disjoint_times(motors.t_ns, int(poses.t_ns[0]), int(poses.t_ns[-1]), warnings)
