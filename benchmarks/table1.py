@@ -1,15 +1,24 @@
 """Reproduce the paper's Table 1 protocol in simulation and write it into docs/results.md.
 
-Run: ``python benchmarks/table1.py`` (full protocol; about 15 min on the 2-core machine)
-or ``python benchmarks/table1.py --grasps 2 --particles-o 3000`` (a quick look).
+Run: ``python benchmarks/table1.py`` (full protocol; about 3 min on the 2-core machine),
+``python benchmarks/table1.py --twiddles 0.05,0.06,0.08`` (the same protocol at each
+excitation, plus a table comparing them; about 8 min) or
+``python benchmarks/table1.py --grasps 2 --particles-o 3000`` (a quick look).
 
 Protocol (paper sec. 6.1, Table 1): Model O with 10,000 particles on five objects, T42 with
 1,000 particles on three cuboids, ``--grasps`` random grasps per object (default 5), the
 ``paper`` noise profile. Each run simulates a session of ``--steps`` random motor twiddles
-(std ``--twiddle`` rad per motor around the grasp), runs the estimator on it and records:
+(std ``--twiddle`` rad per motor around the grasp, default 0.06), runs the estimator on it
+and records:
 iterations until the stop rule (max per-joint weighted std < 0.01 rad), the filter's max
 joint error at convergence, and the max joint error of the refined estimate at the final
 state. A run is in the correct mode when its refined max joint error is <= 0.1 rad.
+
+Excitation. The paper gives no amplitude for its twiddles ("small actuation inputs ... at
+random", sec. 6.1). The default, 0.06 rad of motor per twiddle (0.63 mm of tendon), is the
+larger of the two amplitudes whose Cramér-Rao bound ``shared/docs/modeling-notes.md`` sec. 6
+tabulates (0.03 and 0.06 rad; "larger twiddles inform more"). ``--twiddles`` reruns the
+protocol at several amplitudes so that the effect of this choice is visible.
 
 Objects. The estimator sees only the contacts and the POM, so an object is its grasp width
 (shortest contact-to-contact distance between fingers), its contact layout and its POM
@@ -112,6 +121,7 @@ def run_one(hand_name: str, obj: str, spec: GraspSpec, seed: int, args: argparse
         particles=particles,
         sigma_position=max(profile.sigma_position, 1e-4),
         sigma_rotation=max(profile.sigma_rotation, 2e-3),
+        **_overrides(getattr(args, "set", None) or []),
     )
     t0 = time.perf_counter()
     result = run_estimator(MotionModel(hand), session, settings, np.random.default_rng(seed))
@@ -137,12 +147,62 @@ def run_one(hand_name: str, obj: str, spec: GraspSpec, seed: int, args: argparse
     )
 
 
+def _overrides(items: list[str]) -> dict[str, object]:
+    """``--set name=value`` pairs as EstimatorSettings fields, typed like their defaults."""
+    defaults = EstimatorSettings()
+    out: dict[str, object] = {}
+    for item in items:
+        name, _, text = item.partition("=")
+        if not hasattr(defaults, name):
+            raise SystemExit(f"--set: EstimatorSettings has no field {name!r}")
+        kind = type(getattr(defaults, name))
+        out[name] = text.lower() in ("1", "true", "yes") if kind is bool else kind(text)
+    return out
+
+
 def _ms(values: list[float], scale: float = 1.0, fmt: str = ".1f") -> str:
     if not values:
         return "—"
     mean = statistics.fmean(values) * scale
     std = statistics.pstdev(values) * scale if len(values) > 1 else 0.0
     return f"{mean:{fmt}} ± {std:{fmt}}"
+
+
+@dataclass(frozen=True)
+class Totals:
+    """The protocol's headline figures over all runs."""
+
+    runs: int
+    correct: int
+    converged: int
+    median_iterations: float | None
+    mean_refined: float
+    mean_filter_final: float
+    median_seconds_per_iteration: float | None
+    median_seconds: float
+
+    @property
+    def correct_fraction(self) -> float:
+        return self.correct / self.runs
+
+
+def totals(runs: list[Run]) -> Totals:
+    its = [float(r.iterations) for r in runs if r.iterations is not None]
+    spi = [r.seconds_per_iteration for r in runs if r.seconds_per_iteration is not None]
+    return Totals(
+        runs=len(runs),
+        correct=sum(r.refined_error <= 0.1 for r in runs),
+        converged=len(its),
+        median_iterations=statistics.median(its) if its else None,
+        mean_refined=statistics.fmean(r.refined_error for r in runs),
+        mean_filter_final=statistics.fmean(r.filter_final_error for r in runs),
+        median_seconds_per_iteration=statistics.median(spi) if spi else None,
+        median_seconds=statistics.median(r.seconds for r in runs),
+    )
+
+
+def _verdict(ok: bool) -> str:
+    return "met" if ok else "**missed**"
 
 
 def table(runs: list[Run], args: argparse.Namespace, command: str) -> str:
@@ -170,25 +230,58 @@ def table(runs: list[Run], args: argparse.Namespace, command: str) -> str:
                 f"{pi} ± {pis} | {_ms(fe, 100)} | {_ms(re_, 100)} | {pe} ± {pes} | "
                 f"{sum(e <= 0.1 for e in re_)}/{len(rs)} |"
             )
-    all_it = [float(r.iterations) for r in runs if r.iterations is not None]
-    all_re = [r.refined_error for r in runs]
-    correct = sum(e <= 0.1 for e in all_re)
-    spi = [r.seconds_per_iteration for r in runs if r.seconds_per_iteration is not None]
+    t = totals(runs)
+    med = "—" if t.median_iterations is None else f"{t.median_iterations:g}"
+    spi = "—" if t.median_seconds_per_iteration is None else f"{t.median_seconds_per_iteration:.3f}"
     lines += [
         "",
-        f"* Correct mode (refined max joint error ≤ 0.1 rad): **{correct}/{len(runs)} "
-        f"({100 * correct / len(runs):.0f}%)**; goal ≥ 95%.",
-        f"* Median iterations to converge: **{statistics.median(all_it):g}** over "
-        f"{len(all_it)} converged runs ({len(runs) - len(all_it)} did not converge); goal ≤ 9.",
-        f"* Mean max joint error after refinement: **{statistics.fmean(all_re):.3f} rad**; "
-        "goal ≤ 0.04 rad.",
+        f"* Correct mode (refined max joint error ≤ 0.1 rad): **{t.correct}/{t.runs} "
+        f"({100 * t.correct_fraction:.0f}%)**; goal ≥ 95%: {_verdict(t.correct_fraction >= 0.95)}.",
+        f"* Median iterations to converge: **{med}** over {t.converged} converged runs "
+        f"({t.runs - t.converged} did not converge); goal ≤ 9: "
+        f"{_verdict(t.median_iterations is not None and t.median_iterations <= 9)}.",
+        f"* Mean max joint error after refinement: **{t.mean_refined:.3f} rad**; goal ≤ 0.04 "
+        f"rad: {_verdict(t.mean_refined <= 0.04)}.",
         f"* Mean max joint error of the filter alone at the final state: "
-        f"{statistics.fmean([r.filter_final_error for r in runs]):.3f} rad.",
-        f"* Median seconds per filter iteration (all tempering stages): "
-        f"{statistics.median(spi):.3f} s; median wall time per run "
-        f"{statistics.median([r.seconds for r in runs]):.1f} s.",
+        f"{t.mean_filter_final:.3f} rad.",
+        f"* Median seconds per filter iteration (all tempering stages): {spi} s; median wall "
+        f"time per run {t.median_seconds:.1f} s.",
+        "",
+        "<details><summary>Every run</summary>",
+        "",
+        "```",
+        *(_run_line(r) for r in runs),
+        "```",
+        "</details>",
     ]
     return "\n".join(lines)
+
+
+def sweep_table(results: dict[float, list[Run]], command: str) -> str:
+    lines = [
+        f"Measured with `{command}`: the protocol above, once per twiddle amplitude (the same "
+        "grasps and seeds).",
+        "",
+        "| twiddle σ (rad) | correct mode | median iterations | converged | mean refined error "
+        "(rad) | mean filter error, final state (rad) |",
+        "|---|---|---|---|---|---|",
+    ]
+    for tw, runs in results.items():
+        t = totals(runs)
+        med = "—" if t.median_iterations is None else f"{t.median_iterations:g}"
+        lines.append(
+            f"| {tw:g} | {t.correct}/{t.runs} ({100 * t.correct_fraction:.0f}%) | {med} | "
+            f"{t.converged}/{t.runs} | {t.mean_refined:.3f} | {t.mean_filter_final:.3f} |"
+        )
+    return "\n".join(lines)
+
+
+def _run_line(r: Run) -> str:
+    fe = "—" if r.filter_error is None else f"{r.filter_error:.4f}"
+    return (
+        f"{r.hand} {r.obj} seed {r.seed}: converged {r.converged} it {r.iterations} "
+        f"filter err {fe} refined err {r.refined_error:.4f} ({r.seconds:.1f} s)"
+    )
 
 
 def write_section(name: str, body: str) -> None:
@@ -208,32 +301,51 @@ def main() -> None:
     parser.add_argument("--particles-o", type=int, default=10_000)
     parser.add_argument("--particles-t42", type=int, default=1_000)
     parser.add_argument("--steps", type=int, default=40)
-    parser.add_argument("--twiddle", type=float, default=0.05)
+    parser.add_argument("--twiddle", type=float, default=0.06)
+    parser.add_argument(
+        "--twiddles",
+        default=None,
+        help="comma-separated amplitudes: run the protocol at each and compare them",
+    )
     parser.add_argument("--noise", default="paper")
     parser.add_argument("--hands", default="model_o,t42")
     parser.add_argument("--section", default=None, help="results.md section (default table1-NOISE)")
     parser.add_argument("--no-write", action="store_true")
+    parser.add_argument(
+        "--set",
+        action="append",
+        metavar="NAME=VALUE",
+        help="override an EstimatorSettings field (repeatable), e.g. --set offset_window=10",
+    )
     args = parser.parse_args()
     import sys
 
-    command = "python benchmarks/table1.py " + " ".join(sys.argv[1:])
-    runs: list[Run] = []
-    for hand in args.hands.split(","):
-        for obj, spec in OBJECTS[hand].items():
-            for g in range(args.grasps):
-                seed = 1000 * list(OBJECTS[hand]).index(obj) + g
-                r = run_one(hand, obj, spec, seed, args)
-                runs.append(r)
-                print(
-                    f"{hand} {obj} seed {seed}: converged {r.converged} it {r.iterations} "
-                    f"filter err {r.filter_error} refined err {r.refined_error:.4f} "
-                    f"({r.seconds:.1f} s)",
-                    flush=True,
-                )
-    body = table(runs, args, command.strip())
+    command = ("python benchmarks/table1.py " + " ".join(sys.argv[1:])).strip()
+    amplitudes = [float(x) for x in args.twiddles.split(",")] if args.twiddles else [args.twiddle]
+    if args.twiddle not in amplitudes:
+        amplitudes.append(args.twiddle)
+    results: dict[float, list[Run]] = {}
+    for tw in amplitudes:
+        runs: list[Run] = []
+        targs = argparse.Namespace(**{**vars(args), "twiddle": tw})
+        for hand in args.hands.split(","):
+            for obj, spec in OBJECTS[hand].items():
+                for g in range(args.grasps):
+                    seed = 1000 * list(OBJECTS[hand]).index(obj) + g
+                    r = run_one(hand, obj, spec, seed, targs)
+                    runs.append(r)
+                    print(f"twiddle {tw:g}: {_run_line(r)}", flush=True)
+        results[tw] = runs
+    body = table(results[args.twiddle], args, command)
     print(body)
+    section = args.section or f"table1-{args.noise}"
     if not args.no_write:
-        write_section(args.section or f"table1-{args.noise}", body)
+        write_section(section, body)
+    if len(results) > 1:
+        sweep = sweep_table(results, command)
+        print(sweep)
+        if not args.no_write:
+            write_section(f"{section}-sweep", sweep)
 
 
 if __name__ == "__main__":
