@@ -406,25 +406,51 @@ def _cut(fraction: float) -> Callable[[Path, Path, str], None]:
     return make
 
 
-def chunk_data_offset(data: bytes) -> int:
-    """Offset of the middle byte of the first chunk's (compressed) records."""
+def first_chunk(data: bytes) -> tuple[str, int, int, int]:
+    """The first chunk record's compression, stored CRC, and where its records lie."""
     pos = 8
     while pos < len(data):
         opcode = data[pos]
         (length,) = struct.unpack_from("<Q", data, pos + 1)
         if opcode == 0x06:  # Chunk: start, end, uncompressed size (u64), crc (u32), ...
-            body = pos + 9 + 8 + 8 + 8 + 4
-            (name_len,) = struct.unpack_from("<I", data, body)
-            records = body + 4 + name_len
-            (records_len,) = struct.unpack_from("<Q", data, records)
-            return records + 8 + records_len // 2
+            (crc,) = struct.unpack_from("<I", data, pos + 9 + 24)
+            (name_len,) = struct.unpack_from("<I", data, pos + 9 + 28)
+            name_at = pos + 9 + 32
+            compression = data[name_at : name_at + name_len].decode()
+            (records_len,) = struct.unpack_from("<Q", data, name_at + name_len)
+            start = name_at + name_len + 8
+            return compression, crc, start, start + records_len
         pos += 9 + length
     raise AssertionError("no chunk in the file")
 
 
+def crc_flip_offset(data: bytes) -> int:
+    """A byte of the first chunk's records whose flip (``^ 0x01``) still decompresses but
+    fails the chunk's CRC: the first such byte from the middle on, so the damage is a CRC
+    mismatch whatever the compressed bytes happen to be."""
+    import zlib
+
+    import zstandard
+
+    compression, crc, start, end = first_chunk(data)
+    for offset in range((start + end) // 2, end):
+        records = bytearray(data[start:end])
+        records[offset - start] ^= 0x01
+        if compression == "":
+            return offset
+        assert compression == "zstd", compression
+        try:
+            plain = zstandard.ZstdDecompressor().decompress(bytes(records))
+        except zstandard.ZstdError:
+            continue
+        if zlib.crc32(plain) != crc:
+            return offset
+    raise AssertionError("no byte of the chunk flips into a CRC mismatch")
+
+
 def _flip(base: Path, cwd: Path, name: str) -> None:
     data = bytearray((base / name).read_bytes())
-    data[chunk_data_offset(bytes(data))] ^= 0x01
+    data[crc_flip_offset(bytes(data))] ^= 0x01
     (cwd / name).write_bytes(bytes(data))
 
 
@@ -1260,8 +1286,9 @@ def doc_rows() -> dict[str, tuple[int, str]]:
 
 
 def mask(text: str) -> str:
-    """``text`` with every run of digits replaced by ``N`` (offsets, float digits)."""
-    return re.sub(r"[0-9]+", "N", text)
+    """``text`` with hex numbers and runs of digits replaced (byte offsets, CRCs, float
+    digits: they follow the base files' exact bytes, which the estimator's floats set)."""
+    return re.sub(r"[0-9]+", "N", re.sub(r"0x[0-9a-f]+", "0xH", text))
 
 
 @pytest.fixture(scope="module")
