@@ -84,5 +84,7 @@ def save_figure(
     try:
         with atomic_path(path, inputs, force=force) as tmp:
             fig.savefig(tmp, format="png", dpi=dpi)
+    except OSError as err:
+        raise LogWriteError(f"cannot write the figure: {err.strerror or err}", Path(path)) from err
     finally:
         plt.close(fig)

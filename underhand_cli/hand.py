@@ -45,6 +45,16 @@ SHIPPED_HANDS = ("model_o", "t42")
 
 UP = np.array([0.0, 0.0, 1.0])
 
+#: Largest length or coordinate a description may give, m: a hand is centimetres across, so a
+#: larger number is a length written in millimetres.
+MAX_LENGTH_M = 1.0
+#: Largest abduction angle, rad (a larger number is an angle written in degrees).
+MAX_ABDUCTION_RAD = math.pi
+#: Largest joint limit or prior bound, rad.
+MAX_JOINT_ANGLE_RAD = 2.0 * math.pi
+_METRES = "lengths are in metres, not millimetres"
+_RADIANS = "angles are in radians, not degrees"
+
 
 @dataclass(frozen=True)
 class Finger:
@@ -228,7 +238,15 @@ class _Doc:
             raise self.fail(key, f"expected a string, found {type(value).__name__}")
         return value
 
-    def number(self, key: str, *, positive: bool = False, nonnegative: bool = False) -> float:
+    def number(
+        self,
+        key: str,
+        *,
+        positive: bool = False,
+        nonnegative: bool = False,
+        at_most: float = math.inf,
+        unit_hint: str = "",
+    ) -> float:
         value = self.get(key)
         if isinstance(value, bool) or not isinstance(value, int | float):
             raise self.fail(key, f"expected a number, found {type(value).__name__}")
@@ -242,9 +260,15 @@ class _Doc:
             raise self.fail(key, f"expected a positive number, found {value}")
         if nonnegative and number < 0:
             raise self.fail(key, f"expected a non-negative number, found {value}")
+        if abs(number) > at_most:
+            raise self.fail(
+                key, f"expected a magnitude of at most {at_most:g}, found {value} ({unit_hint})"
+            )
         return number
 
-    def vector(self, key: str, length: int) -> FloatArray:
+    def vector(
+        self, key: str, length: int, *, at_most: float = math.inf, unit_hint: str = ""
+    ) -> FloatArray:
         value = self.get(key)
         if (
             not isinstance(value, list)
@@ -258,6 +282,10 @@ class _Doc:
             raise self.fail(key, f"expected finite numbers, found {value!r}") from None
         if not np.all(np.isfinite(array)):
             raise self.fail(key, f"expected finite numbers, found {value!r}")
+        if np.any(np.abs(array) > at_most):
+            raise self.fail(
+                key, f"expected magnitudes of at most {at_most:g}, found {value!r} ({unit_hint})"
+            )
         return array
 
     def table_of(self, key: str) -> _Doc:
@@ -269,7 +297,7 @@ class _Doc:
 
 def _parse_finger(doc: _Doc, abduction: float) -> Finger:
     name = doc.text("name")
-    base = doc.vector("base_position", 3)
+    base = doc.vector("base_position", 3, at_most=MAX_LENGTH_M, unit_hint=_METRES)
     axis0 = doc.vector("axis_at_zero_swivel", 3)
     axis0 = axis0 / max(float(np.max(np.abs(axis0))), 1e-300)  # scale first: no overflow
     norm = float(np.linalg.norm(axis0))
@@ -281,18 +309,28 @@ def _parse_finger(doc: _Doc, abduction: float) -> Finger:
     axis = _rot_z(sign * abduction) @ (axis0 / norm)
     flex = np.cross(axis, UP)
     lengths = {
-        k: doc.number(k, positive=True)
+        k: doc.number(k, positive=True, at_most=MAX_LENGTH_M, unit_hint=_METRES)
         for k in ("proximal_length", "distal_length", "fingertip_length", "link_thickness")
     }
     raw_contacts = doc.get("contacts")
     if not isinstance(raw_contacts, list) or not raw_contacts:
         raise doc.fail("contacts", "expected a non-empty list of [along, inward, lateral]")
     contacts = np.stack(
-        [_Doc({"contacts": c}, doc.prefix, doc.path).vector("contacts", 3) for c in raw_contacts]
+        [
+            _Doc({"contacts": c}, doc.prefix, doc.path).vector(
+                "contacts", 3, at_most=MAX_LENGTH_M, unit_hint=_METRES
+            )
+            for c in raw_contacts
+        ]
     )
     if np.any(contacts[:, 0] <= 0):
         raise doc.fail("contacts", "the 'along' coordinate of every contact must be positive")
-    limits = np.stack([doc.vector("proximal_limits", 2), doc.vector("distal_limits", 2)])
+    limits = np.stack(
+        [
+            doc.vector(k, 2, at_most=MAX_JOINT_ANGLE_RAD, unit_hint=_RADIANS)
+            for k in ("proximal_limits", "distal_limits")
+        ]
+    )
     for key, (lo, hi) in zip(("proximal_limits", "distal_limits"), limits, strict=True):
         if not lo < hi:
             raise doc.fail(key, f"expected [lower, upper] with lower < upper, found {[lo, hi]}")
@@ -320,11 +358,16 @@ def parse_hand(document: Mapping[str, Any], source: str) -> HandModel:
     actuation = doc.table_of("actuation")
     stiffness = doc.table_of("stiffness")
     prior = doc.table_of("prior")
-    prior_box = np.stack([prior.vector("proximal", 2), prior.vector("distal", 2)])
+    prior_box = np.stack(
+        [
+            prior.vector(k, 2, at_most=MAX_JOINT_ANGLE_RAD, unit_hint=_RADIANS)
+            for k in ("proximal", "distal")
+        ]
+    )
     for key, (lo, hi) in zip(("proximal", "distal"), prior_box, strict=True):
         if not lo < hi:
             raise prior.fail(key, f"expected [lower, upper] with lower < upper, found {[lo, hi]}")
-    abduction = actuation.number("abduction")
+    abduction = actuation.number("abduction", at_most=MAX_ABDUCTION_RAD, unit_hint=_RADIANS)
     raw_fingers = doc.get("fingers")
     if not isinstance(raw_fingers, list) or not all(isinstance(f, dict) for f in raw_fingers):
         raise doc.fail("fingers", "expected an array of tables [[fingers]]")
@@ -343,9 +386,15 @@ def parse_hand(document: Mapping[str, Any], source: str) -> HandModel:
         name=doc.text("name"),
         description=doc.text("description") if "description" in document else "",
         fingers=fingers,
-        spool_radius=actuation.number("spool_radius", positive=True),
-        proximal_pulley_radius=actuation.number("proximal_pulley_radius", positive=True),
-        distal_pulley_radius=actuation.number("distal_pulley_radius", positive=True),
+        spool_radius=actuation.number(
+            "spool_radius", positive=True, at_most=MAX_LENGTH_M, unit_hint=_METRES
+        ),
+        proximal_pulley_radius=actuation.number(
+            "proximal_pulley_radius", positive=True, at_most=MAX_LENGTH_M, unit_hint=_METRES
+        ),
+        distal_pulley_radius=actuation.number(
+            "distal_pulley_radius", positive=True, at_most=MAX_LENGTH_M, unit_hint=_METRES
+        ),
         k_proximal=stiffness.number("proximal", positive=True),
         k_distal=stiffness.number("distal", positive=True),
         k_tendon=stiffness.number("tendon", positive=True),
@@ -368,15 +417,29 @@ def load_hand(name_or_path: str | Path) -> HandModel:
         source = f"builtin:{text_name}"
     else:
         path = Path(name_or_path)
-        if path.suffix != ".toml" and not path.exists():
+        if not text_name.strip() or (path.suffix != ".toml" and not path.exists()):
             raise HandDescriptionError(
                 f"unknown hand '{text_name}': expected one of {', '.join(SHIPPED_HANDS)} "
                 "or the path of a .toml description"
             )
+        if path.is_dir():
+            raise HandDescriptionError(
+                "cannot read hand description: is a directory, expected a .toml file", path
+            )
         try:
             data = path.read_text(encoding="utf-8")
-        except (OSError, UnicodeDecodeError) as err:
-            raise HandDescriptionError(f"cannot read hand description: {err}", path) from err
+        except FileNotFoundError as err:
+            raise HandDescriptionError(
+                "cannot read hand description: file not found", path
+            ) from err
+        except OSError as err:
+            raise HandDescriptionError(
+                f"cannot read hand description: {err.strerror or err}", path
+            ) from err
+        except UnicodeDecodeError as err:
+            raise HandDescriptionError(
+                f"cannot read hand description: not UTF-8 text (byte {err.start})", path
+            ) from err
         source = str(path)
     try:
         document = tomllib.loads(data)

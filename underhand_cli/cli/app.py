@@ -6,6 +6,8 @@ library returns: a rich table on stderr, or one JSON object on stdout with ``--j
 
 from __future__ import annotations
 
+import math
+import tempfile
 from pathlib import Path
 from typing import Annotated, Any
 
@@ -18,7 +20,7 @@ from underhand_cli.atomic import check_output_path
 from underhand_cli.cli.common import ForceOpt, JsonOpt, SeedOpt, _ctx, console, run, warn
 from underhand_cli.cli.ingest_cmd import register as register_ingest
 from underhand_cli.cli.plan_cmd import register as register_plan
-from underhand_cli.errors import UsageError
+from underhand_cli.errors import LogWriteError, UsageError
 from underhand_cli.hand import SHIPPED_HANDS, HandModel, load_hand
 from underhand_cli.logio import summarize
 
@@ -153,6 +155,11 @@ def simulate(
         from underhand_cli.session import make_metadata, simulate_session, write_simulated_session
         from underhand_cli.sim import SimulatedHand, noise_profile
 
+        _seed(seed)
+        _positive("--twiddle", twiddle)
+        check_output_path(output, force=force)
+        if render is not None:
+            _check_render_folder(render, output)
         profile = noise_profile(noise)
         nominal = load_hand(hand)
         rng = np.random.default_rng(seed)
@@ -184,7 +191,14 @@ def simulate(
             poms = [
                 Pose(R, t) for R, t in zip(session.truth_pom.R, session.truth_pom.t, strict=True)
             ]
-            frames = write_rendered_frames(render, times, poms, np.random.default_rng([seed, 1]))
+            try:
+                frames = write_rendered_frames(
+                    render, times, poms, np.random.default_rng([seed, 1])
+                )
+            except OSError as err:
+                raise LogWriteError(
+                    f"cannot write the rendered frames: {err.strerror or err}", render
+                ) from err
             summary["rendered_frames"] = len(frames)
             summary["render_dir"] = str(render)
             if not c.json:
@@ -345,7 +359,14 @@ def estimate(
 
         if particles < 1:
             raise UsageError(f"--particles must be a positive count, found {particles}")
-        _positive("--pair-tolerance", pair_tolerance)
+        _seed(seed)
+        _positive("--pair-tolerance", pair_tolerance, at_most=MAX_PAIR_TOLERANCE_S)
+        for name, sigma in (
+            ("--sigma-position", sigma_position),
+            ("--sigma-rotation", sigma_rotation),
+        ):
+            if sigma is not None:
+                _positive(name, sigma)
         for path in (output, plot):
             if path is not None:
                 check_output_path(path, [log_file], force=force)
@@ -376,7 +397,7 @@ def estimate(
             TimeElapsedColumn(),
             console=console,
             transient=True,
-            disable=c.json,
+            disable=c.json or not console.is_terminal,  # piped: no stray blank line
         ) as progress:
             task = progress.add_task("estimate", total=session.n_states - 1, info="")
 
@@ -461,9 +482,41 @@ def _print_estimate(summary: dict[str, Any], hand: HandModel) -> None:
         console.print(f"median time per filter iteration: {spi * 1e3:.1f} ms")
 
 
-def _positive(name: str, value: float) -> None:
-    if not value > 0:
-        raise UsageError(f"{name} must be positive, found {value}")
+#: Largest --pair-tolerance, s: any window longer than a session pairs the same way, and
+#: the window is added to int64 nanosecond times.
+MAX_PAIR_TOLERANCE_S = 1e6
+
+
+def _positive(name: str, value: float, *, at_most: float = math.inf) -> None:
+    """Refuse an option value that is not a finite positive number (up to ``at_most``)."""
+    if not (math.isfinite(value) and 0 < value <= at_most):
+        bound = "" if math.isinf(at_most) else f" up to {at_most:g}"
+        raise UsageError(f"{name} must be a finite positive number{bound}, found {value}")
+
+
+def _seed(seed: int) -> None:
+    """Refuse a seed numpy's generator does not take."""
+    if seed < 0:
+        raise UsageError(f"--seed must be a non-negative integer, found {seed}")
+
+
+def _check_render_folder(folder: Path, output: Path) -> None:
+    """Refuse a ``--render`` folder that is a file, the output, or cannot be created."""
+    target = folder.resolve()
+    if target == output.resolve():
+        raise UsageError("--render must be a folder other than the output", folder)
+    if target.exists() and not target.is_dir():
+        raise LogWriteError("--render: exists and is not a folder", folder)
+    parent = next(p for p in (target, *target.parents) if p.exists())
+    if not parent.is_dir():
+        raise LogWriteError(f"--render: {parent} is not a folder", folder)
+    try:  # a real file, not os.access: root passes os.access on a read-only file system
+        with tempfile.TemporaryFile(dir=parent):
+            pass
+    except OSError as err:
+        raise LogWriteError(
+            f"--render: cannot create files in {parent}: {err.strerror or err}", folder
+        ) from err
 
 
 def main() -> None:

@@ -28,6 +28,14 @@ __all__ = ["register"]
 #: Rows of the per-waypoint table printed before it is abbreviated.
 _TABLE_ROWS = 60
 
+#: Largest --size, m: the hands reach a few centimetres; a larger value is a unit mistake.
+MAX_SIZE_M = 1.0
+
+
+def _check_seed(seed: int) -> None:
+    if seed < 0:
+        raise UsageError(f"--seed must be a non-negative integer, found {seed}")
+
 
 def _ctx(ctx: typer.Context, json_mode: bool) -> Ctx:
     obj = ctx.find_root().obj
@@ -71,8 +79,10 @@ def _waypoints(
             + (f"; found {', '.join(given)}" if given else "")
         )
     size_m = DEFAULT_SIZE_M if size is None else size
-    if not (math.isfinite(size_m) and size_m > 0):
-        raise UsageError(f"--size must be a positive length in m, found {size}")
+    if not (math.isfinite(size_m) and 0 < size_m <= MAX_SIZE_M):
+        raise UsageError(
+            f"--size must be a positive length in m, at most {MAX_SIZE_M:g}, found {size}"
+        )
     spacing_m = DEFAULT_SPACING_M * size_m / DEFAULT_SIZE_M if spacing is None else spacing
     if not (math.isfinite(spacing_m) and spacing_m > 0):
         raise UsageError(f"--spacing must be a positive length in m, found {spacing}")
@@ -236,6 +246,9 @@ def register(app: typer.Typer) -> None:
                 step = StepMethod(method)
             except ValueError:
                 raise UsageError(f"--method must be jt or dls, found '{method}'") from None
+            _check_seed(seed)
+            if not (math.isfinite(tolerance) and tolerance > 0):
+                raise UsageError(f"--tolerance must be a positive length in m, found {tolerance}")
             settings = PlannerSettings(
                 method=step, max_iterations=max_iterations, tolerance_m=tolerance
             )
@@ -343,6 +356,7 @@ def register(app: typer.Typer) -> None:
             from underhand_cli.session import make_metadata
             from underhand_cli.sim import noise_profile
 
+            _check_seed(seed)
             if noise is not None:
                 noise_profile(noise)  # an unknown name fails before any work
             for out in (output, plot):
