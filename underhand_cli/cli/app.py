@@ -217,18 +217,17 @@ def simulate(
 def info(
     ctx: typer.Context,
     file: Annotated[Path, typer.Argument(help="Any MCAP file.")],
-    strict: Annotated[bool, typer.Option("--strict", help="Refuse a truncated file.")] = False,
+    strict: Annotated[
+        bool,
+        typer.Option("--strict", help="Refuse a truncated file; check every chunk's CRC."),
+    ] = False,
     json_mode: JsonOpt = False,
 ) -> None:
     """Print the topics, schemas, counts, time range and metadata of an MCAP file."""
     c = _ctx(ctx, json_mode)
 
     def body() -> dict[str, Any]:
-        s = summarize(file)
-        if strict and s.salvage is not None:
-            from underhand_cli.logio import read_log
-
-            read_log(file, strict=True)  # raises the refusal
+        s = summarize(file, strict=strict)
         topics: list[dict[str, Any]] = [
             {
                 "topic": t.topic,
@@ -371,9 +370,14 @@ def estimate(
             if path is not None:
                 check_output_path(path, [log_file], force=force)
         log = read_log(log_file, strict=strict)
+        if log.salvage is not None:  # before the session is checked: it may fail for this
+            s = log.salvage
+            warn(
+                c,
+                f"{log_file}: the file is not whole: recovered {s.messages_recovered} messages; "
+                f"it breaks at byte {s.valid_bytes} ({s.reason})",
+            )
         session = session_from_log(log, pair_tolerance_ns=int(pair_tolerance * 1e9))
-        if session.salvaged:
-            warn(c, f"{log_file}: the file is not whole: {session.salvaged}")
         for note in session.repairs:
             warn(c, f"{log_file}: repaired: {note}")
         model_hand = _resolve_hand(hand, session.hand_name, log_file)

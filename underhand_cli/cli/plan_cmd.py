@@ -16,7 +16,16 @@ import numpy as np
 import typer
 from rich.table import Table
 
-from underhand_cli.cli.common import Ctx, ForceOpt, JsonOpt, SeedOpt, console, run, warn
+from underhand_cli.cli.common import (
+    Ctx,
+    ForceOpt,
+    JsonOpt,
+    SeedOpt,
+    _command_line,
+    console,
+    run,
+    warn,
+)
 from underhand_cli.errors import UsageError
 
 if TYPE_CHECKING:
@@ -38,9 +47,11 @@ def _check_seed(seed: int) -> None:
 
 
 def _ctx(ctx: typer.Context, json_mode: bool) -> Ctx:
+    """The command's :class:`Ctx`, with the command line rebuilt for the output metadata
+    (not ``sys.argv``, which is the test runner's under ``CliRunner``)."""
     obj = ctx.find_root().obj
     debug = bool(obj.get("debug")) if isinstance(obj, dict) else False
-    return Ctx(debug=debug, json=json_mode)
+    return Ctx(debug=debug, json=json_mode, command=_command_line(ctx))
 
 
 def _waypoints(
@@ -109,6 +120,24 @@ def _waypoints(
     return random_se3_path(random_se3, rng), (
         f"{random_se3} random SE(3) waypoints (+-5 mm, +-0.2 rad roll and pitch, seed {seed})"
     )
+
+
+def _check_input(c: Ctx, path: Path) -> None:
+    """Refuse an input MCAP that was cut short; warn of messages sorted into log-time order.
+
+    ``plan --from`` and ``replay`` read files underhand wrote whole (an estimate, a plan), so a
+    file cut short is damage, not a crashed recording to salvage as ``estimate`` does. The
+    planner then reads the file again (``read_log`` of the 590 kB sample estimate: 0.09 s).
+    """
+    from underhand_cli.logio import read_log
+
+    log = read_log(path, strict=True)
+    for topic, n in log.reordered.items():
+        warn(
+            c,
+            f"{path}: repaired: topic {topic}: {n} message(s) out of log-time order in the "
+            "file, sorted",
+        )
 
 
 def _fmt(value: float | None, digits: int = 3) -> str:
@@ -260,6 +289,7 @@ def register(app: typer.Typer) -> None:
             for out in (output, plot):
                 if out is not None:
                     check_output_path(out, [source], force=force)
+            _check_input(c, source)
             start = load_plan_start(source, hand=hand)
             model = MotionModel(start.hand)
             result = plan_path(model, start, path, settings)
@@ -282,7 +312,7 @@ def register(app: typer.Typer) -> None:
             if output is not None:
                 noise = start.truth.noise_profile if start.truth is not None else None
                 meta = make_metadata(
-                    None,
+                    c.command,
                     start.hand,
                     seed,
                     noise,
@@ -362,6 +392,7 @@ def register(app: typer.Typer) -> None:
             for out in (output, plot):
                 if out is not None:
                     check_output_path(out, [plan_file], force=force)
+            _check_input(c, plan_file)
             loaded = read_plan(plan_file, hand=hand)
             settings = ReplaySettings(closed_loop=closed_loop, pom_filter=not raw_perception)
             rng = np.random.default_rng(seed)
@@ -387,7 +418,7 @@ def register(app: typer.Typer) -> None:
             }
             if output is not None:
                 meta = make_metadata(
-                    None,
+                    c.command,
                     loaded.start.hand,
                     seed,
                     result.noise.name,
