@@ -238,8 +238,19 @@ HAND_COMMANDS = {
 }
 
 
-@pytest.mark.parametrize(("hand", "match"), HAND_CASES, ids=[h or "empty" for h, _ in HAND_CASES])
-@pytest.mark.parametrize("command", list(HAND_COMMANDS))
+#: The cases of the issue (unknown name, missing key, wrong type, negative length) and a
+#: missing file run through every command; ``hands show`` and ``simulate`` take them all (the
+#: hand is loaded by the same ``load_hand`` everywhere, so the rest would repeat them).
+ISSUE_HAND_CASES = ("six_finger", "missing_key", "wrong_type", "negative_length", "absent")
+BAD_HANDS = [
+    pytest.param(command, hand, match, id=f"{command}-{hand.replace('{hands}/', '') or 'empty'}")
+    for command in HAND_COMMANDS
+    for hand, match in HAND_CASES
+    if command in ("hands show", "simulate") or any(k in hand for k in ISSUE_HAND_CASES)
+]
+
+
+@pytest.mark.parametrize(("command", "hand", "match"), BAD_HANDS)
 def test_bad_hand(command: str, hand: str, match: str, chain: Chain, tmp_path: Path) -> None:
     template = [a.replace("{hand}", hand) for a in HAND_COMMANDS[command]]
     args = fill(template, chain, tmp_path / "out.mcap")
