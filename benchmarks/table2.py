@@ -14,13 +14,20 @@ Protocol (``docs/planning.md`` explains every choice):
   (``run_estimator``, 10 000 particles, written and read back through the estimate file as
   ``underhand estimate`` does), a plan from the estimate (``plan_path``) and its replay
   against the real hand (``replay_plan``), errors against the TRUE POM.
+* **Joint stops.** The replays run on a simulated hand with mechanical joint stops and
+  tendons that go slack instead of pushing (``SimulatedHand(joint_stops=True)``), settled at
+  the session's final state; the estimation sessions are simulated as by
+  ``underhand simulate`` and Table 1 (no stops) unless ``--session-stops``.
+  ``--no-joint-stops`` replays on the hand without stops (as before they existed).
 * **Letter size and grasp selection.** The simulated hand's in-hand workspace around a
-  sampled grasp is a few millimetres (joint limits and tendon slack, measured in the
-  "paper-size letters" table this script writes), so the paper's 30 mm letters are out of
+  sampled grasp is a few millimetres (joint limits and tendon slack; the "workspace" tables
+  this script writes measure it, and which letters it holds at the paper's 30 mm, at 15 mm,
+  the smallest size the paper's text allows, and at 6 mm), so the paper's letters are out of
   reach. Letters are written at ``--size`` (default 6 mm, waypoints ``size / 5`` apart:
   the paper's letters at 1/5 scale, same waypoint count) and a fresh grasp is kept only if
-  the letter is reachable on the *true* hand from the session's final state (the
-  experimenter places the object where the letter fits); the acceptance rate is reported.
+  the letter is reachable on the *true* hand (with its stops) from the session's final state
+  (the experimenter places the object where the letter fits); the acceptance rate is
+  reported.
 * **Random SE(3).** ``--se3-trials`` trials, each from a fresh grasp and estimate, one
   waypoint sampled around the start pose (+-5 mm per axis, +-0.2 rad roll and pitch, no
   yaw), no selection.
@@ -51,12 +58,18 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
+from underhand_cli.errors import MotionModelError  # noqa: E402
 from underhand_cli.estimate_output import write_estimate  # noqa: E402
 from underhand_cli.estimator import EstimatorSettings, run_estimator  # noqa: E402
 from underhand_cli.hand import load_hand  # noqa: E402
 from underhand_cli.logio import read_log  # noqa: E402
 from underhand_cli.motion import MotionModel  # noqa: E402
-from underhand_cli.paths import WaypointKind, letter_path, random_se3_path  # noqa: E402
+from underhand_cli.paths import (  # noqa: E402
+    WaypointKind,
+    Waypoints,
+    letter_path,
+    random_se3_path,
+)
 from underhand_cli.planner import (  # noqa: E402
     PlannerSettings,
     PlanStart,
@@ -73,7 +86,12 @@ from underhand_cli.session import (  # noqa: E402
     simulate_session,
     write_simulated_session,
 )
-from underhand_cli.sim import SimulatedHand, noise_profile  # noqa: E402
+from underhand_cli.sim import (  # noqa: E402
+    JOINT_STOP_TOLERANCE_RAD,
+    Grasp,
+    SimulatedHand,
+    noise_profile,
+)
 
 START = "<!-- table2:start -->"
 END = "<!-- table2:end -->"
@@ -105,6 +123,10 @@ VARIANTS = (
 DEFAULT = VARIANTS[0][0]
 #: Planning on the TRUE hand from the true configuration: the joint limits are exact.
 EXACT = PlannerSettings(limit_allowance_rad=0.0)
+#: Which simulated hands have joint stops (``sim.py``, ``joint_stops``): the estimation
+#: session's (default no: as ``underhand simulate`` and Table 1, ``--session-stops``) and
+#: the replay's (default yes, ``--no-joint-stops`` for the hand without them).
+STOPS = {"session": False, "replay": True}
 
 
 @dataclass
@@ -115,6 +137,8 @@ class Trial:
     trial: int
     tries: int
     estimate_error_rad: float
+    #: How far the replay hand's stops moved the session's final configuration, rad.
+    settle_rad: float = 0.0
     replays: dict[str, Replay] = field(default_factory=dict)
     plans: dict[str, dict[str, Any]] = field(default_factory=dict)
     floor: dict[str, Any] = field(default_factory=dict)
@@ -127,12 +151,16 @@ def fresh_chain(
     particles: int,
     accept: Any,
 ) -> tuple[PlanStart, int, SimulatedHand]:
-    """Sample grasps until ``accept(sim)``; simulate, estimate and load the plan start."""
+    """Sample grasps until ``accept(replay_hand(sim))``; simulate, estimate, load the start."""
     profile = noise_profile("paper")
     for tries in range(1, 401):
-        sim = SimulatedHand(hand, profile, rng)
+        sim = SimulatedHand(hand, profile, rng, joint_stops=STOPS["session"])
         session = simulate_session(sim, STEPS, TWIDDLE, rng)
-        if not accept(sim):
+        try:
+            held = replay_hand(sim)
+        except MotionModelError:
+            continue  # the session ended where the hand with stops cannot hold the object
+        if not accept(held):
             continue
         session_path = folder / "session.mcap"
         meta = make_metadata("benchmarks/table2.py", hand, None, "paper", twiddle_rad=repr(TWIDDLE))
@@ -158,6 +186,22 @@ def fresh_chain(
         )
         return load_plan_start(estimate_path), tries, sim
     raise RuntimeError("no acceptable grasp in 400 tries")
+
+
+def replay_hand(sim: SimulatedHand) -> SimulatedHand:
+    """The hand a replay of ``sim``'s session runs on: the same real hand and grasp at the
+    session's final state, with joint stops if the replay has them (then settled with the
+    stops at its motors, as ``replay.simulated_hand`` does: a session without stops can end
+    past a limit). Without noise: only its state and model are used here."""
+    if not STOPS["replay"] or sim.joint_stops:
+        return sim
+    return SimulatedHand(
+        sim.real_hand,
+        noise_profile("none"),
+        np.random.default_rng(0),  # unused: no parameter noise, the grasp is given
+        grasp=Grasp(config=sim.config.copy(), pom_in_grasp=sim.grasp.pom_in_grasp),
+        joint_stops=True,
+    )
 
 
 def truth_start(sim: SimulatedHand) -> PlanStart:
@@ -243,12 +287,21 @@ def run_trial(
     def accept(sim: SimulatedHand) -> bool:
         if not select:
             return True
+        if np.any(sim.tension() <= 0.0):
+            return False  # a slack tendon: the hand is not holding the object firmly
         plan = plan_path(MotionModel(sim.real_hand), truth_start(sim), waypoints, EXACT)
         return all(r.reached for r in plan.results if r.scored)
 
-    start, tries, sim = fresh_chain(hand, rng, folder, particles, accept)
+    start, tries, session_sim = fresh_chain(hand, rng, folder, particles, accept)
     assert start.truth is not None
-    out = Trial(name, trial, tries, float(np.max(np.abs(start.config - start.truth.config))))
+    sim = replay_hand(session_sim)
+    out = Trial(
+        name,
+        trial,
+        tries,
+        float(np.max(np.abs(start.config - start.truth.config))),
+        settle_rad=float(np.max(np.abs(sim.config - session_sim.config))),
+    )
     if waypoints.kind is WaypointKind.SE3:
         out.floor = closest_reachable(sim, waypoints)
     model = MotionModel(hand)
@@ -260,21 +313,23 @@ def run_trial(
         replay_rng = np.random.default_rng([seed, sum(map(ord, name)), trial, 1])
         out.replays[variant] = replay_plan(
             as_loaded(plans[method]),
-            ReplaySettings(closed_loop=closed, pom_filter=filtered),
+            ReplaySettings(closed_loop=closed, pom_filter=filtered, joint_stops=STOPS["replay"]),
             replay_rng,
             noise="paper",
         )
     return out
 
 
-def pooled(trials: list[Trial], variant: str) -> dict[str, float]:
+def pooled(trials: list[Trial], variant: str) -> dict[str, Any]:
     """Mean and std over every scored waypoint of every trial (as the paper's Table 2)."""
     its, errs, oris = [], [], []
-    limit_states = states = 0
+    limit_states = stop_states = slack_states = states = 0
     excess = 0.0
     for t in trials:
         stats = t.replays[variant].statistics()
         limit_states += stats["true_joint_limit_states"]
+        stop_states += stats["true_joint_stop_states"]
+        slack_states += stats["true_slack_tendon_states"]
         states += len(t.replays[variant].steps)
         excess = max(excess, stats["max_true_joint_limit_excess_rad"])
         for r in t.replays[variant].results:
@@ -292,26 +347,108 @@ def pooled(trials: list[Trial], variant: str) -> dict[str, float]:
         "ori_std": float(np.std(oris)),
         "n": len(errs),
         "limit": f"{limit_states}/{states} ({excess:.3f})",
+        "stop": f"{stop_states}/{states}",
+        "excess": excess,
+        "slack": f"{slack_states}/{states}",
     }
 
 
-def paper_size_reachability(seed: int, grasps: int) -> dict[str, tuple[float, int]]:
-    """Fraction of waypoints of 30 mm letters reachable on the true hand of fresh grasps."""
+#: Letters of the workspace study: (cap height, spacing), m: the paper's reading (30 mm,
+#: waypoints 6 mm apart), the smallest cap height the paper's text allows for our "J"
+#: (15 mm: its long edge, 0.8 em, one 12 mm step) at the paper's spacing, and the letters
+#: Table 2 is measured with (6 mm, 1.2 mm apart).
+STUDY_SIZES = ((0.030, 0.006), (0.015, 0.006), (0.006, 0.0012))
+STUDY_PLANES = ("xy", "xz", "yz")
+#: Directions of the straight-line travel study, palm frame.
+DIRECTIONS = {
+    "+x": (1.0, 0.0, 0.0),
+    "-x": (-1.0, 0.0, 0.0),
+    "+y": (0.0, 1.0, 0.0),
+    "-y": (0.0, -1.0, 0.0),
+    "+z": (0.0, 0.0, 1.0),
+    "-z": (0.0, 0.0, -1.0),
+}
+TRAVEL_STEP = 0.5e-3
+TRAVEL_MAX = 0.03
+
+
+@dataclass
+class Workspace:
+    """The workspace study over fresh grasps (true hand, true configuration, no noise)."""
+
+    grasps: int
+    #: (size, plane, letter) -> (mean fraction of waypoints reached, whole letters reached)
+    letters: dict[tuple[float, str, str], tuple[float, int]]
+    #: direction -> [(travel before the first missed waypoint (mm), what stopped it)]
+    travel: dict[str, list[tuple[float, str]]]
+    #: (n,) the sampled grasps' configurations, rad
+    configs: np.ndarray
+
+
+def _blocker(plan: Any, first: int, lim: np.ndarray, names: tuple[str, ...]) -> str:
+    """What stopped a straight line at waypoint ``first``: the planner's reason, and for a
+    joint limit the kind of joint (proximal / distal) closest to its limit there."""
+    reason = plan.results[first].reason or "max_iterations"
+    if reason != "joint_limits" and reason != "stalled":
+        return reason
+    prev = plan.results[first - 1] if first > 0 else None
+    k = 0 if prev is None else prev.first_command + prev.iterations
+    c = plan.configs[min(k, len(plan.configs) - 1)]
+    margin = np.minimum(c - lim[:, 0], lim[:, 1] - c)
+    j = int(np.argmin(margin))
+    kind = names[j].split("/")[-1]
+    side = "lower" if c[j] - lim[j, 0] <= lim[j, 1] - c[j] else "upper"
+    return f"{reason} ({kind} at {margin[j]:.2f} rad from its {side} limit)"
+
+
+def workspace_study(seed: int, grasps: int) -> Workspace:
+    """Letters and straight lines Algorithm 3 reaches on the TRUE hand of fresh grasps.
+
+    Each grasp is a fresh ``SimulatedHand`` (``paper`` profile, its own real hand), planned
+    from the true configuration with the exact joint limits (``EXACT``), without noise: what
+    the hand can do at all, before estimation or perception errors.
+    """
     hand = load_hand("model_o")
     rng = np.random.default_rng([seed, 30])
-    out: dict[str, tuple[float, int]] = {}
-    sims = [SimulatedHand(hand, noise_profile("paper"), rng) for _ in range(grasps)]
-    for letter in "IJR":
-        fractions, full = [], 0
-        for sim in sims:
-            plan = plan_path(
-                MotionModel(sim.real_hand), truth_start(sim), letter_path(letter), EXACT
+    sims = [
+        SimulatedHand(hand, noise_profile("paper"), rng, joint_stops=STOPS["replay"])
+        for _ in range(grasps)
+    ]
+    letters: dict[tuple[float, str, str], tuple[float, int]] = {}
+    for size, spacing in STUDY_SIZES:
+        for plane in STUDY_PLANES:
+            for letter in "IJR":
+                path = letter_path(letter, size_m=size, plane=plane, spacing_m=spacing)  # type: ignore[arg-type]
+                fractions, full = [], 0
+                for sim in sims:
+                    plan = plan_path(MotionModel(sim.real_hand), truth_start(sim), path, EXACT)
+                    reached = [r.reached for r in plan.results if r.scored]
+                    fractions.append(float(np.mean(reached)))
+                    full += all(reached)
+                letters[(size, plane, letter)] = (float(np.mean(fractions)), full)
+    travel: dict[str, list[tuple[float, str]]] = {d: [] for d in DIRECTIONS}
+    k = round(TRAVEL_MAX / TRAVEL_STEP)
+    for sim in sims:
+        model = MotionModel(sim.real_hand)
+        for name, v in DIRECTIONS.items():
+            positions = np.arange(k + 1)[:, None] * TRAVEL_STEP * np.asarray(v)
+            line = Waypoints(
+                positions,
+                None,
+                np.ones(k + 1, dtype=bool),
+                ("",) * (k + 1),
+                WaypointKind.TRANSLATION,
             )
-            reached = [r.reached for r in plan.results if r.scored]
-            fractions.append(float(np.mean(reached)))
-            full += all(reached)
-        out[letter] = (float(np.mean(fractions)), full)
-    return out
+            plan = plan_path(model, truth_start(sim), line, EXACT)
+            first = next((r.index for r in plan.results if not r.reached), k + 1)
+            why = (
+                _blocker(plan, first, sim.real_hand.joint_limits, hand.joint_names)
+                if first <= k
+                else f"reached {TRAVEL_MAX * 1e3:g} mm"
+            )
+            travel[name].append(((first - 1) * TRAVEL_STEP * 1e3, why))
+    configs = np.stack([sim.config for sim in sims])
+    return Workspace(grasps, letters, travel, configs)
 
 
 def figure(letter_trials: dict[str, list[Trial]], path: Path) -> None:
@@ -368,6 +505,34 @@ def model_error(letter_trials: dict[str, list[Trial]]) -> tuple[float, float]:
     return float(np.median(ratios)), float(np.percentile(ratios, 90))
 
 
+def stops_sentence(letter_trials: dict[str, list[Trial]], se3_trials: list[Trial]) -> str:
+    """The protocol's sentence on which simulated hands have joint stops."""
+    trials = [t for ts in letter_trials.values() for t in ts] + se3_trials
+    moved = [t.settle_rad for t in trials if t.settle_rad > 1e-6]
+    if STOPS["replay"]:
+        text = (
+            "The replays run on a simulated hand with mechanical joint stops and tendons that "
+            "go slack instead of pushing (`underhand_cli/sim.py`, `solve_with_stops`): a joint "
+            "a command pushes into its limit stays there while the rest of the hand moves on. "
+        )
+    else:
+        text = (
+            "The replays run on a simulated hand WITHOUT joint stops (`--no-joint-stops`): "
+            "it follows the motion model past its joint limits. "
+        )
+    if STOPS["session"]:
+        text += "The estimation sessions' hand has the same stops (`--session-stops`). "
+    elif STOPS["replay"]:
+        text += (
+            "The estimation sessions are simulated as by `underhand simulate` and Table 1, "
+            "without stops; the replay hand is the session's real hand at its final state, "
+            f"settled with the stops: in {len(moved)} of {len(trials)} trials that state was "
+            "past a joint limit and the stops moved it (by at most "
+            f"{max(moved, default=0.0):.3f} rad). "
+        )
+    return text
+
+
 def pm(mean: float, std: float, digits: int = 2) -> str:
     return f"{mean:.{digits}f} ± {std:.{digits}f}"
 
@@ -381,7 +546,7 @@ def report(
     command: str,
     letter_trials: dict[str, list[Trial]],
     se3_trials: list[Trial],
-    reach: dict[str, tuple[float, int]],
+    work: Workspace,
     seconds: float,
 ) -> str:
     lines: list[str] = []
@@ -406,14 +571,18 @@ def report(
         f"Protocol: Model O, `paper` noise profile; every trial is a fresh simulated grasp, a "
         f"fresh session ({STEPS} motor twiddles of {TWIDDLE} rad) and a fresh estimate, then "
         f"`plan` and `replay` (closed loop, "
-        f"maxIter 10 per waypoint, tolerance 0.2 mm). Errors are against the TRUE POM, "
+        f"maxIter 10 per waypoint, tolerance 0.2 mm). "
+        + stops_sentence(letter_trials, se3_trials)
+        + "Errors are against the TRUE POM, "
         f"with the targets anchored at the true start pose. Letters are written "
         f"{args.size * 1e3:g} mm high with waypoints {args.size / 5 * 1e3:g} mm apart "
         f'({2 * args.size / 5 * 1e3:g} mm on the long edge of "J"): the paper\'s letters at '
         f"1/{0.03 / args.size:g} scale, because the simulated hand cannot reach the paper's "
-        "size (see *Paper-size letters* below); a grasp is kept only if the letter is "
-        "reachable on the true hand from where the session ends. Mean ± std are over all "
-        "scored waypoints of all trials of a letter, as in the paper's table."
+        "size (see *Paper-size letters and the workspace* below); a grasp is kept only if "
+        "the letter is reachable on the true hand from where the session ends, with every "
+        "tendon taut. "
+        "Mean ± std are over all scored waypoints of all trials of a letter, as in the "
+        "paper's table."
     )
     add("")
     add("### Table 2: closed loop, default controller (DLS, filtered POM)")
@@ -421,9 +590,9 @@ def report(
     add(
         "| letter | iterations / waypoint | paper | error (mm) | paper | max error (mm) "
         "| waypoints | grasps tried per accepted | max joint error of the estimates (rad) "
-        "| true hand past a joint limit: states (max rad) |"
+        "| true hand on a joint stop: states | slack tendon: states |"
     )
-    add("|---|---|---|---|---|---|---|---|---|---|")
+    add("|---|---|---|---|---|---|---|---|---|---|---|")
     for letter in "IJR":
         trials = letter_trials[letter]
         s = pooled(trials, DEFAULT)
@@ -433,7 +602,7 @@ def report(
         add(
             f"| {letter} | {pm(s['it_mean'], s['it_std'], 1)} | {pi} ± {psd} | "
             f"{pm(s['err_mean'], s['err_std'])} | {pe} ± {pesd} | {s['err_max']:.2f} | {s['n']} "
-            f"| {tries:.1f} | {est:.3f} | {s['limit']} |"
+            f"| {tries:.1f} | {est:.3f} | {s['stop']} | {s['slack']} |"
         )
     add("")
     add("### What each part buys (letters, all trials pooled)")
@@ -495,20 +664,20 @@ def report(
     add("")
     add(
         "| variant | position error (mm) | orientation error (rad) | iterations "
-        "| true hand past a joint limit: states (max rad) |"
+        "| true hand on a joint stop: states | slack tendon: states |"
     )
-    add("|---|---|---|---|---|")
+    add("|---|---|---|---|---|---|")
     for variant, *_ in VARIANTS:
         s = pooled(se3_trials, variant)
         err, ori = pm(s["err_mean"], s["err_std"]), pm(s["ori_mean"], s["ori_std"], 3)
-        add(f"| {variant} | {err} | {ori} | {s['it_mean']:.1f} | {s['limit']} |")
+        add(f"| {variant} | {err} | {ori} | {s['it_mean']:.1f} | {s['stop']} | {s['slack']} |")
     floor_p = float(np.mean([t.floor["position_mm"] for t in se3_trials]))
     floor_r = float(np.mean([t.floor["orientation_rad"] for t in se3_trials]))
     add(
         f"| closest reachable pose (TRUE hand, no noise, grid search over the motors) "
-        f"| {floor_p:.2f} | {floor_r:.3f} | - | none (searched within the limits) |"
+        f"| {floor_p:.2f} | {floor_r:.3f} | - | searched within the limits | none |"
     )
-    add(f"| paper, on hardware | {PAPER_SE3[0]} | {PAPER_SE3[1]} | - | - |")
+    add(f"| paper, on hardware | {PAPER_SE3[0]} | {PAPER_SE3[1]} | - | - | - |")
     add("")
     add(
         f"{len(se3_trials)} trials, one waypoint each (sampled around the start pose: ±5 mm "
@@ -516,18 +685,92 @@ def report(
         "weighs 1 mm like 0.05 rad (0.02 m/rad)."
     )
     add("")
-    add("### Paper-size letters (30 mm, waypoints 6 mm apart)")
-    add("")
+    every = [pooled(ts, v) for ts in [*letter_trials.values(), se3_trials] for v, *_ in VARIANTS]
+    past = sum(int(e["limit"].split("/")[0]) for e in every)
+    replays = [
+        r for ts in [*letter_trials.values(), se3_trials] for t in ts for r in t.replays.values()
+    ]
+    failed = sum(r.failed_steps for r in replays)
+    commands = sum(len(r.steps) - 1 for r in replays)
+    worst = max(float(e["excess"]) for e in every)
     add(
-        f"Fraction of waypoints Algorithm 3 reaches on the TRUE hand, from the true "
-        f"configuration, without noise, over {args.reach_grasps} fresh grasps:"
+        f"Over every replay above the true hand was past a joint limit (by more than "
+        f"{JOINT_STOP_TOLERANCE_RAD:g} rad) in {past} states; the "
+        f"largest excess was {worst:.1e} rad. *On a joint stop*: a joint within "
+        f"{JOINT_STOP_TOLERANCE_RAD:g} rad of its limit. *Slack tendon*: a tendon shorter "
+        "than its path, which carries no load (the finger is held by its springs and the "
+        "grasp only; the model's contacts are bilateral, so the simulated object stays held "
+        "where a real one could slip). The planner avoids both on its model; the true hand "
+        f"refused {failed} of {commands} commands over all replays (no equilibrium near the "
+        "state: the hand stays where it is)."
     )
     add("")
-    add("| letter | waypoints reached | grasps where the whole letter is reachable |")
-    add("|---|---|---|")
-    for letter in "IJR":
-        frac, full = reach[letter]
-        add(f"| {letter} | {frac * 100:.0f}% | {full} of {args.reach_grasps} |")
+    add("### Paper-size letters and the workspace of the simulated hand")
+    add("")
+    add(
+        f"What Algorithm 3 reaches on the TRUE hand of {work.grasps} fresh grasps (no session: "
+        "the sampled grasp itself), from the true configuration, with the exact joint limits "
+        "and no noise: the workspace before any estimation or perception error. Letters at "
+        '30 mm (`DEFAULT_SIZE_M`, waypoints 6 mm apart, 12 mm on the long edge of "J"), at '
+        "15 mm with the same spacings (the smallest cap height the paper's text allows for "
+        'our "J": its long edge, 0.8 em, one 12 mm step; see `underhand_cli/paths.py`) and '
+        "as measured above (6 mm, 1.2 mm apart), in each `--plane`; waypoints reached (mean "
+        "over grasps) and grasps where the whole letter is reached:"
+    )
+    add("")
+    add("| letters | plane | I | J | R |")
+    add("|---|---|---|---|---|")
+    for size, spacing in STUDY_SIZES:
+        for plane in STUDY_PLANES:
+            cells = []
+            for letter in "IJR":
+                frac, full = work.letters[(size, plane, letter)]
+                cells.append(f"{frac * 100:.0f}%, {full}/{work.grasps}")
+            add(
+                f"| {size * 1e3:g} mm, {spacing * 1e3:g} mm apart | {plane} | "
+                + " | ".join(cells)
+                + " |"
+            )
+    add("")
+    add(
+        f"Straight lines from the same grasps: waypoints every {TRAVEL_STEP * 1e3:g} mm along "
+        f"each palm axis, up to {TRAVEL_MAX * 1e3:g} mm; the travel is the distance to the "
+        "last waypoint reached before the first one missed, and *stopped by* the planner's "
+        "reason there (`joint_limits`: a step would put a joint past its limit; "
+        "`tendon_slack`: a step would slacken a tendon; `stalled`: no feasible step reduces "
+        "the error, i.e. the limit-aware step slid along the boundary as far as it goes), with "
+        "the kind of joint closest to its limit:"
+    )
+    add("")
+    add("| direction | travel: median (mm) | 90th percentile | max | stopped by (grasps) |")
+    add("|---|---|---|---|---|")
+    for name, rows in work.travel.items():
+        mm = np.array([a for a, _ in rows])
+        kinds: dict[str, int] = {}
+        for _, why in rows:
+            key = why.split(" at ")[0] + (")" if " at " in why else "")
+            kinds[key] = kinds.get(key, 0) + 1
+        top = ", ".join(f"{k} {v}" for k, v in sorted(kinds.items(), key=lambda kv: -kv[1]))
+        add(
+            f"| {name} | {np.median(mm):.1f} | {np.percentile(mm, 90):.1f} | {mm.max():.1f} "
+            f"| {top} |"
+        )
+    add("")
+    lim = load_hand("model_o").joint_limits
+    margin = work.configs - lim[:, 0]
+    prox, dist = margin[:, 0::2], margin[:, 1::2]
+    add(
+        "The sampled grasps (`sim.py` `sample_grasps`: every fingertip grasp of the Model O "
+        "geometry with the pads facing the object, inside the prior box of "
+        "`hands/model_o.toml`) have nearly straight fingers: over these grasps the median "
+        f"distance of a proximal joint from its lower limit (-0.1 rad) is "
+        f"{np.median(prox):.2f} rad and of a distal joint from its own (0) "
+        f"{np.median(dist):.2f} rad; in {np.mean(np.min(margin, axis=1) < 0.1) * 100:.0f}% "
+        "of grasps some joint is within 0.1 rad of its lower limit. Moving the object "
+        "extends some fingers, which reach those limits (or slacken their tendons) within "
+        "millimetres. The paper's own protocol implies more: its random SE(3) waypoints are "
+        "sampled ±5 mm along every axis, z included."
+    )
     add("")
     add("### Goals of issue 4")
     add("")
@@ -556,32 +799,47 @@ def report(
         f"{se3['ori_mean']:.3f} rad | {verdict(se3['ori_mean'] <= GOALS['se3_rad'])} |"
     )
     add("")
-    add(
-        (
-            f"Why: the letter goals are met at {args.size * 1e3:g} mm letters on grasps that "
-            "fit them, not at the paper's 30 mm size, which "
-            if it_max <= GOALS["iterations"] and err_max <= GOALS["error_mm"]
-            else f"Why: the letter goals are not met even at {args.size * 1e3:g} mm (worst "
-            f"letter {it_max:.1f} iterations, {err_max:.2f} mm); and the paper's 30 mm size, "
-        )
-        + "the simulated Model O cannot reach (table above: the grasps the simulator "
-        "samples sit within about 0.1 rad of a joint limit, distal >= 0 or proximal >= -0.1 "
-        "rad, or close to a slack tendon). The random SE(3) goals are limited by the hand, "
-        f"not by the controller: with 3 motors only 3 of the 5 constrained pose coordinates "
-        f"can be met, and the closest pose the true hand can reach at all (within its joint "
-        f"limits, tendons taut) is on average {floor_p:.2f} mm and {floor_r:.3f} rad from the "
-        "target (the *closest reachable pose* row, a floor for any controller that respects "
-        "the limits)."
-        + (
-            f" The replays can end closer than that floor because the simulated hand does not "
-            f"stop at its joint limits: under the default controller the true hand was past a "
-            f"limit in {se3['limit']} states (max excess in rad), which a real hand cannot do; "
-            "the controller plans within the limits widened by 0.05 rad, the estimate's "
-            "accuracy, and the estimate's own error adds to that."
-            if se3["err_mean"] < floor_p
-            else ""
-        )
+    full30 = sum(work.letters[(0.030, p, L)][1] for p in STUDY_PLANES for L in "IJR")
+    touched: list[float] = []
+    clean: list[float] = []
+    for L in "IJR":
+        for t in letter_trials[L]:
+            stats = t.replays[DEFAULT].statistics()
+            hit = stats["true_joint_stop_states"] + stats["true_slack_tendon_states"] > 0
+            (touched if hit else clean).append(stats["mean_position_error_mm"])
+    letters_met = it_max <= GOALS["iterations"] and err_max <= GOALS["error_mm"]
+    why = (
+        f"Why: the letter goals are met at {args.size * 1e3:g} mm letters on grasps that fit "
+        "them, not at the paper's 30 mm size. "
+        if letters_met
+        else f"Why: the letter goals are not all met even at {args.size * 1e3:g} mm (worst "
+        f"letter {it_max:.1f} iterations, {err_max:.2f} mm). "
     )
+    if touched:
+        why += (
+            f"The letter trials whose default replay never had the true hand on a joint stop "
+            f"or with a slack tendon ended {np.mean(clean) if clean else math.nan:.2f} mm from "
+            f"the waypoints on average ({len(clean)} trials); those where it had, "
+            f"{np.mean(touched):.2f} mm ({len(touched)} trials): the controller's model has "
+            "no stops and lets tendons push, so it mispredicts there. "
+        )
+    why += (
+        f"At the paper's 30 mm, {full30} of the {work.grasps} grasps of the workspace study "
+        "reach a whole letter in any plane (straight-line travel is a few millimetres, "
+        "stopped by a joint limit or a slackening tendon). The random SE(3) goals are limited "
+        "by the hand, not by the controller: with 3 motors only 3 of the 5 constrained pose "
+        "coordinates can be met, and the closest pose the true hand can reach at all (within "
+        f"its joint limits, tendons taut) is on average {floor_p:.2f} mm and {floor_r:.3f} rad "
+        "from the target (the *closest reachable pose* row, a floor for any controller that "
+        "respects the limits)."
+    )
+    if se3["err_mean"] < floor_p:
+        why += (
+            " The replays can end closer than that floor: the floor keeps every tendon taut, "
+            f"while the true hand had a slack tendon in {se3['slack']} states under the "
+            "default controller."
+        )
+    add(why)
     add("")
     rel = os.path.relpath(args.figure.resolve(), args.results.resolve().parent)
     add(f"![Fig. 10-style: achieved POM paths (green) through the waypoints (black)]({rel})")
@@ -625,12 +883,26 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--trials", type=int, default=None, help="trials per letter (5)")
     parser.add_argument("--se3-trials", type=int, default=None, help="random SE(3) trials (30)")
     parser.add_argument("--size", type=float, default=0.006, help="letter height, m")
-    parser.add_argument("--reach-grasps", type=int, default=20)
+    parser.add_argument(
+        "--reach-grasps", type=int, default=20, help="grasps of the workspace study"
+    )
+    parser.add_argument(
+        "--no-joint-stops",
+        action="store_true",
+        help="replay on a simulated hand without joint stops (as before they existed)",
+    )
+    parser.add_argument(
+        "--session-stops",
+        action="store_true",
+        help="the estimation sessions' simulated hand has joint stops too",
+    )
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--results", type=Path, default=RESULTS)
     parser.add_argument("--figure", type=Path, default=FIGURE)
     parser.add_argument("--raw", type=Path, default=None, help="also dump per-trial JSON here")
     args = parser.parse_args(argv)
+    STOPS["replay"] = not args.no_joint_stops
+    STOPS["session"] = args.session_stops
     args.particles = args.particles or (1000 if args.quick else 10_000)
     args.trials = args.trials or (2 if args.quick else 5)
     args.se3_trials = args.se3_trials or (6 if args.quick else 30)
@@ -667,10 +939,10 @@ def main(argv: list[str] | None = None) -> int:
                 f" ({time.perf_counter() - t0:.0f} s)",
                 flush=True,
             )
-    reach = paper_size_reachability(args.seed, args.reach_grasps)
+    work = workspace_study(args.seed, args.reach_grasps)
     seconds = time.perf_counter() - t0
     figure(letter_trials, args.figure)
-    text = report(args, command, letter_trials, se3_trials, reach, seconds)
+    text = report(args, command, letter_trials, se3_trials, work, seconds)
     write_section(text, args.results)
     print(text)
     if args.raw is not None:

@@ -305,10 +305,11 @@ class _Plant:
         self.pom = step.pom
 
 
-def test_ill_conditioned_jacobian_is_reported_not_followed() -> None:
+@pytest.mark.parametrize("method", list(StepMethod))
+def test_ill_conditioned_jacobian_is_reported_not_followed(method: StepMethod) -> None:
     model = LinearModel(np.diag([0.02, 0.02, 1e-8]))
     plant = _Plant()
-    settings = PlannerSettings()
+    settings = PlannerSettings(method=method)
     trace = trace_waypoint(
         model,  # type: ignore[arg-type]
         plant,
@@ -320,8 +321,15 @@ def test_ill_conditioned_jacobian_is_reported_not_followed() -> None:
     assert trace.condition_number == pytest.approx(2e6, rel=1e-3)
     assert any("waypoint 7" in e and "condition number 2e+06" in e for e in trace.events)
     assert not trace.reached
+    assert plant.steps, "it still moves along the well-conditioned directions"
+    # The pseudo-inverse step would be 1e5 rad on motor 2 (capped: 0.2 rad, all of the cap
+    # spent on it); the damped / transposed step leaves the weak direction alone.
     for du in plant.steps:
         assert np.max(np.abs(du)) <= settings.max_motor_step_rad + 1e-12
+        assert abs(du[2]) < 1e-3
+    # ... and fixes what it can: the x error is gone, the z error (unreachable) remains.
+    assert abs(plant.pom.t[0] - 1e-3) < settings.tolerance_m
+    assert plant.pom.t[2] < 1e-5
 
 
 def test_singular_jacobian_stops_the_waypoint() -> None:

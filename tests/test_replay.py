@@ -29,7 +29,7 @@ from underhand_cli.replay import (
 )
 from underhand_cli.se3 import Pose, compose, matrix_from_rotvec
 from underhand_cli.session import load_session, make_metadata, real_hand_parameters
-from underhand_cli.sim import noise_profile, sample_grasps
+from underhand_cli.sim import JOINT_STOP_TOLERANCE_RAD, noise_profile, sample_grasps
 
 
 @pytest.fixture(scope="module")
@@ -151,6 +151,42 @@ def test_closed_loop_under_paper_noise_is_bounded(model_o: MotionModel, start: P
     assert r.position_error_m < 1.5e-3  # with 0.5 mm camera noise the filtered belief is close
     # Same seed, same replay.
     assert [x.position_error_m for x in a.results] == [x.position_error_m for x in b.results]
+
+
+def test_the_true_hand_stops_at_its_joint_limits(model_o: MotionModel, start: PlanStart) -> None:
+    """A plan made past the limits (allowance 1 rad): the hand without stops follows it past
+    them; the default replay hand stops there, and says so in its statistics."""
+    lim = model_o.hand.joint_limits
+    du = np.array([0.3, 0.0, 0.0])  # takes a joint 0.08 rad past its lower limit on the model
+    result, pred = model_o.motion(start.config[None], du[None], start.pom)
+    assert result.ok[0]
+    assert float(np.min(result.c[0] - lim[:, 0])) < -0.05
+    path = Waypoints(
+        positions=np.vstack([np.zeros(3), pred.t[0] - start.pom.t]),
+        rotvecs=None,
+        scored=np.array([False, True]),
+        labels=("", ""),
+        kind=WaypointKind.TRANSLATION,
+    )
+    plan = plan_path(model_o, start, path, PlannerSettings(limit_allowance_rad=1.0))
+    assert plan.results[1].reached
+    free = replay_plan(
+        as_loaded(plan), ReplaySettings(joint_stops=False), np.random.default_rng(0), noise="none"
+    )
+    stopped = replay_plan(as_loaded(plan), ReplaySettings(), np.random.default_rng(0), noise="none")
+    assert ReplaySettings().joint_stops is True
+    assert ReplaySettings().to_dict()["joint_stops"] is True
+    free_stats, stats = free.statistics(), stopped.statistics()
+    assert free_stats["true_joint_limit_states"] >= 1
+    assert free_stats["max_true_joint_limit_excess_rad"] > 0.05
+    assert stats["true_joint_limit_states"] == 0
+    assert stats["max_true_joint_limit_excess_rad"] <= JOINT_STOP_TOLERANCE_RAD
+    assert stats["true_joint_stop_states"] >= 1
+    for step in stopped.steps:
+        assert np.all(step.true_config >= lim[:, 0] - JOINT_STOP_TOLERANCE_RAD)
+    # Held at the stop, the hand cannot follow the plan to the waypoint.
+    assert free.results[1].reached
+    assert stopped.results[1].position_error_m > 1e-3
 
 
 def test_anchored_filter_averages_a_resting_pom_and_refines_the_anchor() -> None:

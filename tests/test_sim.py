@@ -15,6 +15,7 @@ from underhand_cli.kinematics import contact_normals, contact_points
 from underhand_cli.motion import MotionModel
 from underhand_cli.se3 import geodesic_angle, rotvec_from_matrix
 from underhand_cli.sim import (
+    JOINT_STOP_TOLERANCE_RAD,
     TAG_DOWN,
     Grasp,
     GraspSpec,
@@ -23,6 +24,7 @@ from underhand_cli.sim import (
     SimulatedHand,
     noise_profile,
     sample_grasps,
+    solve_with_stops,
 )
 
 FloatArray = npt.NDArray[np.float64]
@@ -373,3 +375,135 @@ def test_impossible_spec_raises(model: MotionModel) -> None:
         MotionModelError, match=rf"found only 0 of 3 stable grasps for hand '{model.hand.name}'"
     ):
         sample_grasps(model, 3, np.random.default_rng(0), spec, max_tries=2)
+
+
+# --------------------------------------------------------------------------------------
+# Joint stops
+# --------------------------------------------------------------------------------------
+
+
+def _inside(hand: HandModel, c: FloatArray, tol: float = 0.0) -> bool:
+    lim = hand.joint_limits
+    return bool(np.all((c >= lim[:, 0] - tol) & (c <= lim[:, 1] + tol)))
+
+
+def test_stops_solver_is_the_motion_model_where_no_limit_is_met(
+    hand: HandModel, model: MotionModel, grasps: list[Grasp]
+) -> None:
+    """Same energy, same constraints: where the motion model's step stays inside the limits
+    with every tendon taut, the stop-aware solve (absolute motors) lands on the same
+    configuration."""
+    rng = np.random.default_rng(21)
+    compared = 0
+    for grasp in grasps[:15]:
+        sim = SimulatedHand(hand, noise_profile("none"), rng, grasp=grasp)
+        du = rng.normal(0.0, 0.02, size=hand.n_fingers)
+        ref = model.step(sim.config[None], du[None])
+        if not (ref.ok[0] and _inside(hand, ref.c[0]) and np.all(ref.tension[0] > 0.05)):
+            continue
+        out = solve_with_stops(model, sim.config, sim.motors, du)
+        assert out.ok
+        np.testing.assert_allclose(out.config, ref.c[0], rtol=0, atol=1e-9)
+        np.testing.assert_allclose(out.tension, ref.tension[0], rtol=1e-6, atol=1e-6)
+        compared += 1
+    assert compared >= 5
+
+
+def _pushing_step(sim: SimulatedHand, joint: int, sign: float) -> FloatArray:
+    """A motor step along which the motion model drives ``joint`` towards its ``sign``
+    limit (``-1``: lower): ``-sign`` times a direction that decreases / increases it."""
+    h = 1e-4
+    F = sim.nominal.n_fingers
+    cols = []
+    for i in range(F):
+        du = np.zeros(F)
+        du[i] = h
+        r = sim.model.step(sim.config[None], du[None])
+        cols.append((r.c[0, joint] - sim.config[joint]) / h)
+    grad = np.array(cols)  # d theta_joint / du
+    return np.asarray(sign * grad / np.linalg.norm(grad), dtype=np.float64)
+
+
+def test_a_joint_pushed_into_its_stop_stays_there_and_the_object_moves_on() -> None:
+    hand = load_hand("model_o")
+    lim = hand.joint_limits
+    rng = np.random.default_rng(0)
+    grasp = sample_grasps(MotionModel(hand), 1, rng)[0]
+    free = SimulatedHand(hand, noise_profile("none"), rng, grasp=grasp)
+    stopped = SimulatedHand(hand, noise_profile("none"), rng, grasp=grasp, joint_stops=True)
+    joint = 4  # the thumb's proximal joint, 0.2 rad from its lower limit in this grasp
+    direction = _pushing_step(free, joint, -1.0)
+    poms = []
+    for _ in range(20):
+        assert free.execute(0.02 * direction)
+        assert stopped.execute(0.02 * direction)
+        assert _inside(hand, stopped.config, JOINT_STOP_TOLERANCE_RAD)
+        if stopped.config[joint] <= lim[joint, 0] + JOINT_STOP_TOLERANCE_RAD:
+            poms.append(stopped.pom().t)
+    # Without stops the motion model takes the joint far past its limit; with them it stays
+    # on the stop, while the rest of the hand and the object move on, rigidly held.
+    assert free.config[joint] < lim[joint, 0] - 0.1
+    assert stopped.config[joint] == pytest.approx(lim[joint, 0], abs=JOINT_STOP_TOLERANCE_RAD)
+    assert len(poms) >= 10
+    assert float(np.linalg.norm(poms[-1] - poms[0])) > 1e-3
+    start = _pairwise(contact_points(stopped.model.arrays, grasp.config[None]))
+    end = _pairwise(contact_points(stopped.model.arrays, stopped.config[None]))
+    np.testing.assert_allclose(end, start, rtol=0, atol=1e-9)
+
+
+@pytest.mark.parametrize("name", ["model_o", "t42"])
+def test_a_session_with_stops_never_passes_a_limit(name: str) -> None:
+    from underhand_cli.session import simulate_session
+
+    hand = load_hand(name)
+    rng = np.random.default_rng(8)
+    passed_without = 0
+    for _ in range(3):
+        sim = SimulatedHand(hand, noise_profile("paper"), rng, joint_stops=True)
+        session = simulate_session(sim, 30, 0.05, rng)
+        for c in session.truth_config:
+            assert _inside(hand, c, JOINT_STOP_TOLERANCE_RAD)
+        free = SimulatedHand(hand, noise_profile("paper"), np.random.default_rng(8))
+        passed_without += not all(
+            _inside(hand, c, JOINT_STOP_TOLERANCE_RAD)
+            for c in simulate_session(free, 30, 0.05, np.random.default_rng(9)).truth_config
+        )
+    assert passed_without >= 1  # the same twiddles take the hand without stops past a limit
+
+
+def test_a_slack_tendon_carries_no_load() -> None:
+    """Once a tendon is slack, releasing its motor further changes nothing."""
+    hand = load_hand("model_o")
+    rng = np.random.default_rng(2)
+    sim = SimulatedHand(hand, noise_profile("none"), rng, joint_stops=True)
+    model = sim.model
+    release = np.zeros(hand.n_fingers)
+    release[0] = -0.02
+    for _ in range(30):
+        if sim.tension()[0] < -1.0:
+            break
+        assert sim.execute(release)
+    assert sim.tension()[0] < -1.0, "the tendon did not go slack"
+    more = solve_with_stops(model, sim.config, sim.motors, release)
+    assert more.ok
+    np.testing.assert_allclose(more.config, sim.config, rtol=0, atol=1e-12)
+
+
+def test_a_grasp_past_a_limit_is_settled_onto_the_stop() -> None:
+    hand = load_hand("model_o")
+    lim = hand.joint_limits
+    rng = np.random.default_rng(0)
+    grasp = sample_grasps(MotionModel(hand), 1, rng)[0]
+    free = SimulatedHand(hand, noise_profile("none"), rng, grasp=grasp)
+    joint = 4  # as in the test above
+    direction = _pushing_step(free, joint, -1.0)
+    while free.config[joint] > lim[joint, 0] - 0.03:
+        assert free.execute(0.01 * direction)
+    past = Grasp(config=free.config.copy(), pom_in_grasp=grasp.pom_in_grasp)
+    held = SimulatedHand(hand, noise_profile("none"), rng, grasp=past, joint_stops=True)
+    assert held.config[joint] == pytest.approx(lim[joint, 0], abs=JOINT_STOP_TOLERANCE_RAD)
+    assert _inside(hand, held.config, JOINT_STOP_TOLERANCE_RAD)
+    # The default hand keeps the grasp as given.
+    np.testing.assert_array_equal(
+        SimulatedHand(hand, noise_profile("none"), rng, grasp=past).config, past.config
+    )

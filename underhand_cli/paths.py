@@ -82,8 +82,25 @@ steps, not 3). Consequently
   ``spacing_m`` times the listed factor (only the long edge of "J", factor 2: 12 mm at the
   default 6 mm).
 
-Default size: cap height :data:`DEFAULT_SIZE_M` = 30 mm, so "I" at 6 mm is 6 waypoints
-(5 steps of exactly 6 mm), "J" is 8 (its 24 mm edge in 2 steps of 12 mm) and "R" is 19.
+Default size
+------------
+The paper gives the waypoint spacing of its letters ("The distance between adjacent
+waypoints was set to 6 mm, and set to 12 mm only for the long edge of the 'J'", Fig. 10) but
+not their size. :data:`DEFAULT_SIZE_M` = 30 mm (cap height) is the size at which that
+sentence holds exactly for these glyphs: "I" (1 em) is 6 waypoints, 5 steps of exactly 6 mm;
+the long edge of "J" (0.8 em, 24 mm) is 2 steps of exactly 12 mm, where 6 mm would have
+given 4; "R" is 19 waypoints. It is the smallest such size: "I" needs a multiple of 6 mm and
+the long edge of "J" one of 12 mm, ``H = 6 k`` and ``0.8 H = 12 m``, first met at 30 mm.
+Read with the spacings as upper bounds, the text still rules out letters below 15 mm: the
+long edge of "J" must be at least one 12 mm step (0.8 H >= 12 mm), or its "12 mm" spacing
+would describe a shorter step. At 15 mm "I" becomes 3 steps of 5 mm and "R" 14 waypoints
+(``letter_path("R", size_m=0.015, spacing_m=0.003)``; ``plan --size 0.015`` scales the
+spacing with the size, so pass ``--spacing 0.006`` for the paper's).
+
+Neither size fits the simulated Model O: ``benchmarks/table2.py`` measures which letters
+Algorithm 3 reaches on the true hand of fresh sampled grasps at 30, 15 and 6 mm in every
+plane (``docs/results.md``, "Paper-size letters and the workspace of the simulated hand").
+The default stays at the paper's reading; ``plan`` reports every waypoint it cannot reach.
 
 Writing planes
 --------------

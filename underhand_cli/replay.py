@@ -47,12 +47,17 @@ the planner's own loop, maxIter 10 per waypoint), execute. Choices:
 Errors are always measured against the **true** POM: waypoint ``i``'s target is the true
 start pose moved by the waypoint's offset (``p_0 + d_i``, ``exp(r_i) R_0``).
 
-The simulated hand does not stop at its joint limits or refuse a slack tendon (it follows
-the motion model wherever the commands take it), so a replay also counts the states where
-the true hand was past a joint limit (and by how much) or had a slack tendon:
-``true_joint_limit_states``, ``max_true_joint_limit_excess_rad``,
-``true_slack_tendon_states`` in :meth:`Replay.statistics`. On a real hand those commands
-would have met a mechanical stop.
+Joint limits. The simulated hand has mechanical joint stops (``ReplaySettings.joint_stops``,
+default True; :func:`underhand_cli.sim.solve_with_stops`): a joint that a command pushes
+into its limit stays there and the rest of the hand and the object move on, so the true hand
+never goes past a limit (by more than a rounding allowance,
+:data:`~underhand_cli.sim.JOINT_STOP_TOLERANCE_RAD`), whatever the controller commands.
+:meth:`Replay.statistics` counts the states where the true hand leaned on a stop
+(``true_joint_stop_states``), was past a limit (``true_joint_limit_states``, 0 with stops;
+``max_true_joint_limit_excess_rad``) or had a slack tendon (``true_slack_tendon_states``:
+the tendon would have to push; a real hand's grasp loosens there). ``joint_stops=False``
+gives the hand without stops, which follows the motion model past its limits (for
+comparison).
 """
 
 from __future__ import annotations
@@ -90,7 +95,13 @@ from underhand_cli.se3 import (
     matrix_from_rotvec,
     rotvec_from_matrix,
 )
-from underhand_cli.sim import Grasp, NoiseProfile, SimulatedHand, noise_profile
+from underhand_cli.sim import (
+    JOINT_STOP_TOLERANCE_RAD,
+    Grasp,
+    NoiseProfile,
+    SimulatedHand,
+    noise_profile,
+)
 
 __all__ = [
     "AnchoredPomFilter",
@@ -119,6 +130,7 @@ class ReplaySettings:
         process_fraction: Model error of a predicted displacement, as a fraction of it.
         process_floor_m: Process-noise floor per step, m.
         process_floor_rad: Process-noise floor per step, rad.
+        joint_stops: The simulated hand has mechanical joint stops (module docstring).
     """
 
     closed_loop: bool = False
@@ -129,6 +141,7 @@ class ReplaySettings:
     process_fraction: float = 0.1
     process_floor_m: float = 5e-5
     process_floor_rad: float = 1e-3
+    joint_stops: bool = True
 
     def validate(self) -> None:
         """Raise :class:`UsageError` for settings that cannot work."""
@@ -157,6 +170,7 @@ class ReplaySettings:
             "process_fraction": self.process_fraction,
             "process_floor_m": self.process_floor_m,
             "process_floor_rad": self.process_floor_rad,
+            "joint_stops": self.joint_stops,
         }
 
 
@@ -182,8 +196,13 @@ def simulated_hand(
     rng: np.random.Generator,
     *,
     backend: str = "numba",
+    joint_stops: bool = True,
 ) -> tuple[SimulatedHand, str]:
     """The simulated hand a plan starting at ``start`` is replayed on (module docstring).
+
+    With ``joint_stops`` the hand has mechanical joint stops and its grasp is first settled
+    with them at its motor positions (a simulated session without stops can end with the
+    true hand past a limit; the stop then pushes it back).
 
     Returns:
         ``(hand, origin)`` with ``origin`` ``"truth"`` (the simulated session's own real hand
@@ -221,6 +240,7 @@ def simulated_hand(
         rng,
         grasp=Grasp(config=np.array(config, dtype=np.float64), pom_in_grasp=pom_in_grasp),
         backend=backend,
+        joint_stops=joint_stops,
     )
     return sim, origin
 
@@ -378,13 +398,17 @@ class Replay:
 
     def statistics(self) -> dict[str, Any]:
         """Means and maxima over the scored waypoints, against the true POM, and how often
-        the simulated hand (which does not stop at its limits) went past one."""
+        the true hand leaned on a joint stop, went past a limit (by more than the stops'
+        rounding allowance ``JOINT_STOP_TOLERANCE_RAD``) or had a slack tendon."""
         out = path_statistics(self.results, self.plan.waypoints.kind)
         lim = self.plan.start.hand.joint_limits
         configs = np.stack([s.true_config for s in self.steps])
         excess = np.maximum(np.maximum(lim[:, 0] - configs, configs - lim[:, 1]), 0.0)
+        margin = np.minimum(configs - lim[:, 0], lim[:, 1] - configs)
         tension = np.stack([s.true_tension for s in self.steps])
-        out["true_joint_limit_states"] = int(np.count_nonzero(np.any(excess > 1e-9, axis=1)))
+        tol = JOINT_STOP_TOLERANCE_RAD
+        out["true_joint_stop_states"] = int(np.count_nonzero(np.any(margin < tol, axis=1)))
+        out["true_joint_limit_states"] = int(np.count_nonzero(np.any(excess > tol, axis=1)))
         out["max_true_joint_limit_excess_rad"] = float(np.max(excess))
         out["true_slack_tendon_states"] = int(np.count_nonzero(np.any(tension < 0.0, axis=1)))
         return out
@@ -416,9 +440,7 @@ class _Recorder:
                 true_config=sim.config.copy(),
                 tracked_config=np.array(tracked, dtype=np.float64),
                 executed=executed,
-                true_tension=np.asarray(
-                    sim.model.equilibrium_tension(sim.config[None])[0], dtype=np.float64
-                ),
+                true_tension=sim.tension(),
             )
         )
 
@@ -562,7 +584,9 @@ def replay_plan(
     start = plan.start
     name = noise or (start.truth.noise_profile if start.truth is not None else None) or "paper"
     profile = noise_profile(name)
-    sim, origin = simulated_hand(start, profile, rng, backend=backend)
+    sim, origin = simulated_hand(
+        start, profile, rng, backend=backend, joint_stops=settings.joint_stops
+    )
     true_start = sim.pom()
     waypoints = plan.waypoints
     targets = target_poses(true_start, waypoints)
