@@ -17,6 +17,7 @@ Numba compiles before timing starts (one warm-up run).
 from __future__ import annotations
 
 import argparse
+import os
 import resource
 import statistics
 import time
@@ -95,6 +96,8 @@ def main() -> None:
         f"iteration over {len(track_times)} iterations"
     )
     print(f"peak resident memory: {peak_mib:.0f} MiB")
+    # Other processes on this 2-core machine slow the 2-thread kernel: say how busy it was.
+    print(f"load average {os.getloadavg()[0]:.2f} on {os.cpu_count()} CPUs at the end of the run")
 
 
 if __name__ == "__main__":

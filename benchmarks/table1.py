@@ -108,6 +108,9 @@ class Run:
     filter_final_error: float
     seconds: float
     seconds_per_iteration: float | None
+    states: int = 0
+    states_past_limit: int = 0
+    worst_past_limit: float = 0.0
 
 
 def run_one(hand_name: str, obj: str, spec: GraspSpec, seed: int, args: argparse.Namespace) -> Run:
@@ -133,6 +136,10 @@ def run_one(hand_name: str, obj: str, spec: GraspSpec, seed: int, args: argparse
         float(np.max(np.abs(result.reports[k - 1].mean - truth[k]))) if k is not None else None
     )
     refined = result.refined_config if result.refined_config is not None else result.filter_config
+    # The simulated hand has no joint stops by default (underhand_cli/sim.py): count the true
+    # states that are past a joint limit of the hand description, and by how much.
+    lim = hand.joint_limits
+    excess = np.maximum(lim[:, 0] - truth, 0.0) + np.maximum(truth - lim[:, 1], 0.0)
     return Run(
         hand=hand_name,
         obj=obj,
@@ -144,6 +151,9 @@ def run_one(hand_name: str, obj: str, spec: GraspSpec, seed: int, args: argparse
         filter_final_error=float(np.max(np.abs(result.filter_config - truth[-1]))),
         seconds=seconds,
         seconds_per_iteration=result.seconds_per_iteration,
+        states=len(truth),
+        states_past_limit=int(np.sum(np.any(excess > 1e-9, axis=1))),
+        worst_past_limit=float(np.max(excess)),
     )
 
 
@@ -180,6 +190,9 @@ class Totals:
     mean_filter_final: float
     median_seconds_per_iteration: float | None
     median_seconds: float
+    states: int
+    states_past_limit: int
+    worst_past_limit: float
 
     @property
     def correct_fraction(self) -> float:
@@ -198,6 +211,9 @@ def totals(runs: list[Run]) -> Totals:
         mean_filter_final=statistics.fmean(r.filter_final_error for r in runs),
         median_seconds_per_iteration=statistics.median(spi) if spi else None,
         median_seconds=statistics.median(r.seconds for r in runs),
+        states=sum(r.states for r in runs),
+        states_past_limit=sum(r.states_past_limit for r in runs),
+        worst_past_limit=max(r.worst_past_limit for r in runs),
     )
 
 
@@ -246,6 +262,18 @@ def table(runs: list[Run], args: argparse.Namespace, command: str) -> str:
         f"{t.mean_filter_final:.3f} rad.",
         f"* Median seconds per filter iteration (all tempering stages): {spi} s; median wall "
         f"time per run {t.median_seconds:.1f} s.",
+        f"* States of the simulated true hand past a joint limit (it has no stops): "
+        f"{t.states_past_limit}/{t.states} (worst {t.worst_past_limit:.2f} rad).",
+    ]
+    if args.noise == "none":
+        worst = max(r.refined_error for r in runs)
+        lines.append(
+            "* `none` noise goal, mean max joint error ≤ 0.005 rad: "
+            f"{_verdict(t.mean_refined <= 0.005)}"
+            f" (mean {t.mean_refined:.1e} rad, worst run {worst:.1e} rad). The filter uses "
+            "σ = 0.1 mm and 0.002 rad here, since zero noise has no likelihood."
+        )
+    lines += [
         "",
         "<details><summary>Every run</summary>",
         "",
@@ -263,15 +291,16 @@ def sweep_table(results: dict[float, list[Run]], command: str) -> str:
         "grasps and seeds).",
         "",
         "| twiddle σ (rad) | correct mode | median iterations | converged | mean refined error "
-        "(rad) | mean filter error, final state (rad) |",
-        "|---|---|---|---|---|---|",
+        "(rad) | mean filter error, final state (rad) | true states past a joint limit |",
+        "|---|---|---|---|---|---|---|",
     ]
     for tw, runs in results.items():
         t = totals(runs)
         med = "—" if t.median_iterations is None else f"{t.median_iterations:g}"
         lines.append(
             f"| {tw:g} | {t.correct}/{t.runs} ({100 * t.correct_fraction:.0f}%) | {med} | "
-            f"{t.converged}/{t.runs} | {t.mean_refined:.3f} | {t.mean_filter_final:.3f} |"
+            f"{t.converged}/{t.runs} | {t.mean_refined:.3f} | {t.mean_filter_final:.3f} | "
+            f"{100 * t.states_past_limit / t.states:.0f}% (worst {t.worst_past_limit:.2f} rad) |"
         )
     return "\n".join(lines)
 

@@ -15,9 +15,9 @@ command line recorded in the metadata is the same. Compared:
 
 A different seed must change the seeded commands' messages, so the comparison is not vacuous.
 One more test runs ``estimate`` in two processes with different ``PYTHONHASHSEED`` (in one
-process the string hashes, hence set orders, cannot differ). A last one, marked ``xfail``,
-records a known gap: the estimate changes in its last bits between one and two numba threads
-once the kernels come from the numba cache.
+process the string hashes, hence set orders, cannot differ). A last one checks that the
+estimate does not depend on the numba thread count (the motion kernel allows no fused
+multiply-add contraction, which made the cached parallel kernel differ in the last bits).
 """
 
 from __future__ import annotations
@@ -305,13 +305,6 @@ def _with_threads(n: int, body: Callable[[], Any]) -> Any:
 
 @pytest.mark.skipif(
     getattr(numba.config, "NUMBA_NUM_THREADS", 1) < 2, reason="needs 2 numba threads"
-)
-@pytest.mark.xfail(
-    strict=False,
-    reason="known gap: with FMA contraction allowed (fastmath 'contract' in _motion_numba.py) "
-    "the parallel G kernel loaded from the numba cache differs by up to 4.4e-16 rad per step "
-    "from the serial one (and from itself freshly compiled), which the filter carries into "
-    "the last bits of its output; passes on a cold cache, fails from a warm one",
 )
 def test_estimate_does_not_depend_on_the_thread_count(results: Results, tmp_path: Path) -> None:
     def estimate(out: Path) -> dict[str, Any]:

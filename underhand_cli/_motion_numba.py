@@ -32,9 +32,11 @@ conditions for that). The hot helpers are inlined (``inline="always"``). All scr
 arrays of a thread are views, without meminfo, into one buffer allocated by
 :func:`solve_numba` (see :func:`_view`): numba's reference counting of arrays passed
 between functions is an atomic operation per array and call, and cost more than the
-arithmetic of this kernel. ``fastmath`` is restricted to ``nsz, arcp, contract`` (no
+arithmetic of this kernel. ``fastmath`` is restricted to ``nsz, arcp`` (no
 reassociation, so no vectorised reductions over these tiny loops; no ``nnan``/``ninf``, so
-the finiteness tests stay).
+the finiteness tests stay; no ``contract``: fused multiply-adds made a kernel compiled in one
+process differ in the last bits from the same kernel loaded from the cache, and the filter
+carries such differences into its output, so the same seed must not depend on them).
 """
 
 from __future__ import annotations
@@ -64,7 +66,7 @@ _CACHE = os.environ.get("UNDERHAND_NUMBA_CACHE", "1") != "0"
 _JIT: dict[str, Any] = {
     "cache": _CACHE,
     "error_model": "numpy",
-    "fastmath": {"nsz", "arcp", "contract"},
+    "fastmath": {"nsz", "arcp"},
     "boundscheck": False,
 }
 _JIT_INLINE = dict(_JIT, inline="always")

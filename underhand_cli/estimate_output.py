@@ -22,13 +22,15 @@ estimate file is a complete session that ``plan`` and ``replay`` can read on its
 
 from __future__ import annotations
 
+import json
 from pathlib import Path
+from types import TracebackType
 from typing import Any
 
 import numpy as np
 import numpy.typing as npt
 
-from underhand_cli.estimator import EstimateResult
+from underhand_cli.estimator import EstimateResult, StepReport
 from underhand_cli.hand import HandModel
 from underhand_cli.logio import LogFile, LogWriter, schema_names
 from underhand_cli.messages import (
@@ -42,11 +44,13 @@ from underhand_cli.messages import (
 from underhand_cli.session import TOPIC_EVENTS, Session
 
 __all__ = [
+    "RESULT_METADATA",
     "TOPIC_CONTACTS",
     "TOPIC_ESTIMATE",
     "TOPIC_REFINED",
     "TOPIC_SUMMARY",
     "TOPIC_TRANSFORMS_EST",
+    "EstimateWriter",
     "estimate_summary",
     "plot_estimate",
     "write_estimate",
@@ -59,6 +63,10 @@ TOPIC_CONTACTS = "/estimate/contacts"
 TOPIC_TRANSFORMS_EST = "/estimate/transforms"
 TOPIC_REFINED = "/estimate/refined"
 TOPIC_SUMMARY = "/estimate/summary"
+
+#: Metadata record an estimate file ends with: ``failed_solves``, ``converged``,
+#: ``iterations_to_converge`` (JSON values as strings).
+RESULT_METADATA = "underhand.estimate"
 
 
 def _errors(result: EstimateResult, session: Session) -> dict[str, Any]:
@@ -125,91 +133,128 @@ def estimate_summary(
     return summary
 
 
-def write_estimate(
-    output: Path,
-    log: LogFile,
-    session: Session,
-    result: EstimateResult,
-    hand: HandModel,
-    metadata: dict[str, str],
-    *,
-    force: bool = False,
-) -> dict[str, int]:
-    """Write the estimate file; returns message counts per topic."""
-    counts: dict[str, int] = {}
-    known = set(schema_names())
-    with LogWriter(output, metadata=metadata, force=force, inputs=[log.path]) as w:
+class EstimateWriter:
+    """The estimate file, written as the filter runs (so per-step data need not be kept).
 
-        def put(topic: str, schema: str, ns: int, msg: dict[str, Any]) -> None:
-            w.write(topic, schema, ns, msg)
-            counts[topic] = counts.get(topic, 0) + 1
+    Use as a context manager: entering opens the output (atomically: it appears only when
+    the block ends without an error) and copies the input session's topics; :meth:`step`
+    writes one filter step; :meth:`finish` writes the refinement and the summary.
+    """
 
-        for name, record in log.metadata.items():
-            w.add_metadata(f"input.{name}", record)
-        for topic, info in log.channels.items():
+    def __init__(
+        self,
+        output: Path,
+        log: LogFile,
+        session: Session,
+        hand: HandModel,
+        metadata: dict[str, str],
+        *,
+        force: bool = False,
+    ) -> None:
+        self.counts: dict[str, int] = {}
+        self._log = log
+        self._session = session
+        self._hand = hand
+        self._names = list(hand.joint_names)
+        self._writer = LogWriter(output, metadata=metadata, force=force, inputs=[log.path])
+
+    def __enter__(self) -> EstimateWriter:
+        self._writer.__enter__()
+        known = set(schema_names())
+        for name, record in self._log.metadata.items():
+            self._writer.add_metadata(f"input.{name}", record)
+        for topic, info in self._log.channels.items():
             if info.message_encoding != "json" or info.schema_name not in known:
                 continue
-            for m in log.messages[topic]:
+            for m in self._log.messages[topic]:
                 if m.data is not None:
-                    put(topic, info.schema_name, m.log_time_ns, m.data)
-        names = list(hand.joint_names)
-        for r in result.reports:
-            ns = int(session.t_ns[r.state]) + 1
-            put(
-                TOPIC_ESTIMATE,
-                "underhand.Estimate",
-                ns,
-                {
-                    "timestamp": stamp(ns),
-                    "state": r.state,
-                    "iteration": r.iteration,
-                    "phase": r.phase,
-                    "observed": r.observed,
-                    "joint_names": names,
-                    "mean": r.mean.tolist(),
-                    "map": r.map.tolist(),
-                    "spread": r.spread.tolist(),
-                    "ess": float(r.ess),
-                    "beta": float(r.beta),
-                    "stages": r.stages,
-                    "converged": r.converged,
-                    "particles": r.particles,
-                    "failed_solves": r.failed_solves,
-                    "resampled": r.resampled,
-                },
-            )
-            put(
-                TOPIC_CONTACTS,
-                "foxglove.SceneUpdate",
-                ns,
-                scene_update(
-                    ns,
-                    "estimate",
-                    r.contacts_sample.reshape(-1, 3),
-                    r.contacts_mean,
-                ),
-            )
-            put(
-                TOPIC_TRANSFORMS_EST,
-                "foxglove.FrameTransforms",
-                ns,
-                frame_transforms(ns, hand, r.mean, prefix="estimate/"),
-            )
-            for e in r.events:
-                put(TOPIC_EVENTS, "foxglove.Log", ns, log_event(ns, LOG_WARNING, e, "estimate"))
+                    self._put(topic, info.schema_name, m.log_time_ns, m.data)
+        return self
+
+    def __exit__(
+        self,
+        exc_type: type[BaseException] | None,
+        exc: BaseException | None,
+        traceback: TracebackType | None,
+    ) -> None:
+        self._writer.__exit__(exc_type, exc, traceback)
+
+    def _put(self, topic: str, schema: str, ns: int, msg: dict[str, Any]) -> None:
+        self._writer.write(topic, schema, ns, msg)
+        self.counts[topic] = self.counts.get(topic, 0) + 1
+
+    def step(self, r: StepReport) -> None:
+        """Write the messages of one filter step."""
+        ns = int(self._session.t_ns[r.state]) + 1
+        self._put(
+            TOPIC_ESTIMATE,
+            "underhand.Estimate",
+            ns,
+            {
+                "timestamp": stamp(ns),
+                "state": r.state,
+                "iteration": r.iteration,
+                "phase": r.phase,
+                "observed": r.observed,
+                "joint_names": self._names,
+                "mean": r.mean.tolist(),
+                "map": r.map.tolist(),
+                "spread": r.spread.tolist(),
+                "ess": float(r.ess),
+                "beta": float(r.beta),
+                "stages": r.stages,
+                "converged": r.converged,
+                "particles": r.particles,
+                "failed_solves": r.failed_solves,
+                "resampled": r.resampled,
+            },
+        )
+        self._put(
+            TOPIC_CONTACTS,
+            "foxglove.SceneUpdate",
+            ns,
+            scene_update(ns, "estimate", r.contacts_sample.reshape(-1, 3), r.contacts_mean),
+        )
+        self._put(
+            TOPIC_TRANSFORMS_EST,
+            "foxglove.FrameTransforms",
+            ns,
+            frame_transforms(ns, self._hand, r.mean, prefix="estimate/"),
+        )
+        for e in r.events:
+            self._put(TOPIC_EVENTS, "foxglove.Log", ns, log_event(ns, LOG_WARNING, e, "estimate"))
+
+    def finish(self, result: EstimateResult) -> dict[str, int]:
+        """Write the refined trajectory, the summary and the :data:`RESULT_METADATA` record
+        (the motion model's failed solves); returns message counts per topic."""
+        session = self._session
+        # Known only now, so in a record of its own (the "underhand" record opens the file).
+        self._writer.add_metadata(
+            RESULT_METADATA,
+            {
+                "failed_solves": str(result.failed_solves),
+                "converged": json.dumps(result.converged),
+                "iterations_to_converge": json.dumps(result.iterations_to_converge),
+            },
+        )
         if result.refined_trajectory is not None:
             for k, c in enumerate(result.refined_trajectory):
                 ns = int(session.t_ns[k]) + 2
-                put(TOPIC_REFINED, "underhand.HandConfiguration", ns, configuration(ns, names, c))
+                self._put(
+                    TOPIC_REFINED,
+                    "underhand.HandConfiguration",
+                    ns,
+                    configuration(ns, self._names, c),
+                )
         ns_end = int(session.t_ns[-1]) + 3
         final = result.refined_config if result.refined_config is not None else result.filter_config
-        put(
+        self._put(
             TOPIC_SUMMARY,
             "underhand.EstimateSummary",
             ns_end,
             {
                 "timestamp": stamp(ns_end),
-                "joint_names": names,
+                "joint_names": self._names,
                 "converged": result.converged,
                 "iterations_to_converge": result.iterations_to_converge,
                 "filter_config": result.filter_config.tolist(),
@@ -221,7 +266,25 @@ def write_estimate(
                 "failed_solves": result.failed_solves,
             },
         )
-    return counts
+        return dict(self.counts)
+
+
+def write_estimate(
+    output: Path,
+    log: LogFile,
+    session: Session,
+    result: EstimateResult,
+    hand: HandModel,
+    metadata: dict[str, str],
+    *,
+    force: bool = False,
+) -> dict[str, int]:
+    """Write the estimate file of a finished run (its reports must hold their contact
+    samples, i.e. ``run_estimator(..., keep_contacts=True)``); returns message counts."""
+    with EstimateWriter(output, log, session, hand, metadata, force=force) as w:
+        for r in result.reports:
+            w.step(r)
+        return w.finish(result)
 
 
 def plot_estimate(

@@ -41,13 +41,13 @@ from __future__ import annotations
 
 import time
 from collections.abc import Iterator
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, replace
 from typing import Any
 
 import numpy as np
 import numpy.typing as npt
 
-from underhand_cli.errors import EstimationError, UsageError
+from underhand_cli.errors import UsageError
 from underhand_cli.motion import MotionModel
 from underhand_cli.resampling import ess, normalise, systematic
 from underhand_cli.se3 import (
@@ -69,6 +69,9 @@ __all__ = [
 ]
 
 FloatArray = npt.NDArray[np.float64]
+
+#: Most particles a filter may hold (memory: several kB per particle during estimation).
+MAX_PARTICLES = 1_000_000
 
 
 @dataclass(frozen=True)
@@ -102,6 +105,8 @@ class EstimatorSettings:
         refine_candidates: Distinct particle modes refined; the best fit wins.
         refine_screen: Initial configurations drawn from the prior and scored in one batched
             rollout; the ``refine_candidates`` best are refined too (0: off).
+        refine_screen_states: The screen scores its samples over the first this many
+            states of the session (its memory is bounded whatever the log's length).
         estimate_stiffness: Also estimate the spring ratio ``k_d / k_p`` in the refinement.
     """
 
@@ -124,12 +129,19 @@ class EstimatorSettings:
     refine: bool = True
     refine_candidates: int = 5
     refine_screen: int = 2000
+    refine_screen_states: int = 100
     estimate_stiffness: bool = False
 
     def validate(self) -> None:
         """Raise :class:`UsageError` for settings that cannot work."""
         if self.particles < 1:
             raise UsageError(f"--particles must be a positive count, found {self.particles}")
+        for name in ("particles", "tracking_particles"):
+            if getattr(self, name) > MAX_PARTICLES:
+                raise UsageError(
+                    f"--{name.replace('_', '-')} must be at most {MAX_PARTICLES:,}, found "
+                    f"{getattr(self, name)}"
+                )
         if self.offset_window < 1:
             raise UsageError(f"offset_window must be at least 1, found {self.offset_window}")
         if not self.tracking_particles >= 1:
@@ -230,9 +242,10 @@ class ParticleFilter(Iterator[StepReport]):
         settings.validate()
         hand = model.hand
         if len(session.motor_names) != hand.n_fingers:
-            raise EstimationError(
+            raise UsageError(
                 f"the session has {len(session.motor_names)} motors {list(session.motor_names)}"
-                f", hand '{hand.name}' has {hand.n_fingers} {list(hand.motor_names)}",
+                f", hand '{hand.name}' has {hand.n_fingers} {list(hand.motor_names)}: choose the"
+                " session's hand with --hand",
                 session.path,
             )
         self.session = session
@@ -404,7 +417,8 @@ class ParticleFilter(Iterator[StepReport]):
             W = np.full(len(self.c), 1.0 / len(self.c))
         mean = W @ self.c
         spread = np.sqrt(np.maximum(W @ (self.c - mean) ** 2, 0.0))
-        return mean, self.c[int(np.argmax(W))], spread
+        # A copy: a view would keep the whole particle array of every step alive.
+        return mean, self.c[int(np.argmax(W))].copy(), spread
 
     def _contacts(self, mean: FloatArray, W: FloatArray) -> tuple[FloatArray, FloatArray]:
         from underhand_cli.kinematics import contact_points
@@ -636,11 +650,16 @@ def run_estimator(
     rng: np.random.Generator,
     *,
     on_step: Any = None,
+    keep_contacts: bool = True,
 ) -> EstimateResult:
     """Run the filter over the whole session, then refine (see the module docstring).
 
     Args:
-        on_step: Optional callback ``on_step(report, n_steps)`` (progress bars).
+        on_step: Optional callback ``on_step(report, n_steps)`` (progress bars, writing the
+            output as the filter runs).
+        keep_contacts: Keep each report's particle contact sample in the result. Without
+            it (when ``on_step`` has written them) the kept reports hold an empty sample, so
+            the memory the result holds per step is a few hundred bytes.
     """
     pf = ParticleFilter(model, session, settings, rng)
     reports: list[StepReport] = []
@@ -652,9 +671,11 @@ def run_estimator(
         report = next(pf)
         dt = time.perf_counter() - t0
         (track_times if report.phase == "track" else est_times).append(dt)
-        reports.append(report)
         if on_step is not None:
             on_step(report, total)
+        if not keep_contacts:
+            report = replace(report, contacts_sample=report.contacts_sample[:0].copy())
+        reports.append(report)
     mean, spread = pf.estimate()
     refined_config = refined_traj = cost = rms = None
     stiffness_ratio: float | None = None
@@ -681,6 +702,7 @@ def run_estimator(
                 settings.refine_candidates,
                 settings.sigma_position,
                 settings.sigma_rotation,
+                states=settings.refine_screen_states,
             )
         fit = refine_configuration(
             model, session, starts, settings, start_states=states, initial_starts=screened

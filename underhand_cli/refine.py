@@ -128,10 +128,11 @@ def _residuals(
 ) -> FloatArray:
     """Normalised residuals ``(B, 6 * observed)`` of ``f_k = G(c_k) T_grasp_pom``.
 
-    ``frames`` are the grasp frames ``(B, K+1)`` of the rollouts, ``offset`` the POM pose in
-    the grasp frame, ``(B, ...)`` or shared.
+    ``frames`` are the grasp frames ``(B, S)`` of the rollouts over the first ``S`` states
+    (``S = K+1``: the whole session), ``offset`` the POM pose in the grasp frame,
+    ``(B, ...)`` or shared.
     """
-    obs = np.flatnonzero(session.observed)
+    obs = np.flatnonzero(session.observed[: frames.t.shape[1]])
     R = frames.R[:, obs]
     t = frames.t[:, obs]
     oR = offset.R[:, None] if offset.R.ndim == 3 else offset.R
@@ -146,8 +147,9 @@ def _residuals(
 
 def _offset_guesses(session: Session, frames: Pose) -> Pose:
     """Per rollout ``(B, ...)``, the POM pose in the grasp frame implied by the observations,
-    averaged over the observed states (rotations: the mean matrix projected onto SO(3))."""
-    obs = np.flatnonzero(session.observed)
+    averaged over the observed states the rollouts cover (rotations: the mean matrix
+    projected onto SO(3))."""
+    obs = np.flatnonzero(session.observed[: frames.t.shape[1]])
     rel = compose(
         invert(Pose(frames.R[:, obs], frames.t[:, obs])),
         Pose(session.pom_R[obs], session.pom_t[obs]),
@@ -172,15 +174,18 @@ def screen_starts(
     keep: int,
     sp: float,
     sr: float,
+    states: int = 100,
 ) -> FloatArray:
     """The ``keep`` best of ``count`` initial configurations drawn from the prior box.
 
-    One batched forward rollout scores them all (each with its own offset guess), so the
-    refinement also starts in basins the filter may have lost.
+    One batched forward rollout over the first ``states`` states of the session scores them
+    all (each with its own offset guess), so the refinement also starts in basins the filter
+    may have lost. The prefix bounds the memory of the screen (``count`` trajectories with
+    their grasp frames) whatever the length of the log.
     """
     box = model.hand.prior_ranges
     c = rng.uniform(box[:, 0], box[:, 1], size=(count, model.n_joints))
-    traj, ok = rollout_forward(model, c, session.motors)
+    traj, ok = rollout_forward(model, c, session.motors[:states])
     frames = _grasp_frames(model, traj)
     r = _residuals(session, frames, _offset_guesses(session, frames), ok, sp, sr)
     cost = np.sum(r * r, axis=1)

@@ -6,8 +6,10 @@ library returns: a rich table on stderr, or one JSON object on stdout with ``--j
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import tempfile
+from contextlib import ExitStack
 from pathlib import Path
 from typing import Annotated, Any
 
@@ -350,7 +352,7 @@ def estimate(
     def body() -> dict[str, Any]:
         from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
 
-        from underhand_cli.estimate_output import estimate_summary, plot_estimate, write_estimate
+        from underhand_cli.estimate_output import EstimateWriter, estimate_summary, plot_estimate
         from underhand_cli.estimator import EstimatorSettings, run_estimator
         from underhand_cli.logio import read_log
         from underhand_cli.motion import MotionModel
@@ -413,24 +415,37 @@ def estimate(
                     f" {'converged' if report.converged else ''}",
                 )
 
-            result = run_estimator(model, session, settings, rng, on_step=on_step)
-        summary = estimate_summary(result, session, model_hand, output)
-        if output is not None:
-            meta = make_metadata(
-                c.command,
-                model_hand,
-                seed,
-                session.metadata.get("noise_profile"),
-                input=str(log_file),
-                estimator_settings=result.settings_dict(),
-                failed_solves=str(result.failed_solves),
-            )
-            summary["messages"] = write_estimate(
-                output, log, session, result, model_hand, meta, force=force
-            )
-        if plot is not None:
-            plot_estimate(plot, result, session, model_hand, force=force)
-            summary["plot"] = str(plot)
+            # The output is written as the filter runs (atomically: it appears only when the
+            # run succeeds), so the per-step particle contacts need not be kept in memory.
+            with ExitStack() as stack:
+                writer = None
+                if output is not None:
+                    meta = make_metadata(
+                        c.command,
+                        model_hand,
+                        seed,
+                        session.metadata.get("noise_profile"),
+                        input=str(log_file),
+                        estimator_settings=dataclasses.asdict(settings),
+                    )
+                    writer = stack.enter_context(
+                        EstimateWriter(output, log, session, model_hand, meta, force=force)
+                    )
+
+                def on_output_step(report: Any, total: int) -> None:
+                    on_step(report, total)
+                    if writer is not None:
+                        writer.step(report)
+
+                result = run_estimator(
+                    model, session, settings, rng, on_step=on_output_step, keep_contacts=False
+                )
+                summary = estimate_summary(result, session, model_hand, output)
+                if writer is not None:
+                    summary["messages"] = writer.finish(result)
+                if plot is not None:  # inside: a failed plot discards the output file too
+                    plot_estimate(plot, result, session, model_hand, force=force)
+                    summary["plot"] = str(plot)
         for _, e in result.events:
             warn(c, e)
         if not c.json:
