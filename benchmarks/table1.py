@@ -4,6 +4,8 @@ Run: ``python benchmarks/table1.py`` (full protocol; about 3 min on the 2-core m
 ``python benchmarks/table1.py --twiddles 0.05,0.06,0.08`` (the same protocol at each
 excitation, plus a table comparing them; about 8 min) or
 ``python benchmarks/table1.py --grasps 2 --particles-o 3000`` (a quick look).
+``--session-stops`` simulates the sessions on the physical hand of ``underhand_cli/sim.py``
+(mechanical joint stops, slack tendons), which the estimator's motion model does not have.
 
 Protocol (paper sec. 6.1, Table 1): Model O with 10,000 particles on five objects, T42 with
 1,000 particles on three cuboids, ``--grasps`` random grasps per object (default 5), the
@@ -117,7 +119,9 @@ def run_one(hand_name: str, obj: str, spec: GraspSpec, seed: int, args: argparse
     hand = load_hand(hand_name)
     profile = noise_profile(args.noise)
     rng = np.random.default_rng([seed, 11])
-    sim = SimulatedHand(hand, profile, rng, spec=spec)
+    sim = SimulatedHand(
+        hand, profile, rng, spec=spec, joint_stops=bool(getattr(args, "session_stops", False))
+    )
     session = session_in_memory(simulate_session(sim, args.steps, args.twiddle, rng), hand, profile)
     particles = args.particles_o if hand_name == "model_o" else args.particles_t42
     settings = EstimatorSettings(
@@ -262,7 +266,8 @@ def table(runs: list[Run], args: argparse.Namespace, command: str) -> str:
         f"{t.mean_filter_final:.3f} rad.",
         f"* Median seconds per filter iteration (all tempering stages): {spi} s; median wall "
         f"time per run {t.median_seconds:.1f} s.",
-        f"* States of the simulated true hand past a joint limit (it has no stops): "
+        "* States of the simulated true hand past a joint limit "
+        f"({'joint stops on' if getattr(args, 'session_stops', False) else 'it has no stops'}): "
         f"{t.states_past_limit}/{t.states} (worst {t.worst_past_limit:.2f} rad).",
     ]
     if args.noise == "none":
@@ -340,6 +345,12 @@ def main() -> None:
     parser.add_argument("--hands", default="model_o,t42")
     parser.add_argument("--section", default=None, help="results.md section (default table1-NOISE)")
     parser.add_argument("--no-write", action="store_true")
+    parser.add_argument(
+        "--session-stops",
+        action="store_true",
+        help="simulate the sessions on the hand with joint stops and slack tendons "
+        "(sim.py joint_stops); the estimator's motion model has neither",
+    )
     parser.add_argument(
         "--set",
         action="append",

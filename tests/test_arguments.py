@@ -5,8 +5,9 @@ negative length, an unknown letter or character, ``--particles 0`` or a negative
 negative tag size, an unwritable output directory, and the other numeric options (``--steps``,
 ``--twiddle``, the sigmas, ``--seed``, ...). Every case must give
 
-* the exit code of its error class (2 for bad usage or input; an output that cannot be written
-  is a :class:`~underhand_cli.errors.LogWriteError`, whose code the test reads from the class);
+* the exit code of its error class (2 for bad usage or input, which includes an output path
+  refused before the run, :class:`~underhand_cli.errors.OutputPathError`; the test reads the
+  code from the class);
 * exactly one ``error: ...`` line on stderr that names the option or the file and its key, no
   traceback, and nothing on stdout;
 * with ``--json``, the same exit code and ``{"error": {"type", "message", "path", ...}}`` on
@@ -33,7 +34,7 @@ from underhand_cli.cli import app
 from underhand_cli.errors import (
     DetectionError,
     HandDescriptionError,
-    LogWriteError,
+    OutputPathError,
     PlanningError,
     UnderhandError,
     UsageError,
@@ -428,7 +429,7 @@ def unwritable(request: pytest.FixtureRequest, tmp_path: Path) -> Iterator[Path]
     pytest.skip("/sys accepts new files here")
 
 
-UNWRITABLE = r"(directory \S+ is not writable|cannot create a file in \S+: \w[\w ]*)$"
+UNWRITABLE = r"(directory \S+ is not writable \(\w[\w ]*\)|cannot create a file in \S+: \w[\w ]*)$"
 
 
 @pytest.mark.parametrize("command", list(COMMANDS))
@@ -436,7 +437,7 @@ def test_unwritable_output_directory(command: str, unwritable: Path, chain: Chai
     out = unwritable / "underhand-out.mcap"
     args = fill(COMMANDS[command], chain, out)
     match = rf"^error: {re.escape(str(out))}: {UNWRITABLE}"
-    assert_refused(args, match, LogWriteError.exit_code, LogWriteError, None)
+    assert_refused(args, match, OutputPathError.exit_code, OutputPathError, None)
     assert not out.exists()
     assert not [p for p in unwritable.iterdir() if p.name.startswith(".underhand-out.mcap")]
 
@@ -446,9 +447,9 @@ def test_unwritable_plot_directory(command: str, unwritable: Path, chain: Chain)
     png = unwritable / "underhand-plot.png"
     base = [a for a in COMMANDS[command] if a not in ("-o", "{out}")]
     args = fill([*base, "--plot", str(png)], chain, png)
-    figure = r"(directory \S+ is not writable|cannot write the figure: \w[\w ]*)$"
-    assert_refused(args, rf"^error: {re.escape(str(png))}: {figure}", LogWriteError.exit_code,
-                   LogWriteError, None)  # fmt: skip
+    figure = r"(directory \S+ is not writable \(\w[\w ]*\)|cannot write the figure: \w[\w ]*)$"
+    assert_refused(args, rf"^error: {re.escape(str(png))}: {figure}", OutputPathError.exit_code,
+                   OutputPathError, None)  # fmt: skip
     assert not png.exists()
 
 
@@ -457,7 +458,7 @@ def test_unwritable_render_directory(unwritable: Path, tmp_path: Path) -> None:
     out = tmp_path / "session.mcap"
     args = ["simulate", "--steps", "2", "-o", str(out), "--render", str(frames)]
     match = rf"^error: {re.escape(str(frames))}: --render: cannot create files in \S+: \w"
-    assert_refused(args, match, LogWriteError.exit_code, LogWriteError, tmp_path)
+    assert_refused(args, match, OutputPathError.exit_code, OutputPathError, tmp_path)
     assert not frames.exists()
     assert not out.exists()  # refused before the run: the session is not written either
 
@@ -466,8 +467,8 @@ def test_unwritable_render_directory(unwritable: Path, tmp_path: Path) -> None:
     ("render", "match", "error"),
     [
         ("{out}", r"--render must be a folder other than the output$", UsageError),
-        ("{file}", r"--render: exists and is not a folder$", LogWriteError),
-        ("{file}/frames", r"--render: \S+ is not a folder$", LogWriteError),
+        ("{file}", r"--render: exists and is not a folder$", OutputPathError),
+        ("{file}/frames", r"--render: \S+ is not a folder$", OutputPathError),
     ],
 )
 def test_bad_render_folder(

@@ -100,7 +100,7 @@ def test_simulate_writes_valid_messages(sim_log: Path) -> None:
 
 def test_simulate_refuses_existing_output(sim_log: Path) -> None:
     code, _, stderr = invoke("simulate", "-o", str(sim_log), "--steps", "2")
-    assert code == 1
+    assert code == 2
     assert "already exists (pass --force to overwrite)" in stderr
 
 
@@ -196,6 +196,6 @@ def test_estimate_rejects_bad_particle_count(sim_log: Path, count: str) -> None:
 def test_estimate_refuses_output_equal_to_input(sim_log: Path) -> None:
     before = sim_log.read_bytes()
     code, _, stderr = invoke("estimate", str(sim_log), "-o", str(sim_log), "--force")
-    assert code == 1
+    assert code == 2
     assert "the output is also an input" in stderr
     assert sim_log.read_bytes() == before

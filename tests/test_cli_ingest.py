@@ -417,11 +417,11 @@ def test_existing_output_is_refused_without_force(tmp_path: Path) -> None:
     out = tmp_path / "exists.mcap"
     out.write_bytes(b"keep")
     code, _, stderr = invoke("ingest", "poses", SAMPLES / "poses.tum", "--format", "tum", "-o", out)
-    assert code == 1
+    assert code == 2
     one_line_error(stderr, r"already exists \(pass --force to overwrite\)$")
     assert out.read_bytes() == b"keep"
     code, _, stderr = invoke(*frames_args("--motors", MOTORS, "-o", MOTORS, "--force"))
-    assert code == 1
+    assert code == 2
     one_line_error(stderr, r"the output is also an input")
 
 

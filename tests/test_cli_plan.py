@@ -192,7 +192,7 @@ def test_plan_refuses_an_existing_output(app: typer.Typer, estimate: Path, tmp_p
     out = tmp_path / "p.mcap"
     out.write_bytes(b"keep")
     code, _, stderr = invoke(app, "plan", "--letter", "I", "--from", estimate, "-o", out)
-    assert code == 1
+    assert code == 2
     assert "already exists (pass --force to overwrite)" in stderr
     assert out.read_bytes() == b"keep"
     code, _, stderr = invoke(
@@ -273,7 +273,7 @@ def test_replay_refuses_a_file_that_is_not_a_plan(app: typer.Typer, estimate: Pa
 
 def test_replay_output_may_not_be_the_plan(app: typer.Typer, plan_file: Path) -> None:
     code, _, stderr = invoke(app, "replay", plan_file, "-o", plan_file, "--force")
-    assert code == 1
+    assert code == 2
     assert "the output is also an input" in stderr
 
 

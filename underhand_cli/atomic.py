@@ -14,7 +14,7 @@ from collections.abc import Iterator, Sequence
 from pathlib import Path
 from typing import Any
 
-from underhand_cli.errors import LogWriteError
+from underhand_cli.errors import LogWriteError, OutputPathError
 
 __all__ = ["atomic_path", "check_output_path", "save_figure"]
 
@@ -24,8 +24,12 @@ def check_output_path(
 ) -> None:
     """Refuse an output that is an input, exists (without ``force``) or cannot be written.
 
+    Whether the directory is writable is found by creating (and deleting) an empty probe
+    file in it, which also holds for root and read-only file systems, where permission
+    bits say nothing.
+
     Raises:
-        LogWriteError: naming the path and what is wrong.
+        OutputPathError: naming the path and what is wrong (exit code 2).
     """
     target = path.resolve()
     for source in (Path(p) for p in inputs):
@@ -33,20 +37,28 @@ def check_output_path(
         if not same and source.exists() and target.exists():
             same = os.path.samefile(source, target)
         if same:
-            raise LogWriteError(
+            raise OutputPathError(
                 f"the output is also an input ({source}); write to another path", path
             )
     if target.is_dir():
-        raise LogWriteError("is a directory, expected an output file path", path)
+        raise OutputPathError("is a directory, expected an output file path", path)
     if target.exists() and not force:
-        raise LogWriteError("already exists (pass --force to overwrite)", path)
+        raise OutputPathError("already exists (pass --force to overwrite)", path)
     folder = target.parent
     if not folder.exists():
-        raise LogWriteError(f"directory {folder} does not exist", path)
+        raise OutputPathError(f"directory {folder} does not exist", path)
     if not folder.is_dir():
-        raise LogWriteError(f"{folder} is not a directory", path)
-    if not os.access(folder, os.W_OK | os.X_OK):
-        raise LogWriteError(f"directory {folder} is not writable", path)
+        raise OutputPathError(f"{folder} is not a directory", path)
+    probe = folder / f".{target.name}.{secrets.token_hex(4)}.probe"
+    try:
+        fd = os.open(probe, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o600)
+    except OSError as err:
+        raise OutputPathError(
+            f"directory {folder} is not writable ({err.strerror or err})", path
+        ) from None
+    os.close(fd)
+    with contextlib.suppress(OSError):
+        probe.unlink()
 
 
 @contextlib.contextmanager

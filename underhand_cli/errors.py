@@ -21,6 +21,7 @@ __all__ = [
     "LogSchemaError",
     "LogWriteError",
     "MotionModelError",
+    "OutputPathError",
     "PlanningError",
     "UnderhandError",
     "UsageError",
@@ -61,9 +62,16 @@ class LogSchemaError(UnderhandError):
 
 
 class LogWriteError(UnderhandError):
-    """An output file cannot be written."""
+    """An output file cannot be written (a failed run: the disk filled, a write failed)."""
 
     exit_code = 1
+
+
+class OutputPathError(LogWriteError):
+    """An output path is refused before the run: it is an input, exists without ``--force``,
+    is a directory, or its directory is missing or not writable (bad usage: exit 2)."""
+
+    exit_code = 2
 
 
 class InputFormatError(UnderhandError):

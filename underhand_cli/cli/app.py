@@ -22,7 +22,7 @@ from underhand_cli.atomic import check_output_path
 from underhand_cli.cli.common import ForceOpt, JsonOpt, SeedOpt, _ctx, console, run, warn
 from underhand_cli.cli.ingest_cmd import register as register_ingest
 from underhand_cli.cli.plan_cmd import register as register_plan
-from underhand_cli.errors import LogWriteError, UsageError
+from underhand_cli.errors import LogWriteError, OutputPathError, UsageError
 from underhand_cli.hand import SHIPPED_HANDS, HandModel, load_hand
 from underhand_cli.logio import summarize
 
@@ -525,15 +525,15 @@ def _check_render_folder(folder: Path, output: Path) -> None:
     if target == output.resolve():
         raise UsageError("--render must be a folder other than the output", folder)
     if target.exists() and not target.is_dir():
-        raise LogWriteError("--render: exists and is not a folder", folder)
+        raise OutputPathError("--render: exists and is not a folder", folder)
     parent = next(p for p in (target, *target.parents) if p.exists())
     if not parent.is_dir():
-        raise LogWriteError(f"--render: {parent} is not a folder", folder)
+        raise OutputPathError(f"--render: {parent} is not a folder", folder)
     try:  # a real file, not os.access: root passes os.access on a read-only file system
         with tempfile.TemporaryFile(dir=parent):
             pass
     except OSError as err:
-        raise LogWriteError(
+        raise OutputPathError(
             f"--render: cannot create files in {parent}: {err.strerror or err}", folder
         ) from err
 
