@@ -162,6 +162,11 @@ def test_estimate_json_summary(sim_log: Path, tmp_path: Path) -> None:
     settings = json.loads(log.metadata["underhand"]["estimator_settings"])
     assert settings["particles"] == 500
     assert log.metadata["underhand"]["seed"] == "1"
+    # What is known only after the run: the motion model's failed solves, convergence.
+    result = log.metadata["underhand.estimate"]
+    assert int(result["failed_solves"]) >= 0
+    assert json.loads(result["converged"]) == d["converged"]
+    assert json.loads(result["iterations_to_converge"]) == d["iterations_to_converge"]
     for topic, info in log.channels.items():
         validator = jsonschema.Draft202012Validator(json.loads(info.schema_data))
         for m in log.messages[topic]:
@@ -199,3 +204,29 @@ def test_estimate_refuses_output_equal_to_input(sim_log: Path) -> None:
     assert code == 2
     assert "the output is also an input" in stderr
     assert sim_log.read_bytes() == before
+
+
+def test_estimate_interrupted_leaves_no_output(
+    sim_log: Path, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """Ctrl-C in the middle of the filter (the output is being written as it runs): exit 130,
+    one line, and neither the output nor its temporary file is left."""
+    import underhand_cli.estimator as estimator
+
+    real = estimator.ParticleFilter.update
+    calls = {"n": 0}
+
+    def interrupted(self: estimator.ParticleFilter, *args: object) -> object:
+        calls["n"] += 1
+        if calls["n"] == 5:
+            raise KeyboardInterrupt
+        return real(self, *args)  # type: ignore[arg-type]
+
+    monkeypatch.setattr(estimator.ParticleFilter, "update", interrupted)
+    out = tmp_path / "est.mcap"
+    before = sorted(p.name for p in tmp_path.iterdir())
+    code, _, stderr = invoke("estimate", str(sim_log), "--particles", "200", "-o", str(out))
+    assert code == 130
+    assert stderr.strip().splitlines() == ["error: interrupted; no output was written"]
+    assert calls["n"] == 5
+    assert sorted(p.name for p in tmp_path.iterdir()) == before  # no output, no temporary
