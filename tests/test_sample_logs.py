@@ -62,6 +62,12 @@ def test_estimate_sample() -> None:
     settings = json.loads(log.metadata["underhand"]["estimator_settings"])
     assert settings["particles"] == 10_000
     assert log.metadata["input.underhand"]["seed"] == "7"
+    # Golden figures of the run that wrote the sample (the README's command, seed 0).
+    assert log.metadata["underhand.estimate"] == {
+        "failed_solves": "993",
+        "converged": "true",
+        "iterations_to_converge": "28",
+    }
     summary = log.messages["/estimate/summary"][0].data
     assert summary is not None
     assert len(summary["final_config"]) == 6
