@@ -13,7 +13,10 @@ negative tag size, an unwritable output directory, and the other numeric options
 * with ``--json``, the same exit code and ``{"error": {"type", "message", "path", ...}}`` on
   stdout;
 * no output: the folder the command was told to write into holds what it held before (no
-  output file and no temporary).
+  output file and no temporary);
+* the exit code and line ``docs/robustness.md`` lists for the case in its "Arguments" section
+  (:data:`DOC_ROWS`; digits masked and the test's folders replaced by the names the doc uses).
+  ``tools/robustness_table.py`` writes that section from these same cases.
 """
 
 from __future__ import annotations
@@ -21,6 +24,7 @@ from __future__ import annotations
 import json
 import os
 import re
+import shlex
 import sys
 from collections.abc import Iterator
 from dataclasses import dataclass
@@ -42,8 +46,12 @@ from underhand_cli.errors import (
 
 runner = CliRunner()
 
-SAMPLES = Path(__file__).resolve().parent.parent / "sample_logs" / "ingest"
+ROOT = Path(__file__).resolve().parent.parent
+SAMPLES = ROOT / "sample_logs" / "ingest"
 FRAMES = SAMPLES / "frames"
+DOC = ROOT / "docs" / "robustness.md"
+#: The heading of the doc's section for these cases.
+DOC_SECTION = "Arguments"
 
 
 # ---------------------------------------------------------------------------------------
@@ -88,9 +96,9 @@ def _ok(*args: str | Path) -> None:
     assert result.exit_code == 0, result.stderr
 
 
-@pytest.fixture(scope="module")
-def chain(tmp_path_factory: pytest.TempPathFactory) -> Chain:
-    folder = tmp_path_factory.mktemp("chain")
+def build_chain(folder: Path) -> Chain:
+    """Write the chain's files into ``folder`` (created; relative names stay relative)."""
+    folder.mkdir(parents=True, exist_ok=True)
     session, estimate, plan = (folder / n for n in ("session.mcap", "est.mcap", "plan.mcap"))
     _ok("simulate", "--seed", "3", "--steps", "8", "-o", session, "--json")
     _ok("estimate", session, "--particles", "300", "--no-refine", "-o", estimate, "--json")
@@ -100,6 +108,11 @@ def chain(tmp_path_factory: pytest.TempPathFactory) -> Chain:
     for name, text in HAND_FILES.items():
         (hands / name).write_text(text, encoding="utf-8")
     return Chain(session, estimate, plan, hands)
+
+
+@pytest.fixture(scope="module")
+def chain(tmp_path_factory: pytest.TempPathFactory) -> Chain:
+    return build_chain(tmp_path_factory.mktemp("chain"))
 
 
 # ---------------------------------------------------------------------------------------
@@ -117,8 +130,10 @@ def assert_refused(
     code: int,
     error_type: type[UnderhandError],
     out_dir: Path | None,
-) -> None:
-    """Run ``args`` plain and with ``--json``; check the error policy of the module docstring."""
+) -> str:
+    """Run ``args`` plain and with ``--json``; check the error policy of the module docstring.
+
+    Returns the ``error:`` line of the plain run."""
     before = None if out_dir is None else _listing(out_dir)
     result = runner.invoke(app, args)
     assert result.exit_code == code, (args, result.stderr)
@@ -144,6 +159,7 @@ def assert_refused(
     assert f"error: {error['path'] + ': ' if error['path'] else ''}{error['message']}" == line
     if out_dir is not None:
         assert _listing(out_dir) == before, "the failed run left a file behind"
+    return line
 
 
 #: Each subcommand with the arguments of a run that succeeds, writing ``{out}``.
@@ -243,8 +259,14 @@ HAND_COMMANDS = {
 #: missing file run through every command; ``hands show`` and ``simulate`` take them all (the
 #: hand is loaded by the same ``load_hand`` everywhere, so the rest would repeat them).
 ISSUE_HAND_CASES = ("six_finger", "missing_key", "wrong_type", "negative_length", "absent")
+
+
+def _hand_id(command: str, hand: str) -> str:
+    return f"{command}-{hand.replace('{hands}/', '').replace('{hands}', 'folder') or 'empty'}"
+
+
 BAD_HANDS = [
-    pytest.param(command, hand, match, id=f"{command}-{hand.replace('{hands}/', '') or 'empty'}")
+    pytest.param(command, hand, match, id=_hand_id(command, hand))
     for command in HAND_COMMANDS
     for hand, match in HAND_CASES
     if command in ("hands show", "simulate") or any(k in hand for k in ISSUE_HAND_CASES)
@@ -255,7 +277,8 @@ BAD_HANDS = [
 def test_bad_hand(command: str, hand: str, match: str, chain: Chain, tmp_path: Path) -> None:
     template = [a.replace("{hand}", hand) for a in HAND_COMMANDS[command]]
     args = fill(template, chain, tmp_path / "out.mcap")
-    assert_refused(args, match, 2, HandDescriptionError, tmp_path)
+    line = assert_refused(args, match, 2, HandDescriptionError, tmp_path)
+    check_documented(f"hand/{_hand_id(command, hand)}", 2, line, chain, tmp_path)
 
 
 # ---------------------------------------------------------------------------------------
@@ -275,6 +298,11 @@ class Case:
     @property
     def id(self) -> str:
         return f"{self.command}:{' '.join(self.extra) or 'none'}"
+
+    @property
+    def shown(self) -> str:
+        """The subcommand and the arguments the case adds, as typed (the doc's case name)."""
+        return f"{self.command.split(':')[0]} {shlex.join(self.extra)}".strip()
 
 
 SUPPORTED = r"supported: ABCDEFGHIJKLMNOPQRSTUVWXYZ0123456789"
@@ -303,6 +331,11 @@ CASES = [
     Case("plan:letter", ("--text", "   "), r"^error: text '   ' has no character to write$", P),
     Case("plan:letter", ("--random-se3", "0"), r"^error: --random-se3 must be at least 1, found 0"),
     Case("plan:letter", ("--random-se3", "-2"), r"^error: --random-se3 must be at least 1"),
+    Case(
+        "plan:letter",
+        ("--random-se3", "100000000000"),
+        r"^error: --random-se3 must be at most 100,000, found 100,000,000,000$",
+    ),
     Case("plan:letter", (), r"^error: give exactly one of --letter, --text, --waypoints"),
     # plan: sizes and settings
     Case("plan", ("--size", "0"), r"^error: --size must be a positive length in m"),
@@ -320,11 +353,25 @@ CASES = [
     Case("plan", ("--tolerance", "0"), r"^error: --tolerance must be a positive length in m"),
     Case("plan", ("--tolerance", "-1e-4"), r"^error: --tolerance must be a positive length"),
     Case("plan", ("--tolerance", "inf"), r"^error: --tolerance must be a positive length"),
-    Case("plan", ("--max-iterations", "0"), r"^error: max_iterations must be >= 1, found 0"),
-    Case("plan", ("--max-iterations", "-3"), r"^error: max_iterations must be >= 1, found -3"),
+    Case(
+        "plan", ("--max-iterations", "0"), r"^error: --max-iterations must be at least 1, found 0$"
+    ),
+    Case(
+        "plan",
+        ("--max-iterations", "-3"),
+        r"^error: --max-iterations must be at least 1, found -3$",
+    ),
     Case("plan", ("--method", "newton"), r"^error: --method must be jt or dls, found 'newton'"),
     Case("plan", ("--plane", "xx"), r"^error: --plane must be xy, xz or yz, found 'xx'"),
     Case("plan", ("--seed", "-1"), r"^error: --seed must be a non-negative integer, found -1$"),
+    # plan --from an estimate made for another hand
+    Case(
+        "plan",
+        ("--hand", "t42"),
+        r"^error: \S+/est\.mcap: the estimate was made with hand 'model_o' \(motors finger_left, "
+        r"finger_right, thumb\), but --hand t42 has motors finger_1, finger_2; drop --hand or "
+        r"pass the hand the file was made with$",
+    ),
     # estimate: particle counts and noise
     Case(
         "estimate", ("--particles", "0"), r"^error: --particles must be a positive count, found 0"
@@ -345,6 +392,11 @@ CASES = [
     # simulate
     Case("simulate", ("--steps", "0"), r"^error: --steps must be at least 1, found 0$"),
     Case("simulate", ("--steps", "-3"), r"^error: --steps must be at least 1, found -3$"),
+    Case(
+        "simulate",
+        ("--steps", "100000000000"),
+        r"^error: --steps must be at most 1,000,000, found 100,000,000,000$",
+    ),
     Case("simulate", ("--twiddle", "0"), r"^error: --twiddle must be a finite positive number"),
     Case("simulate", ("--twiddle", "-0.05"), r"^error: --twiddle must be a finite positive"),
     Case("simulate", ("--twiddle", "nan"), r"^error: --twiddle must be a finite positive number"),
@@ -354,6 +406,12 @@ CASES = [
     # replay
     Case("replay", ("--noise", "loud"), r"^error: unknown noise profile 'loud'"),
     Case("replay", ("--seed", "-7"), r"^error: --seed must be a non-negative integer, found -7$"),
+    Case(
+        "replay",
+        ("--hand", "t42"),
+        r"^error: \S+/plan\.mcap: the plan was made with hand 'model_o' \(motors finger_left, "
+        r"finger_right, thumb\), but --hand t42 has motors finger_1, finger_2; drop --hand",
+    ),
     # ingest frames: the tag and the frame rate
     Case("ingest frames", ("--tag-size", "0"), r"^error: --tag-size must be a positive number of"),
     Case("ingest frames", ("--tag-size", "-0.025"), r"^error: --tag-size must be a positive "),
@@ -361,9 +419,13 @@ CASES = [
     Case("ingest frames", ("--tag-size", "inf"), r"^error: --tag-size must be a positive number"),
     Case("ingest frames", ("--tag-id", "-1"), r"^error: --tag-id must be >= 0, found -1$"),
     Case(
-        "ingest frames", ("--fps", "0"), r"^error: frame rate must be a positive number of frames"
+        "ingest frames",
+        ("--fps", "0"),
+        r"^error: --fps must be a positive number of frames per second, found 0\.0$",
     ),
-    Case("ingest frames", ("--fps", "-25"), r"^error: frame rate must be a positive number"),
+    Case("ingest frames", ("--fps", "-25"), r"^error: --fps must be a positive number of frames"),
+    Case("ingest frames", ("--fps", "nan"), r"^error: --fps must be a positive number of frames"),
+    Case("ingest frames", ("--fps", "inf"), r"^error: --fps must be a positive number of frames"),
     Case(
         "ingest frames",
         ("--tag-family", "tag99"),
@@ -388,12 +450,17 @@ def _base(command: str) -> list[str]:
 def test_bad_argument(case: Case, chain: Chain, tmp_path: Path) -> None:
     args = fill([*_base(case.command), *case.extra], chain, tmp_path / "out.mcap")
     assert case.error.exit_code == 2  # every one of these is bad usage or input
-    assert_refused(args, case.match, 2, case.error, tmp_path)
+    line = assert_refused(args, case.match, 2, case.error, tmp_path)
+    check_documented(case.shown, 2, line, chain, tmp_path)
 
 
 # ---------------------------------------------------------------------------------------
 # An output directory nobody can write into
 # ---------------------------------------------------------------------------------------
+
+
+#: A folder where nobody can create a file (Linux sysfs); its cases are the doc's rows.
+SYSFS = Path("/sys")
 
 
 @pytest.fixture(params=["read-only folder", "folder refusing new files"])
@@ -416,7 +483,7 @@ def unwritable(request: pytest.FixtureRequest, tmp_path: Path) -> Iterator[Path]
         yield folder
         folder.chmod(0o755)
         return
-    folder = Path("/sys")
+    folder = SYSFS
     if not sys.platform.startswith("linux") or not folder.is_dir():
         pytest.skip("no sysfs folder here")
     probe = folder / "underhand-probe"
@@ -437,7 +504,9 @@ def test_unwritable_output_directory(command: str, unwritable: Path, chain: Chai
     out = unwritable / "underhand-out.mcap"
     args = fill(COMMANDS[command], chain, out)
     match = rf"^error: {re.escape(str(out))}: {UNWRITABLE}"
-    assert_refused(args, match, OutputPathError.exit_code, OutputPathError, None)
+    line = assert_refused(args, match, OutputPathError.exit_code, OutputPathError, None)
+    if unwritable == SYSFS:
+        check_documented(f"unwritable/{command}", OutputPathError.exit_code, line, chain, None)
     assert not out.exists()
     assert not [p for p in unwritable.iterdir() if p.name.startswith(".underhand-out.mcap")]
 
@@ -448,17 +517,21 @@ def test_unwritable_plot_directory(command: str, unwritable: Path, chain: Chain)
     base = [a for a in COMMANDS[command] if a not in ("-o", "{out}")]
     args = fill([*base, "--plot", str(png)], chain, png)
     figure = r"(directory \S+ is not writable \(\w[\w ]*\)|cannot write the figure: \w[\w ]*)$"
-    assert_refused(args, rf"^error: {re.escape(str(png))}: {figure}", OutputPathError.exit_code,
-                   OutputPathError, None)  # fmt: skip
+    line = assert_refused(args, rf"^error: {re.escape(str(png))}: {figure}",
+                          OutputPathError.exit_code, OutputPathError, None)  # fmt: skip
+    if unwritable == SYSFS:
+        check_documented(f"unwritable plot/{command}", OutputPathError.exit_code, line, chain, None)
     assert not png.exists()
 
 
-def test_unwritable_render_directory(unwritable: Path, tmp_path: Path) -> None:
+def test_unwritable_render_directory(unwritable: Path, tmp_path: Path, chain: Chain) -> None:
     frames = unwritable / "underhand-frames"
-    out = tmp_path / "session.mcap"
+    out = tmp_path / "out.mcap"
     args = ["simulate", "--steps", "2", "-o", str(out), "--render", str(frames)]
     match = rf"^error: {re.escape(str(frames))}: --render: cannot create files in \S+: \w"
-    assert_refused(args, match, OutputPathError.exit_code, OutputPathError, tmp_path)
+    line = assert_refused(args, match, OutputPathError.exit_code, OutputPathError, tmp_path)
+    if unwritable == SYSFS:
+        check_documented("unwritable render/simulate", 2, line, chain, tmp_path)
     assert not frames.exists()
     assert not out.exists()  # refused before the run: the session is not written either
 
@@ -480,3 +553,174 @@ def test_bad_render_folder(
     args = ["simulate", "--steps", "2", "-o", str(out), "--render", folder]
     assert_refused(args, rf"^error: {re.escape(folder)}: {match}", error.exit_code, error, tmp_path)
     assert file.read_text() == "keep"
+
+
+# ---------------------------------------------------------------------------------------
+# A custom hand that reuses a shipped name
+# ---------------------------------------------------------------------------------------
+
+
+def test_a_recorded_hand_that_differs_from_the_shipped_one_is_used(tmp_path: Path) -> None:
+    """A log made with a custom TOML named ``model_o`` is estimated, planned and replayed with
+    the recorded description (with a warning), not the shipped Model O (``docs/schema.md``)."""
+    from underhand_cli.hand import load_hand
+    from underhand_cli.logio import read_log
+
+    custom = tmp_path / "custom.toml"
+    custom.write_text(_replace_once(_shipped(), "tendon = 1.0e5", "tendon = 2.0e5"))
+    session, estimate, plan = (tmp_path / n for n in ("session.mcap", "est.mcap", "plan.mcap"))
+    _ok("simulate", "--hand", custom, "--seed", "3", "--steps", "4", "-o", session)
+    expected = load_hand(custom).to_dict()
+    note = (
+        r"^warning: {}: recorded with a hand named 'model_o' that differs from the shipped "
+        r"model_o \(k_tendon_N_per_m\); using the recorded description \(pass --hand model_o "
+        r"for the shipped one\)$"
+    )
+    runs = [
+        (session, ["estimate", session, "--particles", "50", "--no-refine", "-o", estimate]),
+        (estimate, ["plan", "--letter", "I", "--size", "0.004", "--from", estimate, "-o", plan]),
+    ]
+    for source, args in runs:
+        result = runner.invoke(app, [str(a) for a in args])
+        assert result.exit_code == 0, result.stderr
+        warnings = [x for x in result.stderr.splitlines() if x.startswith("warning:")]
+        assert [w for w in warnings if re.match(note.format(re.escape(str(source))), w)], warnings
+    for written in (estimate, plan):
+        recorded = json.loads(read_log(written).metadata["underhand"]["hand"])
+        assert recorded["k_tendon_N_per_m"] == 2.0e5
+        assert {k: v for k, v in recorded.items() if k != "source"} == {
+            k: v for k, v in expected.items() if k != "source"
+        }
+    result = runner.invoke(app, ["replay", str(plan), "--json"])
+    assert result.exit_code == 0, result.stderr
+    assert re.search(note.format(re.escape(str(plan))), result.stderr, re.M), result.stderr
+    # --hand model_o asks for the shipped hand: no warning, the shipped description is used.
+    shipped_est = tmp_path / "shipped.mcap"
+    args = ["estimate", session, "--hand", "model_o", "--particles", "50", "--no-refine"]
+    result = runner.invoke(app, [str(a) for a in [*args, "-o", shipped_est]])
+    assert result.exit_code == 0, result.stderr
+    assert "differs from the shipped" not in result.stderr
+    recorded = json.loads(read_log(shipped_est).metadata["underhand"]["hand"])
+    assert recorded["k_tendon_N_per_m"] == load_hand("model_o").k_tendon
+
+
+# ---------------------------------------------------------------------------------------
+# The doc: docs/robustness.md, section "Arguments"
+# ---------------------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class DocRow:
+    """One row of the doc's "Arguments" section.
+
+    Attributes:
+        id: The case as the doc names it (the subcommand and what the case adds).
+        what: The table the row is in.
+        argv: The command's arguments, with the placeholders of :func:`fill`.
+    """
+
+    id: str
+    what: str
+    argv: tuple[str, ...]
+
+
+#: The tables of the section, by the ``command`` of the cases.
+DOC_TABLES = {
+    "hand": "Unknown hands and malformed hand descriptions",
+    "plan:letter": "plan: unknown letters and characters, path counts",
+    "plan": "plan: sizes, settings and the hand of the estimate",
+    "estimate": "estimate: particle counts and noise",
+    "simulate": "simulate",
+    "replay": "replay",
+    "ingest frames": "ingest frames: the tag and the frame rate",
+    "ingest poses": "ingest poses",
+    "unwritable": "An output directory nobody can write into (/sys)",
+}
+
+
+def _doc_rows() -> list[DocRow]:
+    rows = []
+    for param in BAD_HANDS:
+        command, hand, _ = param.values
+        argv = tuple(str(a).replace("{hand}", str(hand)) for a in HAND_COMMANDS[str(command)])
+        rows.append(DocRow(f"hand/{param.id}", DOC_TABLES["hand"], argv))
+    for case in CASES:
+        rows.append(
+            DocRow(case.shown, DOC_TABLES[case.command], (*_base(case.command), *case.extra))
+        )
+    for command in COMMANDS:
+        out = str(SYSFS / "underhand-out.mcap")
+        argv = tuple(out if a == "{out}" else a for a in COMMANDS[command])
+        rows.append(DocRow(f"unwritable/{command}", DOC_TABLES["unwritable"], argv))
+    for command in ("estimate", "plan", "replay"):
+        base = [a for a in COMMANDS[command] if a not in ("-o", "{out}")]
+        argv = (*base, "--plot", str(SYSFS / "underhand-plot.png"))
+        rows.append(DocRow(f"unwritable plot/{command}", DOC_TABLES["unwritable"], argv))
+    render = (
+        "simulate",
+        "--steps",
+        "2",
+        "-o",
+        "{out}",
+        "--render",
+        str(SYSFS / "underhand-frames"),
+    )
+    rows.append(DocRow("unwritable render/simulate", DOC_TABLES["unwritable"], render))
+    return rows
+
+
+#: Every row of the doc's "Arguments" section, in the doc's order within each table.
+DOC_ROWS = _doc_rows()
+
+
+def doc_section_rows(section: str = DOC_SECTION) -> dict[str, tuple[int, str]]:
+    """The rows of ``## {section}`` of the doc: case id -> (exit code, message shown)."""
+    rows: dict[str, tuple[int, str]] = {}
+    inside = False
+    for text in DOC.read_text(encoding="utf-8").splitlines():
+        if text.startswith("## "):
+            inside = text == f"## {section}"
+        m = re.match(r"^\| `([^`]+)` \| [^|]* \| (\d+) \| (.*) \|$", text) if inside else None
+        if m:
+            message = m.group(3).strip().replace("\\|", "|")
+            if message.startswith("`` "):
+                message = message.removeprefix("`` ").removesuffix(" ``")
+            rows[m.group(1)] = (int(m.group(2)), message.removeprefix("`").removesuffix("`"))
+    return rows
+
+
+def mask(text: str) -> str:
+    """``text`` with runs of digits replaced (as ``tests/test_robustness.py`` compares)."""
+    return re.sub(r"[0-9]+", "N", text)
+
+
+def as_documented(line: str, chain: Chain, out_dir: Path | None) -> str:
+    """``line`` with the test's folders named as in the doc: the chain's folder is
+    ``chain/``, the output folder the working directory and the repository's files are
+    relative to its root (see the tool)."""
+    root = str(chain.session.parent)
+    line = line.replace(f"{root}/", "chain/").replace(root, "chain").replace(f"{ROOT}/", "")
+    if out_dir is not None:
+        line = line.replace(f"{out_dir}/", "")
+    return mask(line)
+
+
+_DOCUMENTED: dict[str, tuple[int, str]] = {}
+
+
+def check_documented(row_id: str, code: int, line: str, chain: Chain, out_dir: Path | None) -> None:
+    """The doc lists ``row_id`` with exit ``code`` and ``line`` (see :func:`as_documented`)."""
+    if not _DOCUMENTED:
+        _DOCUMENTED.update(doc_section_rows())
+    hint = f"{DOC} is out of date for {row_id!r}; run tools/robustness_table.py"
+    assert row_id in _DOCUMENTED, hint
+    doc_code, doc_line = _DOCUMENTED[row_id]
+    assert (doc_code, mask(doc_line)) == (code, as_documented(line, chain, out_dir)), hint
+
+
+def test_the_doc_lists_exactly_the_argument_cases() -> None:
+    ids = [row.id for row in DOC_ROWS]
+    assert len(ids) == len(set(ids)), "two cases have one name in the doc"
+    assert sorted(doc_section_rows()) == sorted(ids), (
+        f"{DOC} is out of date; run tools/robustness_table.py"
+    )

@@ -155,7 +155,7 @@ def test_plan_defaults_to_the_shipped_estimate(
         (["--letter", "I", "--size", "-1"], "--size must be a positive length"),
         (["--letter", "I", "--plane", "xx"], "--plane must be xy, xz or yz"),
         (["--random-se3", "0"], "--random-se3 must be at least 1"),
-        (["--letter", "I", "--max-iterations", "0"], "max_iterations must be >= 1"),
+        (["--letter", "I", "--max-iterations", "0"], "--max-iterations must be at least 1"),
     ],
 )
 def test_plan_usage_errors_are_one_line_exit_2(

@@ -1129,6 +1129,18 @@ def _value_cases() -> Iterator[Case]:
         0, r"^warning: poses.tum: repaired: normalised 1 quaternion\(s\) whose norm was not 1 "
         r"\(furthest: 2 on line 4\)$",
     )  # fmt: skip
+    yield case(
+        "non-unit-quaternion/plan --from", V, unit, PLAN,
+        edited(scale_quaternions("/pom/pose", (-1,), 2.0)), 0,
+        r"^warning: estimate.mcap: repaired: topic /pom/pose: 1 non-unit quaternion\(s\) "
+        r"normalised$",
+    )  # fmt: skip
+    yield case(
+        "non-unit-quaternion/replay", V, unit, REPLAY,
+        edited(scale_quaternions("/plan/pom", (1, 2), 2.0)), 0,
+        r"^warning: plan.mcap: repaired: topic /plan/pom: 2 non-unit quaternion\(s\) "
+        r"normalised$",
+    )  # fmt: skip
 
     order = "timestamps out of order (repaired: sorted)"
     yield case(
@@ -1271,11 +1283,14 @@ def run_argv(case: Case, argv: list[str], out: str = OUT, json_mode: bool = Fals
 
 
 def doc_rows() -> dict[str, tuple[int, str]]:
-    """``docs/robustness.md``'s rows: case id -> (exit code, message shown)."""
+    """``docs/robustness.md``'s rows before its "Arguments" section (the cases of
+    ``tests/test_arguments.py``, which checks them): case id -> (exit code, message shown)."""
     rows: dict[str, tuple[int, str]] = {}
     if not DOC.is_file():
         return rows
     for line in DOC.read_text(encoding="utf-8").splitlines():
+        if line == "## Arguments":
+            break
         m = re.match(r"^\| `([^`]+)` \| [^|]* \| (\d+) \| (.*) \|$", line)
         if m:
             message = m.group(3).strip().replace("\\|", "|")

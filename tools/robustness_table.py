@@ -1,20 +1,23 @@
-"""Write ``docs/robustness.md``: every malformed-input case of ``tests/test_robustness.py``,
-run through the CLI, with the exact line the tool prints and its exit code.
+"""Write ``docs/robustness.md``: every malformed-input case of ``tests/test_robustness.py``
+and every bad-argument case of ``tests/test_arguments.py``, run through the CLI, with the
+exact line the tool prints and its exit code.
 
 Usage (from the repository root; about 10 s)::
 
     .venv/bin/python tools/robustness_table.py            # rewrite docs/robustness.md
     .venv/bin/python tools/robustness_table.py --check    # exit 1 if the doc is out of date
 
-The cases, their inputs and the expected outcomes live in the test module, which checks
-each row of the doc against what the tool prints (numbers masked), so the doc cannot drift
-from the code without a failing test.
+The cases, their inputs and the expected outcomes live in the test modules, which check
+each row of the doc against what the tool prints (numbers masked, and in the "Arguments"
+section the test's folders named as here), so the doc cannot drift from the code without a
+failing test.
 """
 
 from __future__ import annotations
 
 import argparse
 import os
+import shlex
 import sys
 import tempfile
 from collections.abc import Iterator
@@ -24,7 +27,11 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT / "tests"))
 
+import test_arguments as arguments  # noqa: E402
 import test_robustness as cases  # noqa: E402
+from typer.testing import CliRunner  # noqa: E402
+
+from underhand_cli.cli import app  # noqa: E402
 
 INTRO = """\
 # Robustness: what each command does with malformed input
@@ -118,6 +125,60 @@ def run_all() -> list[tuple[cases.Case, int, str]]:
     return rows
 
 
+ArgumentRow = tuple[arguments.DocRow, str, int, str]
+
+
+def run_arguments() -> list[ArgumentRow]:
+    """Run every argument case once (text mode) from a folder holding ``chain/``:
+    ``(row, command, exit code, error line)``."""
+    runner = CliRunner()
+    rows = []
+    with tempfile.TemporaryDirectory() as folder, _chdir(Path(folder)):
+        chain = arguments.build_chain(Path("chain"))
+        for row in arguments.DOC_ROWS:
+            argv = arguments.fill(list(row.argv), chain, Path("out.mcap"))
+            result = runner.invoke(app, argv)
+            line = next(
+                (x for x in result.stderr.splitlines() if x.startswith("error:")), "(no error)"
+            )
+            command = shlex.join(["underhand", *argv]).replace(f"{ROOT}/", "")
+            rows.append((row, command, result.exit_code, line.replace(f"{ROOT}/", "")))
+    return rows
+
+
+ARGUMENTS_INTRO = """
+## Arguments
+
+Every row below is one case of `tests/test_arguments.py`: a bad command-line argument, run
+from a folder holding `chain/`: an 8-step simulated session (`chain/session.mcap`), its
+estimate (`chain/est.mcap`), a plan of the letter I from it (`chain/plan.mcap`) and the
+malformed hand descriptions of `chain/hands/` (each the shipped `model_o.toml` with one
+change: `missing_key.toml` lacks `actuation.spool_radius`, `wrong_type.toml` has
+`tendon = "stiff"`, `negative_length.toml` a negative `proximal_length`, `millimetres.toml`
+and `degrees.toml` a length in mm and an angle in degrees, `not_toml.toml` is not TOML;
+`absent.toml` does not exist). Each command is a run that succeeds (the test checks it) with
+one argument added or changed; where an option is given twice, the last one counts. The
+unwritable folder is `/sys`, where nobody, root included, can create a file. Paths under
+`sample_logs/` are the repository's.
+
+In every case the test also checks that exactly one `error:` line is printed and nothing on
+stdout, that there is no traceback, that `--json` gives the same exit code and the error
+object, and that the output folder holds what it held before. The test compares each row
+with the tool, digits masked and its own temporary folders named as here.
+"""
+
+
+def render_arguments(rows: list[ArgumentRow]) -> str:
+    out = [ARGUMENTS_INTRO]
+    for what in dict.fromkeys(row.what for row, _, _, _ in rows):
+        out.append(f"\n### {what[0].upper()}{what[1:]}\n\n")
+        out.append("| case | command | exit | message |\n|---|---|---|---|\n")
+        for row, command, code, line in rows:
+            if row.what == what:
+                out.append(f"| `{row.id}` | {_cell(command)} | {code} | {_cell(line)} |\n")
+    return "".join(out)
+
+
 def render(rows: list[tuple[cases.Case, int, str]]) -> str:
     out = [INTRO]
     for group in (cases.FILES, cases.TOPICS, cases.VALUES):
@@ -140,7 +201,7 @@ def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--check", action="store_true", help="Only compare with the doc.")
     args = parser.parse_args()
-    text = render(run_all())
+    text = render(run_all()) + render_arguments(run_arguments())
     if args.check:
         current = cases.DOC.read_text(encoding="utf-8") if cases.DOC.is_file() else ""
         if current != text:
@@ -148,7 +209,8 @@ def main() -> int:
             return 1
         return 0
     cases.DOC.write_text(text, encoding="utf-8")
-    sys.stderr.write(f"wrote {cases.DOC}: {len(cases.CASES)} cases\n")
+    n = len(cases.CASES) + len(arguments.DOC_ROWS)
+    sys.stderr.write(f"wrote {cases.DOC}: {n} cases\n")
     return 0
 
 

@@ -36,7 +36,14 @@ if sys.version_info >= (3, 11):
 else:  # pragma: no cover - exercised on Python 3.10 only
     import tomli as tomllib
 
-__all__ = ["SHIPPED_HANDS", "Finger", "HandModel", "load_hand"]
+__all__ = [
+    "SHIPPED_HANDS",
+    "Finger",
+    "HandModel",
+    "hand_from_dict",
+    "load_hand",
+    "recorded_hand",
+]
 
 FloatArray = npt.NDArray[np.float64]
 
@@ -446,3 +453,99 @@ def load_hand(name_or_path: str | Path) -> HandModel:
     except tomllib.TOMLDecodeError as err:
         raise HandDescriptionError(f"invalid TOML: {err}", source) from err
     return parse_hand(document, source)
+
+
+def hand_from_dict(data: Mapping[str, Any]) -> HandModel:
+    """Inverse of :meth:`HandModel.to_dict`: the hand a file's ``hand`` metadata describes.
+
+    JSON floats round-trip exactly, so the result equals the hand that was recorded.
+
+    Raises:
+        KeyError, TypeError, ValueError: ``data`` is not a ``to_dict`` description.
+    """
+
+    def vec(value: Any, shape: tuple[int, ...]) -> FloatArray:
+        arr = np.array(value, dtype=np.float64)
+        if arr.shape != shape or not np.all(np.isfinite(arr)):
+            raise ValueError(f"expected {shape} finite numbers, found {value!r}")
+        return arr
+
+    def num(value: Any) -> float:
+        if isinstance(value, bool) or not isinstance(value, int | float):
+            raise TypeError(f"expected a number, found {value!r}")
+        return float(value)
+
+    fingers = tuple(
+        Finger(
+            name=str(f["name"]),
+            base_in_palm=vec(f["base_in_palm_m"], (3,)),
+            axis_in_palm=vec(f["axis_in_palm"], (3,)),
+            flex_in_palm=vec(f["flex_in_palm"], (3,)),
+            proximal_length=num(f["proximal_length_m"]),
+            distal_length=num(f["distal_length_m"]),
+            fingertip_length=num(f["fingertip_length_m"]),
+            link_thickness=num(f["link_thickness_m"]),
+            contacts_local=np.array(f["contacts_local_m"], dtype=np.float64).reshape(-1, 3),
+            limits=vec([f["proximal_limits_rad"], f["distal_limits_rad"]], (2, 2)),
+        )
+        for f in data["fingers"]
+    )
+    if len(fingers) < 2:
+        raise ValueError(f"expected at least 2 fingers, found {len(fingers)}")
+    return HandModel(
+        name=str(data["name"]),
+        description=str(data.get("description", "")),
+        fingers=fingers,
+        spool_radius=num(data["spool_radius_m"]),
+        proximal_pulley_radius=num(data["proximal_pulley_radius_m"]),
+        distal_pulley_radius=num(data["distal_pulley_radius_m"]),
+        k_proximal=num(data["k_proximal_Nm_per_rad"]),
+        k_distal=num(data["k_distal_Nm_per_rad"]),
+        k_tendon=num(data["k_tendon_N_per_m"]),
+        abduction=num(data["abduction_rad"]),
+        prior_box=vec([data["prior_proximal_rad"], data["prior_distal_rad"]], (2, 2)),
+        source=str(data.get("source", "")),
+        document=dict(data),
+    )
+
+
+def recorded_hand(
+    name: str | None, description: str | None, path: str | Path
+) -> tuple[HandModel | None, str | None]:
+    """The hand a file was made with, from its metadata ``hand_name`` and ``hand`` (JSON).
+
+    A shipped name gives the shipped hand, unless the file also records a description that
+    differs from it (a custom TOML that reused the name ``model_o``): then the recorded
+    description is used, and the returned note says so and which keys differ. A name that is
+    not shipped, or no name, gives ``(None, None)``: the caller decides.
+
+    Raises:
+        HandDescriptionError: the recorded description is not valid JSON or not a hand
+            description; the error's path is ``path``.
+    """
+    if not name or name not in SHIPPED_HANDS:
+        return None, None
+    shipped = load_hand(name)
+    if not description:
+        return shipped, None
+    import json
+
+    try:
+        data = json.loads(description)
+        if not isinstance(data, dict):
+            raise TypeError(f"expected a JSON object, found {type(data).__name__}")
+        ours = shipped.to_dict()
+        differ = [k for k in ours if k not in ("source", "description") and data.get(k) != ours[k]]
+        if not differ:
+            return shipped, None
+        hand = hand_from_dict(data)
+    except (KeyError, TypeError, ValueError) as err:
+        raise HandDescriptionError(
+            f"metadata 'hand' is not a hand description: {err!r}", path
+        ) from err
+    note = (
+        f"recorded with a hand named '{name}' that differs from the shipped {name} "
+        f"({', '.join(differ)}); using the recorded description (pass --hand {name} for the "
+        "shipped one)"
+    )
+    return hand, note

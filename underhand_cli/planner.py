@@ -91,7 +91,7 @@ import numpy as np
 import numpy.typing as npt
 
 from underhand_cli.errors import LogSchemaError, PlanningError, UsageError
-from underhand_cli.hand import SHIPPED_HANDS, HandModel, load_hand
+from underhand_cli.hand import HandModel, load_hand, recorded_hand
 from underhand_cli.logio import LogFile, read_log, require_topic
 from underhand_cli.messages import parse_pose
 from underhand_cli.motion import MotionModel
@@ -305,6 +305,9 @@ class PlanStart:
         spread: ``(n,) rad`` or None: the estimate's final per-joint spread.
         source: The estimate file, or None when built in code.
         truth: Ground truth of a simulated chain, or None.
+        notes: What reading the file repaired or chose, one line each, without the file
+            name (``repaired: ...`` for a non-unit quaternion normalised; a recorded hand
+            description used instead of the shipped hand of its name). The CLI warns of each.
     """
 
     hand: HandModel
@@ -315,18 +318,73 @@ class PlanStart:
     spread: FloatArray | None = None
     source: Path | None = None
     truth: PlanTruth | None = None
+    notes: tuple[str, ...] = ()
 
 
-def _resolve_hand(hand: str | HandModel | None, recorded: str | None, path: Path) -> HandModel:
+def _resolve_hand(
+    hand: str | HandModel | None, meta: dict[str, str], path: Path, notes: list[str]
+) -> HandModel:
+    """``hand``, else the file's: a recorded description differing from the shipped hand of
+    its name is used, and ``notes`` gets a line saying so."""
     if isinstance(hand, HandModel):
         return hand
     if hand is not None:
         return load_hand(hand)
-    if recorded in SHIPPED_HANDS:
-        return load_hand(recorded)
-    if recorded:
-        raise UsageError(f"{path}: estimated with hand '{recorded}'; pass --hand PATH.toml")
+    name = meta.get("hand_name") or None
+    model, note = recorded_hand(name, meta.get("hand"), path)
+    if note is not None:
+        notes.append(note)
+    if model is not None:
+        return model
+    if name:
+        raise UsageError(f"estimated with hand '{name}'; pass --hand PATH.toml", path)
     return load_hand("model_o")
+
+
+def _check_hand_fits(
+    model_hand: HandModel,
+    hand: str | HandModel | None,
+    meta: dict[str, str],
+    motor_names: Any,
+    what: str,
+    path: Path,
+) -> None:
+    """Refuse a ``--hand`` whose motors are not those ``what`` (the file) was made for.
+
+    Raises:
+        UsageError: naming the file's hand and the requested one.
+    """
+    if hand is None or not isinstance(motor_names, list):
+        return
+    if [str(v) for v in motor_names] == list(model_hand.motor_names):
+        return
+    recorded = meta.get("hand_name") or "an unnamed hand"
+    requested = hand.name if isinstance(hand, HandModel) else str(hand)
+    raise UsageError(
+        f"{what} was made with hand '{recorded}' (motors {', '.join(map(str, motor_names))}), "
+        f"but --hand {requested} has motors {', '.join(model_hand.motor_names)}; drop --hand "
+        "or pass the hand the file was made with",
+        path,
+    )
+
+
+def _pose(data: Any, topic: str, path: Path, renormalised: dict[str, int]) -> Pose:
+    """Parse the final ``foxglove.Pose`` dict of ``topic``; count a non-unit quaternion."""
+    try:
+        R, t, fixed = parse_pose(data, f"topic {topic} final message")
+    except LogSchemaError as err:
+        raise LogSchemaError(err.message, path) from err
+    if fixed:
+        key = f"topic {topic}"
+        renormalised[key] = renormalised.get(key, 0) + 1
+    return Pose(R, t)
+
+
+def _quaternion_notes(renormalised: dict[str, int]) -> list[str]:
+    return [
+        f"repaired: {where}: {n} non-unit quaternion(s) normalised"
+        for where, n in renormalised.items()
+    ]
 
 
 def _float_list(value: Any, n: int, where: str, path: Path) -> FloatArray:
@@ -385,8 +443,14 @@ def load_plan_start(
         raise LogSchemaError(f"topic {TOPIC_POM} is missing", path)
     require_topic(log, TOPIC_POM, "foxglove.PoseInFrame")
     meta = log.metadata.get("underhand", {})
-    model_hand = _resolve_hand(hand, meta.get("hand_name") or None, path)
+    notes: list[str] = []
+    renormalised: dict[str, int] = {}
+    model_hand = _resolve_hand(hand, meta, path, notes)
     n, F = model_hand.n_joints, model_hand.n_fingers
+    last = actuation[-1]
+    act = last.data or {}
+    names = act.get("motor_names")
+    _check_hand_fits(model_hand, hand, meta, names, "the estimate", path)
     config = _float_list(
         summary.get("final_config"), n, f"topic {TOPIC_SUMMARY}: field 'final_config'", path
     )
@@ -396,9 +460,6 @@ def load_plan_start(
         if spread_raw is not None
         else None
     )
-    last = actuation[-1]
-    act = last.data or {}
-    names = act.get("motor_names")
     if not isinstance(names, list) or len(names) != F:
         raise LogSchemaError(
             f"topic {TOPIC_ACTUATION}: the last message has motor_names {names!r}; hand "
@@ -417,24 +478,24 @@ def load_plan_start(
             f"{pair_tolerance_ns / 1e9:g} s; the plan needs the POM pose where the estimate ends",
             path,
         )
-    try:
-        R, t, _ = parse_pose(pose_msg.get("pose"), f"topic {TOPIC_POM} final message")
-    except LogSchemaError as err:
-        raise LogSchemaError(err.message, path) from err
-    truth = _load_truth(log, path, n, t_final, hi)
+    pom = _pose(pose_msg.get("pose"), TOPIC_POM, path, renormalised)
+    truth = _load_truth(log, path, n, t_final, hi, renormalised)
     return PlanStart(
         hand=model_hand,
         config=config,
-        pom=Pose(R, t),
+        pom=pom,
         motors=motors,
         motor_names=tuple(str(v) for v in names),
         spread=spread,
         source=path,
         truth=truth,
+        notes=(*notes, *_quaternion_notes(renormalised)),
     )
 
 
-def _load_truth(log: LogFile, path: Path, n: int, lo: int, hi: int) -> PlanTruth | None:
+def _load_truth(
+    log: LogFile, path: Path, n: int, lo: int, hi: int, renormalised: dict[str, int]
+) -> PlanTruth | None:
     cfg = _last_in_window(log, TOPIC_TRUTH_CONFIG, lo, hi)
     pom = _last_in_window(log, TOPIC_TRUTH_POM, lo, hi)
     if cfg is None or pom is None:
@@ -442,10 +503,7 @@ def _load_truth(log: LogFile, path: Path, n: int, lo: int, hi: int) -> PlanTruth
     config = _float_list(
         cfg.get("positions"), n, f"topic {TOPIC_TRUTH_CONFIG}: field 'positions'", path
     )
-    try:
-        R, t, _ = parse_pose(pom.get("pose"), f"topic {TOPIC_TRUTH_POM} final message")
-    except LogSchemaError as err:
-        raise LogSchemaError(err.message, path) from err
+    truth_pom = _pose(pom.get("pose"), TOPIC_TRUTH_POM, path, renormalised)
     source_meta = log.metadata.get("input.underhand") or log.metadata.get("underhand", {})
     params: dict[str, Any] | None = None
     text = source_meta.get("real_hand_parameters")
@@ -461,7 +519,7 @@ def _load_truth(log: LogFile, path: Path, n: int, lo: int, hi: int) -> PlanTruth
         params = loaded
     return PlanTruth(
         config=config,
-        pom=Pose(R, t),
+        pom=truth_pom,
         real_hand_parameters=params,
         noise_profile=source_meta.get("noise_profile") or None,
     )
@@ -1191,12 +1249,25 @@ def pose_json(pose: Pose) -> dict[str, Any]:
     return pose_dict(pose.R, pose.t)
 
 
-def pose_from_json(data: Any, where: str, path: Path | None = None) -> Pose:
-    """Inverse of :func:`pose_json`; :class:`LogSchemaError` naming ``where``."""
+def pose_from_json(
+    data: Any,
+    where: str,
+    path: Path | None = None,
+    renormalised: dict[str, int] | None = None,
+    key: str | None = None,
+) -> Pose:
+    """Inverse of :func:`pose_json`; :class:`LogSchemaError` naming ``where``.
+
+    A non-unit quaternion is normalised and, if ``renormalised`` is given, counted under
+    ``key`` (default ``where``).
+    """
     try:
-        R, t, _ = parse_pose(data, where)
+        R, t, fixed = parse_pose(data, where)
     except LogSchemaError as err:
         raise LogSchemaError(err.message, path) from err
+    if fixed and renormalised is not None:
+        k = key or where
+        renormalised[k] = renormalised.get(k, 0) + 1
     return Pose(R, t)
 
 
@@ -1429,25 +1500,29 @@ def read_plan(path: str | Path, *, hand: str | HandModel | None = None) -> Loade
             path,
         )
     meta = dict(log.metadata.get("underhand", {}))
-    model_hand = _resolve_hand(hand, meta.get("hand_name") or None, path)
+    notes: list[str] = []
+    fixed: dict[str, int] = {}
+    model_hand = _resolve_hand(hand, meta, path, notes)
     n, F = model_hand.n_joints, model_hand.n_fingers
     s = _json_field(record, "start", path)
     w = _json_field(record, "waypoints", path)
     settings_raw = _json_field(record, "settings", path)
+    if isinstance(s, dict):
+        _check_hand_fits(model_hand, hand, meta, s.get("motor_names"), "the plan", path)
     try:
         truth_raw = s.get("truth")
         truth = None
         if truth_raw is not None:
             truth = PlanTruth(
                 config=_float_list(truth_raw["config"], n, "plan.start.truth.config", path),
-                pom=pose_from_json(truth_raw["pom"], "plan.start.truth.pom", path),
+                pom=pose_from_json(truth_raw["pom"], "plan.start.truth.pom", path, fixed),
                 real_hand_parameters=truth_raw.get("real_hand_parameters"),
                 noise_profile=truth_raw.get("noise_profile"),
             )
         start = PlanStart(
             hand=model_hand,
             config=_float_list(s["config"], n, "plan.start.config", path),
-            pom=pose_from_json(s["pom"], "plan.start.pom", path),
+            pom=pose_from_json(s["pom"], "plan.start.pom", path, fixed),
             motors=_float_list(s["motors"], F, "plan.start.motors", path),
             motor_names=tuple(str(v) for v in s["motor_names"]),
             spread=None
@@ -1508,13 +1583,17 @@ def read_plan(path: str | Path, *, hand: str | HandModel | None = None) -> Loade
                 },
                 f"topic {TOPIC_PLAN_RESULT} waypoint {i}",
                 path,
+                fixed,
+                f"topic {TOPIC_PLAN_RESULT}",
             )
         )
     path_msgs = require_topic(log, TOPIC_PLAN_POM, "foxglove.PoseInFrame")
     poses = [
-        pose_from_json((m.data or {}).get("pose"), f"topic {TOPIC_PLAN_POM}", path)
+        pose_from_json((m.data or {}).get("pose"), f"topic {TOPIC_PLAN_POM}", path, fixed)
         for m in path_msgs
     ]
+    if notes or fixed:
+        start = replace(start, notes=(*notes, *_quaternion_notes(fixed)))
     return LoadedPlan(
         path=path,
         start=start,

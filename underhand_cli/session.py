@@ -98,6 +98,9 @@ STEP_NS = 500_000_000
 SETTLE_NS = 250_000_000
 START_NS = 1_000_000_000
 DEFAULT_PAIR_TOLERANCE_NS = 1_000_000_000
+#: Largest simulated session, steps: the session is built in memory, so a count like 1e11
+#: would end in a MemoryError (the long-log benchmark simulates 10,000 steps).
+MAX_STEPS = 1_000_000
 
 
 def make_metadata(
@@ -418,6 +421,8 @@ def simulate_session(
     """
     if steps < 1:
         raise UsageError(f"--steps must be at least 1, found {steps}")
+    if steps > MAX_STEPS:
+        raise UsageError(f"--steps must be at most {MAX_STEPS:,}, found {steps:,}")
     if not twiddle_sigma > 0:
         raise UsageError(f"--twiddle must be positive, found {twiddle_sigma}")
     u0 = sim.motors.copy()

@@ -17,6 +17,7 @@ estimator's pairing rule, so ``estimate`` reads the output as intended.
 
 from __future__ import annotations
 
+import math
 import os
 from collections.abc import Sequence
 from pathlib import Path
@@ -294,6 +295,8 @@ def frames(
             raise UsageError(f"--tag-size must be a positive number of metres, found {tag_size}")
         if tag_id is not None and tag_id < 0:
             raise UsageError(f"--tag-id must be >= 0, found {tag_id}")
+        if fps is not None and not (math.isfinite(fps) and fps > 0):
+            raise UsageError(f"--fps must be a positive number of frames per second, found {fps}")
         intrinsics = read_intrinsics(calib)
         T_palm_camera = None if camera_in_palm is None else read_extrinsic(camera_in_palm)
         T_tag_pom = (

@@ -39,6 +39,9 @@ _TABLE_ROWS = 60
 
 #: Largest --size, m: the hands reach a few centimetres; a larger value is a unit mistake.
 MAX_SIZE_M = 1.0
+#: Largest --random-se3: each waypoint is planned (a few ms), so more is a typo, and a count
+#: like 1e11 would otherwise end in a MemoryError while the path is drawn.
+MAX_RANDOM_WAYPOINTS = 100_000
 
 
 def _check_seed(seed: int) -> None:
@@ -116,6 +119,10 @@ def _waypoints(
     assert random_se3 is not None
     if random_se3 < 1:
         raise UsageError(f"--random-se3 must be at least 1, found {random_se3}")
+    if random_se3 > MAX_RANDOM_WAYPOINTS:
+        raise UsageError(
+            f"--random-se3 must be at most {MAX_RANDOM_WAYPOINTS:,}, found {random_se3:,}"
+        )
     rng = np.random.default_rng(seed)
     return random_se3_path(random_se3, rng), (
         f"{random_se3} random SE(3) waypoints (+-5 mm, +-0.2 rad roll and pitch, seed {seed})"
@@ -278,6 +285,8 @@ def register(app: typer.Typer) -> None:
             _check_seed(seed)
             if not (math.isfinite(tolerance) and tolerance > 0):
                 raise UsageError(f"--tolerance must be a positive length in m, found {tolerance}")
+            if max_iterations < 1:
+                raise UsageError(f"--max-iterations must be at least 1, found {max_iterations}")
             settings = PlannerSettings(
                 method=step, max_iterations=max_iterations, tolerance_m=tolerance
             )
@@ -291,6 +300,8 @@ def register(app: typer.Typer) -> None:
                     check_output_path(out, [source], force=force)
             _check_input(c, source)
             start = load_plan_start(source, hand=hand)
+            for note in start.notes:
+                warn(c, f"{source}: {note}")
             model = MotionModel(start.hand)
             result = plan_path(model, start, path, settings)
             stats = result.statistics()
@@ -394,6 +405,8 @@ def register(app: typer.Typer) -> None:
                     check_output_path(out, [plan_file], force=force)
             _check_input(c, plan_file)
             loaded = read_plan(plan_file, hand=hand)
+            for note in loaded.start.notes:
+                warn(c, f"{plan_file}: {note}")
             settings = ReplaySettings(closed_loop=closed_loop, pom_filter=not raw_perception)
             rng = np.random.default_rng(seed)
             result = replay_plan(loaded, settings, rng, noise=noise)
