@@ -2,7 +2,7 @@
 and every bad-argument case of ``tests/test_arguments.py``, run through the CLI, with the
 exact line the tool prints and its exit code.
 
-Usage (from the repository root; about 10 s)::
+Usage (from the repository root; 13 s measured on the shared 2-core machine)::
 
     .venv/bin/python tools/robustness_table.py            # rewrite docs/robustness.md
     .venv/bin/python tools/robustness_table.py --check    # exit 1 if the doc is out of date
