@@ -32,6 +32,7 @@ from importlib import resources
 from pathlib import Path
 
 import pytest
+from robustness_doc import doc_rows
 from typer.testing import CliRunner
 
 from underhand_cli.cli import app
@@ -675,18 +676,7 @@ DOC_ROWS = _doc_rows()
 
 def doc_section_rows(section: str = DOC_SECTION) -> dict[str, tuple[int, str]]:
     """The rows of ``## {section}`` of the doc: case id -> (exit code, message shown)."""
-    rows: dict[str, tuple[int, str]] = {}
-    inside = False
-    for text in DOC.read_text(encoding="utf-8").splitlines():
-        if text.startswith("## "):
-            inside = text == f"## {section}"
-        m = re.match(r"^\| `([^`]+)` \| [^|]* \| (\d+) \| (.*) \|$", text) if inside else None
-        if m:
-            message = m.group(3).strip().replace("\\|", "|")
-            if message.startswith("`` "):
-                message = message.removeprefix("`` ").removesuffix(" ``")
-            rows[m.group(1)] = (int(m.group(2)), message.removeprefix("`").removesuffix("`"))
-    return rows
+    return doc_rows(DOC, within=section)
 
 
 def mask(text: str) -> str:

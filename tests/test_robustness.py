@@ -37,6 +37,7 @@ from typing import Any
 
 import numpy as np
 import pytest
+import robustness_doc
 from mcap.writer import CompressionType, Writer
 from typer.testing import CliRunner
 
@@ -1285,19 +1286,7 @@ def run_argv(case: Case, argv: list[str], out: str = OUT, json_mode: bool = Fals
 def doc_rows() -> dict[str, tuple[int, str]]:
     """``docs/robustness.md``'s rows before its "Arguments" section (the cases of
     ``tests/test_arguments.py``, which checks them): case id -> (exit code, message shown)."""
-    rows: dict[str, tuple[int, str]] = {}
-    if not DOC.is_file():
-        return rows
-    for line in DOC.read_text(encoding="utf-8").splitlines():
-        if line == "## Arguments":
-            break
-        m = re.match(r"^\| `([^`]+)` \| [^|]* \| (\d+) \| (.*) \|$", line)
-        if m:
-            message = m.group(3).strip().replace("\\|", "|")
-            if message.startswith("`` "):
-                message = message.removeprefix("`` ").removesuffix(" ``")
-            rows[m.group(1)] = (int(m.group(2)), message.removeprefix("`").removesuffix("`"))
-    return rows
+    return robustness_doc.doc_rows(DOC, before="Arguments")
 
 
 def mask(text: str) -> str:
