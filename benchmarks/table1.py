@@ -115,7 +115,16 @@ class Run:
     worst_past_limit: float = 0.0
 
 
-def run_one(hand_name: str, obj: str, spec: GraspSpec, seed: int, args: argparse.Namespace) -> Run:
+def run_one(
+    hand_name: str,
+    obj: str,
+    spec: GraspSpec,
+    seed: int,
+    args: argparse.Namespace,
+    figure: Path | None = None,
+) -> Run:
+    """One estimation run; with ``figure``, also its Fig. 8-style plot (estimated and true
+    joints per iteration, total joint error) written there."""
     hand = load_hand(hand_name)
     profile = noise_profile(args.noise)
     rng = np.random.default_rng([seed, 11])
@@ -133,6 +142,10 @@ def run_one(hand_name: str, obj: str, spec: GraspSpec, seed: int, args: argparse
     t0 = time.perf_counter()
     result = run_estimator(MotionModel(hand), session, settings, np.random.default_rng(seed))
     seconds = time.perf_counter() - t0
+    if figure is not None:
+        from underhand_cli.estimate_output import plot_estimate
+
+        plot_estimate(figure, result, session, hand, force=True)
     truth = session.truth_config
     assert truth is not None
     k = result.converged_state
@@ -318,6 +331,11 @@ def _run_line(r: Run) -> str:
     )
 
 
+def figure_path(section: str, hand: str) -> Path:
+    """Where a section's Fig. 8-style plot of ``hand`` goes."""
+    return RESULTS.parent / "figures" / f"{section.replace('-', '_')}_fig8_{hand}.png"
+
+
 def write_section(name: str, body: str) -> None:
     start, end = f"<!-- {name}:start -->", f"<!-- {name}:end -->"
     text = RESULTS.read_text() if RESULTS.exists() else "# Results\n"
@@ -365,6 +383,7 @@ def main() -> None:
     if args.twiddle not in amplitudes:
         amplitudes.append(args.twiddle)
     results: dict[float, list[Run]] = {}
+    section = args.section or f"table1-{args.noise}"
     for tw in amplitudes:
         runs: list[Run] = []
         targs = argparse.Namespace(**{**vars(args), "twiddle": tw})
@@ -372,13 +391,22 @@ def main() -> None:
             for obj, spec in OBJECTS[hand].items():
                 for g in range(args.grasps):
                     seed = 1000 * list(OBJECTS[hand]).index(obj) + g
-                    r = run_one(hand, obj, spec, seed, targs)
+                    # The first run of each hand at the headline amplitude is also drawn.
+                    first = g == 0 and obj == next(iter(OBJECTS[hand])) and tw == args.twiddle
+                    fig = figure_path(section, hand) if first and not args.no_write else None
+                    r = run_one(hand, obj, spec, seed, targs, figure=fig)
                     runs.append(r)
                     print(f"twiddle {tw:g}: {_run_line(r)}", flush=True)
         results[tw] = runs
     body = table(results[args.twiddle], args, command)
+    if not args.no_write:
+        body += "\n\n" + "\n".join(
+            f"![Fig. 8-style: {h}, {next(iter(OBJECTS[h]))} seed 0, the filter alone: estimated "
+            f"(blue) and true (red) joint angles per iteration, and the total joint error]"
+            f"({figure_path(section, h).relative_to(RESULTS.parent)})"
+            for h in args.hands.split(",")
+        )
     print(body)
-    section = args.section or f"table1-{args.noise}"
     if not args.no_write:
         write_section(section, body)
     if len(results) > 1:
