@@ -184,3 +184,25 @@ def test_tracker_follows_truth(model_o: MotionModel) -> None:
         assert report.phase == "track"
         assert report.particles == 100
     assert np.max(np.abs(report.mean - session.truth_config[-1])) < 0.02
+
+
+def test_a_session_of_one_motor_state_is_refused(model_o: MotionModel) -> None:
+    """A recording cut after its first command has no motor step: nothing to estimate from,
+    which is bad input (exit 2), not a run that "did not converge"."""
+    from underhand_cli.errors import LogSchemaError
+
+    s = make_session("model_o", "paper", seed=4, steps=3)
+    one = dataclasses.replace(
+        s,
+        t_ns=s.t_ns[:1],
+        motors=s.motors[:1],
+        observed=s.observed[:1],
+        pom_R=s.pom_R[:1],
+        pom_t=s.pom_t[:1],
+        truth_config=None if s.truth_config is None else s.truth_config[:1],
+        truth_observed=s.truth_observed[:1],
+    )
+    assert one.n_states == 1
+    with pytest.raises(LogSchemaError, match=r"/hand/actuation: 1 motor state; estimation needs"):
+        ParticleFilter(model_o, one, EstimatorSettings(particles=50), np.random.default_rng(0))
+    assert LogSchemaError.exit_code == 2

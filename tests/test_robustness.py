@@ -493,6 +493,13 @@ def _file_cases() -> Iterator[Case]:
         expected[(cut, "info")] = (0, salvaged.format("session.mcap"))
         expected[(cut, "estimate")] = (0, salvaged.format("session.mcap"))
         if cut == "cut10":
+            # The first 10% hold one motor state: salvaged (the warning is printed), but
+            # there is no motor step to estimate from.
+            expected[(cut, "estimate")] = (
+                2,
+                r"^error: session.mcap: topic /hand/actuation: 1 motor state; estimation "
+                r"needs at least 2 \(one motor step\)$",
+            )
             expected[(cut, "ingest rosbag")] = (
                 2,
                 r"^error: bag.mcap: topic '/tag_pose' \(geometry_msgs/msg/PoseStamped\) is not "

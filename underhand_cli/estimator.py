@@ -47,7 +47,7 @@ from typing import Any
 import numpy as np
 import numpy.typing as npt
 
-from underhand_cli.errors import UsageError
+from underhand_cli.errors import LogSchemaError, UsageError
 from underhand_cli.motion import MotionModel
 from underhand_cli.resampling import ess, normalise, systematic
 from underhand_cli.se3 import (
@@ -246,6 +246,12 @@ class ParticleFilter(Iterator[StepReport]):
                 f"the session has {len(session.motor_names)} motors {list(session.motor_names)}"
                 f", hand '{hand.name}' has {hand.n_fingers} {list(hand.motor_names)}: choose the"
                 " session's hand with --hand",
+                session.path,
+            )
+        if session.n_states < 2:
+            raise LogSchemaError(
+                f"topic /hand/actuation: {session.n_states} motor state; estimation needs at "
+                "least 2 (one motor step)",
                 session.path,
             )
         self.session = session
