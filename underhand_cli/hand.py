@@ -29,7 +29,7 @@ from typing import Any
 import numpy as np
 import numpy.typing as npt
 
-from underhand_cli.errors import HandDescriptionError
+from underhand_cli.errors import HandDescriptionError, UsageError
 
 if sys.version_info >= (3, 11):
     import tomllib
@@ -43,6 +43,7 @@ __all__ = [
     "hand_from_dict",
     "load_hand",
     "recorded_hand",
+    "resolve_hand",
 ]
 
 FloatArray = npt.NDArray[np.float64]
@@ -549,3 +550,27 @@ def recorded_hand(
         "shipped one)"
     )
     return hand, note
+
+
+def resolve_hand(
+    hand: str | HandModel | None, metadata: Mapping[str, str], path: str | Path
+) -> tuple[HandModel, str | None]:
+    """The hand a command works with: ``hand`` (``--hand``: a name, a path or a model), else
+    the one the file at ``path`` records in its ``underhand`` metadata (:func:`recorded_hand`),
+    else Model O for a file that names none. Returns the hand and the note of
+    :func:`recorded_hand` (None, or why a recorded description replaced the shipped one).
+
+    Raises:
+        UsageError: the file names a hand that is not shipped and ``hand`` is None.
+    """
+    if isinstance(hand, HandModel):
+        return hand, None
+    if hand is not None:
+        return load_hand(hand), None
+    name = metadata.get("hand_name") or None
+    model, note = recorded_hand(name, metadata.get("hand"), path)
+    if model is not None:
+        return model, note
+    if name:
+        raise UsageError(f"recorded with hand '{name}'; pass --hand PATH.toml", path)
+    return load_hand("model_o"), None

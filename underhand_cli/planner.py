@@ -91,7 +91,7 @@ import numpy as np
 import numpy.typing as npt
 
 from underhand_cli.errors import LogSchemaError, PlanningError, UsageError
-from underhand_cli.hand import HandModel, load_hand, recorded_hand
+from underhand_cli.hand import HandModel, resolve_hand
 from underhand_cli.logio import LogFile, read_log, require_topic
 from underhand_cli.messages import parse_pose
 from underhand_cli.motion import MotionModel
@@ -321,26 +321,6 @@ class PlanStart:
     notes: tuple[str, ...] = ()
 
 
-def _resolve_hand(
-    hand: str | HandModel | None, meta: dict[str, str], path: Path, notes: list[str]
-) -> HandModel:
-    """``hand``, else the file's: a recorded description differing from the shipped hand of
-    its name is used, and ``notes`` gets a line saying so."""
-    if isinstance(hand, HandModel):
-        return hand
-    if hand is not None:
-        return load_hand(hand)
-    name = meta.get("hand_name") or None
-    model, note = recorded_hand(name, meta.get("hand"), path)
-    if note is not None:
-        notes.append(note)
-    if model is not None:
-        return model
-    if name:
-        raise UsageError(f"estimated with hand '{name}'; pass --hand PATH.toml", path)
-    return load_hand("model_o")
-
-
 def _check_hand_fits(
     model_hand: HandModel,
     hand: str | HandModel | None,
@@ -443,9 +423,9 @@ def load_plan_start(
         raise LogSchemaError(f"topic {TOPIC_POM} is missing", path)
     require_topic(log, TOPIC_POM, "foxglove.PoseInFrame")
     meta = log.metadata.get("underhand", {})
-    notes: list[str] = []
     renormalised: dict[str, int] = {}
-    model_hand = _resolve_hand(hand, meta, path, notes)
+    model_hand, note = resolve_hand(hand, meta, path)
+    notes = [] if note is None else [note]
     n, F = model_hand.n_joints, model_hand.n_fingers
     last = actuation[-1]
     act = last.data or {}
@@ -1500,9 +1480,9 @@ def read_plan(path: str | Path, *, hand: str | HandModel | None = None) -> Loade
             path,
         )
     meta = dict(log.metadata.get("underhand", {}))
-    notes: list[str] = []
     fixed: dict[str, int] = {}
-    model_hand = _resolve_hand(hand, meta, path, notes)
+    model_hand, note = resolve_hand(hand, meta, path)
+    notes = [] if note is None else [note]
     n, F = model_hand.n_joints, model_hand.n_fingers
     s = _json_field(record, "start", path)
     w = _json_field(record, "waypoints", path)

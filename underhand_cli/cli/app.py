@@ -19,11 +19,11 @@ from rich.table import Table
 
 from underhand_cli import __version__
 from underhand_cli.atomic import check_output_path
-from underhand_cli.cli.common import Ctx, ForceOpt, JsonOpt, SeedOpt, _ctx, console, run, warn
+from underhand_cli.cli.common import ForceOpt, JsonOpt, SeedOpt, _ctx, console, run, warn
 from underhand_cli.cli.ingest_cmd import register as register_ingest
 from underhand_cli.cli.plan_cmd import register as register_plan
 from underhand_cli.errors import LogWriteError, OutputPathError, UsageError
-from underhand_cli.hand import SHIPPED_HANDS, HandModel, load_hand, recorded_hand
+from underhand_cli.hand import SHIPPED_HANDS, HandModel, load_hand, resolve_hand
 from underhand_cli.logio import summarize
 
 __all__ = ["app", "main"]
@@ -293,22 +293,6 @@ def info(
 # ---------------------------------------------------------------------------------------
 
 
-def _resolve_hand(c: Ctx, hand: str | None, metadata: dict[str, str], path: Path) -> HandModel:
-    """``--hand``, else the log's hand; a recorded description that differs from the shipped
-    hand of its name is used, with a warning (``docs/schema.md``)."""
-    if hand is not None:
-        return load_hand(hand)
-    session_hand = metadata.get("hand_name") or None
-    recorded, note = recorded_hand(session_hand, metadata.get("hand"), path)
-    if note is not None:
-        warn(c, f"{path}: {note}")
-    if recorded is not None:
-        return recorded
-    if session_hand:
-        raise UsageError(f"{path}: recorded with hand '{session_hand}'; pass --hand PATH.toml")
-    return load_hand("model_o")
-
-
 @app.command()
 def estimate(
     ctx: typer.Context,
@@ -386,9 +370,11 @@ def estimate(
                 f"it breaks at byte {s.valid_bytes} ({s.reason})",
             )
         session = session_from_log(log, pair_tolerance_ns=int(pair_tolerance * 1e9))
-        for note in session.repairs:
-            warn(c, f"{log_file}: repaired: {note}")
-        model_hand = _resolve_hand(c, hand, session.metadata, log_file)
+        for repair in session.repairs:
+            warn(c, f"{log_file}: repaired: {repair}")
+        model_hand, hand_note = resolve_hand(hand, session.metadata, log_file)
+        if hand_note is not None:
+            warn(c, f"{log_file}: {hand_note}")
         sp = sigma_position if sigma_position is not None else (session.sigma_position or 5e-4)
         sr = sigma_rotation if sigma_rotation is not None else (session.sigma_rotation or 0.01)
         settings = EstimatorSettings(
