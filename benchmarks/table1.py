@@ -373,7 +373,7 @@ def main() -> None:
         "--set",
         action="append",
         metavar="NAME=VALUE",
-        help="override an EstimatorSettings field (repeatable), e.g. --set offset_window=10",
+        help="override an EstimatorSettings field (repeatable), e.g. --set stage_move=0.1",
     )
     args = parser.parse_args()
     import sys

@@ -55,8 +55,6 @@ from underhand_cli.se3 import (
     compose,
     geodesic_angle,
     invert,
-    matrix_from_rotvec,
-    rotvec_from_matrix,
 )
 from underhand_cli.session import Session
 
@@ -96,9 +94,6 @@ class EstimatorSettings:
         max_stages: Most tempering stages per observation (each costs one G step).
         stage_move: Roughening between tempering stages, as a fraction of each joint's
             std (the annealed particle filter's diffusion).
-        offset_window: Each hypothesis predicts the POM through its own ``T_grasp_pom``,
-            the running mean of ``inv(G(c_a)) f_a`` over its last ``offset_window``
-            observations (1: the last observation only, the paper's eq. 8).
         prior_low: ``(n,)`` lower bounds of the uniform prior, rad (None: the hand's).
         prior_high: ``(n,)`` upper bounds of the uniform prior, rad (None: the hand's).
         refine: Run the batch least-squares refinement after the filter.
@@ -125,7 +120,6 @@ class EstimatorSettings:
     stage_move: float = 0.05
     prior_low: tuple[float, ...] | None = None
     prior_high: tuple[float, ...] | None = None
-    offset_window: int = 1
     refine: bool = True
     refine_candidates: int = 5
     refine_screen: int = 2000
@@ -142,8 +136,6 @@ class EstimatorSettings:
                     f"--{name.replace('_', '-')} must be at most {MAX_PARTICLES:,}, found "
                     f"{getattr(self, name)}"
                 )
-        if self.offset_window < 1:
-            raise UsageError(f"offset_window must be at least 1, found {self.offset_window}")
         if not self.tracking_particles >= 1:
             raise UsageError(
                 f"--tracking-particles must be positive, found {self.tracking_particles}"
@@ -317,8 +309,7 @@ class ParticleFilter(Iterator[StepReport]):
         self.rejected_in_row = 0
         self.events: list[tuple[int, str]] = []
         self.anchor: Pose | None = None  # per-particle T_grasp_pom at the last observation
-        self.anchor_obs: Pose | None = None  # the last observation folded into it
-        self.anchor_count = 0
+        self.anchor_obs: Pose | None = None  # the observation it was computed from
         self.anchor_state = -1
 
     # -- helpers ---------------------------------------------------------------------
@@ -334,47 +325,21 @@ class ParticleFilter(Iterator[StepReport]):
         return Pose(self.session.pom_R[k], self.session.pom_t[k])
 
     def _set_anchor(self, k: int, obs: Pose) -> None:
-        """Anchor the POM predictions afresh at the observation ``obs`` of state ``k``.
+        """Anchor the POM predictions at the observation ``obs`` of state ``k``.
 
         Each hypothesis keeps the POM pose the observation implies in its grasp frame,
         ``T_grasp_pom = inv(G(c_a)) f_a`` (eq. 8 with ``a`` the anchor state).
         """
-        self.anchor = self._offsets(obs)
-        self.anchor_count = 1
-        self.anchor_obs = obs
-        self.anchor_state = k
-
-    def _offsets(self, obs: Pose) -> Pose:
         g = self.model.grasp_frames(self.c)
-        return compose(invert(g), Pose(obs.R[None], obs.t[None]))
-
-    def _absorb(self, k: int, obs: Pose) -> None:
-        """Fold the observation of state ``k`` into every hypothesis' ``T_grasp_pom``.
-
-        Each hypothesis' POM at state ``k``, ``P = G(c_k) T_grasp_pom``, moves towards the
-        observation by ``a = 1 / count`` (a running mean over the last ``offset_window``
-        observations): ``t += a (t_obs - t)``, ``R = R exp(a log(R^T R_obs))``; then
-        ``T_grasp_pom = inv(G(c_k)) P``.
-        """
-        assert self.anchor is not None
-        count = min(self.anchor_count + 1, self.settings.offset_window)
-        if count <= 1:
-            self.anchor = self._offsets(obs)
-        else:
-            a = 1.0 / count
-            g = self.model.grasp_frames(self.c)
-            P = compose(g, self.anchor)
-            dR = matrix_from_rotvec(a * rotvec_from_matrix(np.swapaxes(P.R, -1, -2) @ obs.R))
-            P = Pose(P.R @ dR, P.t + a * (obs.t - P.t))
-            self.anchor = compose(invert(g), P)
-        self.anchor_count = count
+        self.anchor = compose(invert(g), Pose(obs.R[None], obs.t[None]))
         self.anchor_obs = obs
         self.anchor_state = k
 
     def _carry(self, idx: npt.NDArray[np.int64], c_from: FloatArray, c_to: FloatArray) -> None:
-        """Resampling and roughening at the anchor state: hypothesis ``i`` takes its
-        ancestor's POM at that state, ``G(c_from[i]) T_grasp_pom[idx[i]]``, and re-expresses
-        it in its own (roughened) grasp frame ``G(c_to[i])``."""
+        """Resampling and roughening at the anchor state, between tempering stages:
+        hypothesis ``i`` takes its ancestor's POM at that state,
+        ``G(c_from[i]) T_grasp_pom[idx[i]]`` (the anchor observation, up to rounding), and
+        re-expresses it in its own (roughened) grasp frame ``G(c_to[i])``."""
         if self.anchor is None:
             return
         M = Pose(self.anchor.R[idx], self.anchor.t[idx])
@@ -553,12 +518,10 @@ class ParticleFilter(Iterator[StepReport]):
                 idx = systematic(W, self.rng, len(self.c))
                 resampled = True
             if resampled:
-                ancestors = self.c[idx]
-                self.c = self._roughened(ancestors)
+                self.c = self._roughened(self.c[idx])
                 self.lw = np.zeros(len(self.c))
-                self._carry(idx, ancestors, self.c)
             assert obs is not None
-            self._absorb(k, obs)
+            self._set_anchor(k, obs)  # anchored afresh: nothing to carry through resampling
         for e in events:
             self.events.append((k, e))
         self.k = k
