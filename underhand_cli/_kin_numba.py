@@ -16,13 +16,13 @@ launch of a parallel region when another process holds the other core.
 from __future__ import annotations
 
 import math
-import os
 from typing import Any
 
 import numba
 import numpy as np
 import numpy.typing as npt
 
+from underhand_cli._motion_numba import _CACHE
 from underhand_cli.kinematics import HandArrays
 from underhand_cli.se3 import Pose
 
@@ -31,7 +31,7 @@ __all__ = ["grasp_frames_numba", "pom_chi2_numba"]
 FloatArray = npt.NDArray[np.float64]
 
 _JIT: dict[str, Any] = {
-    "cache": os.environ.get("UNDERHAND_NUMBA_CACHE", "1") != "0",
+    "cache": _CACHE,  # UNDERHAND_NUMBA_CACHE=0 disables the disk cache, as for G
     "error_model": "numpy",
     "boundscheck": False,
 }
