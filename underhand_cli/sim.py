@@ -300,6 +300,25 @@ def _tendon_stretch(arrays: HandArrays, c: FloatArray, motors: FloatArray) -> Fl
     )
 
 
+def _energy_hessian(arrays: HandArrays, slack: BoolArray) -> FloatArray:
+    """``(n, n)``: the Hessian of the spring and tendon energy; a slack tendon adds none."""
+    F = len(slack)
+    r = arrays.radii
+    taut = (~slack).astype(np.float64)
+    return np.asarray(
+        np.kron(np.eye(F), np.diag(arrays.stiffness))
+        + np.kron(np.diag(taut), arrays.k_tendon * np.outer(r, r)),
+        dtype=np.float64,
+    )
+
+
+def _held_rows(held: npt.NDArray[np.intp], n: int) -> FloatArray:
+    """``(S, n)``: the gradients of the stop constraints ``theta_j = stop_j``, j in ``held``."""
+    E = np.zeros((len(held), n))
+    E[np.arange(len(held)), held] = 1.0
+    return E
+
+
 def _solve_active_set(
     arrays: HandArrays,
     c_start: FloatArray,
@@ -321,11 +340,8 @@ def _solve_active_set(
     rvec = np.tile(r, F)
     finger = np.repeat(np.arange(F), 2)
     taut = (~slack).astype(np.float64)
-    HE = np.kron(np.eye(F), np.diag(arrays.stiffness)) + np.kron(
-        np.diag(taut), arrays.k_tendon * np.outer(r, r)
-    )
-    E = np.zeros((S, n))
-    E[np.arange(S), held] = 1.0
+    HE = _energy_hessian(arrays, slack)
+    E = _held_rows(held, n)
     d = distances[None, :]
 
     def gradient(c: FloatArray) -> FloatArray:
@@ -413,14 +429,8 @@ def _equilibrium_with_stops(
             # constraint (rigidity and the held joints) is positive definite.
             terms = _constraint_terms(arrays, c_new[None], distances[None, :])
             r = arrays.radii
-            taut = (~slack).astype(np.float64)
-            HE = np.kron(np.eye(F), np.diag(arrays.stiffness)) + np.kron(
-                np.diag(taut), arrays.k_tendon * np.outer(r, r)
-            )
-            H = HE + np.einsum("p,pij->ij", lam, terms.Hc[0])
-            E = np.zeros((len(held), n))
-            E[np.arange(len(held)), held] = 1.0
-            B = np.vstack([terms.A[0], E])
+            H = _energy_hessian(arrays, slack) + np.einsum("p,pij->ij", lam, terms.Hc[0])
+            B = np.vstack([terms.A[0], _held_rows(held, n)])
             _, sv, Vt = np.linalg.svd(B)
             rank = int(np.sum(sv > 1e-9 * sv[0])) if len(sv) else 0
             Z = Vt[rank:].T
