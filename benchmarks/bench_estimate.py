@@ -24,12 +24,14 @@ import time
 
 import numpy as np
 
-from underhand_cli.estimator import EstimatorSettings, ParticleFilter
-from underhand_cli.hand import load_hand
-from underhand_cli.motion import MotionModel
+from underhand_cli.estimate.filter import ParticleFilter
+from underhand_cli.estimate.settings import EstimatorSettings
+from underhand_cli.logio.session import Session
+from underhand_cli.model.hand import load_hand
+from underhand_cli.model.motion import MotionModel
+from underhand_cli.model.sim import SimulatedHand, noise_profile
+from underhand_cli.model.simulate import session_in_memory, simulate_session
 from underhand_cli.se3 import Pose
-from underhand_cli.session import Session, session_in_memory, simulate_session
-from underhand_cli.sim import SimulatedHand, noise_profile
 
 
 def _session(seed: int, steps: int) -> Session:

@@ -48,7 +48,7 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from underhand_cli.ingest import (  # noqa: E402
+from underhand_cli.ingest import (
     DEFAULT_T_PALM_CAMERA,
     CameraIntrinsics,
     CornerRefinement,
@@ -62,7 +62,7 @@ from underhand_cli.ingest import (  # noqa: E402
     render_frame,
     tag_in_camera,
 )
-from underhand_cli.se3 import Pose, geodesic_angle, matrix_from_rotvec  # noqa: E402
+from underhand_cli.se3 import Pose, geodesic_angle, matrix_from_rotvec
 
 PHOTOS = ROOT.parent / "shared" / "data" / "apriltag-photos"
 DUCKIETOWN_K = [329.8729619143081, 0.0, 528.0, 0.0, 332.94611303946357, 396.0, 0.0, 0.0, 1.0]

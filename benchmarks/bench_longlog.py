@@ -41,7 +41,7 @@ from typing import Any
 import numpy as np
 from typer.testing import CliRunner
 
-from underhand_cli import estimator
+import underhand_cli.estimate as estimator
 from underhand_cli.cli import app
 from underhand_cli.logio import read_log, summarize
 

@@ -4,7 +4,7 @@ Run: ``python benchmarks/table1.py`` (full protocol; about 3 min on the 2-core m
 ``python benchmarks/table1.py --twiddles 0.05,0.06,0.08`` (the same protocol at each
 excitation, plus a table comparing them; about 8 min) or
 ``python benchmarks/table1.py --grasps 2 --particles-o 3000`` (a quick look).
-``--session-stops`` simulates the sessions on the physical hand of ``underhand_cli/sim.py``
+``--session-stops`` simulates the sessions on the physical hand of ``underhand_cli/model/sim.py``
 (mechanical joint stops, slack tendons), which the estimator's motion model does not have.
 
 Protocol (paper sec. 6.1, Table 1): Model O with 10,000 particles on five objects, T42 with
@@ -51,11 +51,13 @@ from pathlib import Path
 
 import numpy as np
 
-from underhand_cli.estimator import EstimatorSettings, run_estimator
-from underhand_cli.hand import load_hand
-from underhand_cli.motion import MotionModel
-from underhand_cli.session import session_in_memory, simulate_session
-from underhand_cli.sim import GraspSpec, SimulatedHand, noise_profile
+from underhand_cli.estimate.run import run_estimator
+from underhand_cli.estimate.settings import EstimatorSettings
+from underhand_cli.model.grasps import GraspSpec
+from underhand_cli.model.hand import load_hand
+from underhand_cli.model.motion import MotionModel
+from underhand_cli.model.sim import SimulatedHand, noise_profile
+from underhand_cli.model.simulate import session_in_memory, simulate_session
 
 ROOT = Path(__file__).resolve().parents[1]
 RESULTS = ROOT / "docs" / "results.md"
@@ -143,7 +145,7 @@ def run_one(
     result = run_estimator(MotionModel(hand), session, settings, np.random.default_rng(seed))
     seconds = time.perf_counter() - t0
     if figure is not None:
-        from underhand_cli.estimate_output import plot_estimate
+        from underhand_cli.estimate.output import plot_estimate
 
         plot_estimate(figure, result, session, hand, force=True)
     truth = session.truth_config
@@ -153,7 +155,7 @@ def run_one(
         float(np.max(np.abs(result.reports[k - 1].mean - truth[k]))) if k is not None else None
     )
     refined = result.refined_config if result.refined_config is not None else result.filter_config
-    # The simulated hand has no joint stops by default (underhand_cli/sim.py): count the true
+    # The simulated hand has no joint stops by default (underhand_cli/model/sim.py): count the true
     # states that are past a joint limit of the hand description, and by how much.
     lim = hand.joint_limits
     excess = np.maximum(lim[:, 0] - truth, 0.0) + np.maximum(truth - lim[:, 1], 0.0)

@@ -58,40 +58,26 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from underhand_cli.errors import MotionModelError  # noqa: E402
-from underhand_cli.estimate_output import write_estimate  # noqa: E402
-from underhand_cli.estimator import EstimatorSettings, run_estimator  # noqa: E402
-from underhand_cli.hand import load_hand  # noqa: E402
-from underhand_cli.logio import read_log  # noqa: E402
-from underhand_cli.motion import MotionModel  # noqa: E402
-from underhand_cli.paths import (  # noqa: E402
-    WaypointKind,
-    Waypoints,
-    letter_path,
-    random_se3_path,
-)
-from underhand_cli.planner import (  # noqa: E402
-    PlannerSettings,
-    PlanStart,
-    StepMethod,
-    as_loaded,
-    load_plan_start,
-    plan_path,
-)
-from underhand_cli.replay import Replay, ReplaySettings, replay_plan  # noqa: E402
-from underhand_cli.se3 import Pose, geodesic_angle, matrix_from_rotvec  # noqa: E402
-from underhand_cli.session import (  # noqa: E402
-    make_metadata,
-    session_from_log,
-    simulate_session,
-    write_simulated_session,
-)
-from underhand_cli.sim import (  # noqa: E402
-    JOINT_STOP_TOLERANCE_RAD,
-    Grasp,
-    SimulatedHand,
-    noise_profile,
-)
+from underhand_cli.errors import MotionModelError
+from underhand_cli.estimate.output import write_estimate
+from underhand_cli.estimate.run import run_estimator
+from underhand_cli.estimate.settings import EstimatorSettings
+from underhand_cli.logio import read_log
+from underhand_cli.logio.session import make_metadata, session_from_log
+from underhand_cli.model.grasps import Grasp
+from underhand_cli.model.hand import load_hand
+from underhand_cli.model.motion import MotionModel
+from underhand_cli.model.sim import SimulatedHand, noise_profile
+from underhand_cli.model.simulate import simulate_session, write_simulated_session
+from underhand_cli.model.stops import JOINT_STOP_TOLERANCE_RAD
+from underhand_cli.plan.font import letter_path
+from underhand_cli.plan.paths import WaypointKind, Waypoints, random_se3_path
+from underhand_cli.plan.planfile import as_loaded
+from underhand_cli.plan.planner import plan_path
+from underhand_cli.plan.replay import Replay, ReplaySettings, replay_plan
+from underhand_cli.plan.settings import PlannerSettings, StepMethod
+from underhand_cli.plan.start import PlanStart, load_plan_start
+from underhand_cli.se3 import Pose, geodesic_angle, matrix_from_rotvec
 
 START = "<!-- table2:start -->"
 END = "<!-- table2:end -->"
@@ -458,7 +444,7 @@ def figure(letter_trials: dict[str, list[Trial]], path: Path) -> None:
     import matplotlib.pyplot as plt
 
     from underhand_cli.atomic import atomic_path
-    from underhand_cli.planner import draw_path, plot_axes
+    from underhand_cli.plan.figures import draw_path, plot_axes
 
     panels = [(L, letter_trials[L][0]) for L in "IJR"]
     if len(letter_trials["R"]) > 1:
@@ -512,8 +498,9 @@ def stops_sentence(letter_trials: dict[str, list[Trial]], se3_trials: list[Trial
     if STOPS["replay"]:
         text = (
             "The replays run on a simulated hand with mechanical joint stops and tendons that "
-            "go slack instead of pushing (`underhand_cli/sim.py`, `solve_with_stops`): a joint "
-            "a command pushes into its limit stays there while the rest of the hand moves on. "
+            "go slack instead of pushing (`underhand_cli/model/stops.py`, `solve_with_stops`): "
+            "a joint a command pushes into its limit stays there while the rest of the hand "
+            "moves on. "
         )
     else:
         text = (
@@ -628,7 +615,7 @@ def report(
         "Open loop executes the plan made on the nominal model from the estimate; closed loop "
         "re-perceives, re-tracks and re-plans every iteration. *Raw frames* believe each "
         "single camera frame (0.5 mm per axis), as the paper's Algorithm 3 does; *filtered* "
-        "believes the anchored POM Kalman filter of `underhand_cli/replay.py`."
+        "believes the anchored POM Kalman filter of `underhand_cli/plan/perception.py`."
     )
     add("")
     closed = {L: pooled(letter_trials[L], VARIANTS[0][0])["err_mean"] for L in "IJR"}
@@ -713,7 +700,7 @@ def report(
         "and no noise: the workspace before any estimation or perception error. Letters at "
         '30 mm (`DEFAULT_SIZE_M`, waypoints 6 mm apart, 12 mm on the long edge of "J"), at '
         "15 mm with the same spacings (the smallest cap height the paper's text allows for "
-        'our "J": its long edge, 0.8 em, one 12 mm step; see `underhand_cli/paths.py`) and '
+        'our "J": its long edge, 0.8 em, one 12 mm step; see `underhand_cli/plan/font.py`) and '
         "as measured above (6 mm, 1.2 mm apart), in each `--plane`; waypoints reached (mean "
         "over grasps) and grasps where the whole letter is reached:"
     )

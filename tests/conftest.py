@@ -1,6 +1,6 @@
 """Shared fixtures: the shipped hands, their numba motion models and seeded random grasps.
 
-The session-scoped fixtures are parametrised over :data:`~underhand_cli.hand.SHIPPED_HANDS`,
+The session-scoped fixtures are parametrised over :data:`~underhand_cli.model.hand.SHIPPED_HANDS`,
 so every test that asks for ``hand``, ``model`` or ``grasps`` runs once per shipped hand and the
 grasps (the expensive part) are sampled once per hand for the whole session.
 """
@@ -10,9 +10,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from underhand_cli.hand import SHIPPED_HANDS, HandModel, load_hand
-from underhand_cli.motion import MotionModel
-from underhand_cli.sim import Grasp, sample_grasps
+from underhand_cli.model.grasps import Grasp, sample_grasps
+from underhand_cli.model.hand import SHIPPED_HANDS, HandModel, load_hand
+from underhand_cli.model.motion import MotionModel
 
 #: Grasps sampled per shipped hand.
 N_GRASPS = 1000

@@ -1,5 +1,5 @@
 """Reading ``docs/robustness.md``'s case tables, for the tests that check them against the tool
-(``tests/test_robustness.py``: the sections before "Arguments"; ``tests/test_arguments.py``:
+(``tests/cli/test_robustness.py``: the sections before "Arguments"; ``tests/cli/test_arguments.py``:
 the "Arguments" section)."""
 
 from __future__ import annotations

@@ -1,5 +1,5 @@
-"""Write ``docs/robustness.md``: every malformed-input case of ``tests/test_robustness.py``
-and every bad-argument case of ``tests/test_arguments.py``, run through the CLI, with the
+"""Write ``docs/robustness.md``: every malformed-input case of ``tests/cli/test_robustness.py``
+and every bad-argument case of ``tests/cli/test_arguments.py``, run through the CLI, with the
 exact line the tool prints and its exit code.
 
 Usage (from the repository root; 13 s measured on the shared 2-core machine)::
@@ -26,6 +26,7 @@ from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT / "tests"))
+sys.path.insert(0, str(ROOT / "tests" / "cli"))
 
 import test_arguments as arguments  # noqa: E402
 import test_robustness as cases  # noqa: E402
@@ -36,7 +37,7 @@ from underhand_cli.cli import app  # noqa: E402
 INTRO = """\
 # Robustness: what each command does with malformed input
 
-Every row below is one case of `tests/test_robustness.py`: a damaged input, built in an empty
+Every row below is one case of `tests/cli/test_robustness.py`: a damaged input, built in an empty
 folder under the name shown, run through the command shown (estimates with
 `--particles 40 --tracking-particles 20 --no-refine`, plans with `--letter I`, and every
 command that writes a file with `-o out.mcap`). The message is the exact line the tool
@@ -149,7 +150,7 @@ def run_arguments() -> list[ArgumentRow]:
 ARGUMENTS_INTRO = """
 ## Arguments
 
-Every row below is one case of `tests/test_arguments.py`: a bad command-line argument, run
+Every row below is one case of `tests/cli/test_arguments.py`: a bad command-line argument, run
 from a folder holding `chain/`: an 8-step simulated session (`chain/session.mcap`), its
 estimate (`chain/est.mcap`), a plan of the letter I from it (`chain/plan.mcap`) and the
 malformed hand descriptions of `chain/hands/` (each the shipped `model_o.toml` with one

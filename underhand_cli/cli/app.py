@@ -23,8 +23,8 @@ from underhand_cli.cli.common import ForceOpt, JsonOpt, SeedOpt, _ctx, console, 
 from underhand_cli.cli.ingest_cmd import register as register_ingest
 from underhand_cli.cli.plan_cmd import register as register_plan
 from underhand_cli.errors import LogWriteError, OutputPathError, UsageError
-from underhand_cli.hand import SHIPPED_HANDS, HandModel, load_hand, resolve_hand
 from underhand_cli.logio import summarize
+from underhand_cli.model import SHIPPED_HANDS, HandModel, load_hand, resolve_hand
 
 __all__ = ["app", "main"]
 
@@ -154,8 +154,13 @@ def simulate(
     c = _ctx(ctx, json_mode)
 
     def body() -> dict[str, Any]:
-        from underhand_cli.session import make_metadata, simulate_session, write_simulated_session
-        from underhand_cli.sim import SimulatedHand, noise_profile
+        from underhand_cli.logio import make_metadata
+        from underhand_cli.model import (
+            SimulatedHand,
+            noise_profile,
+            simulate_session,
+            write_simulated_session,
+        )
 
         _seed(seed)
         _positive("--twiddle", twiddle)
@@ -185,9 +190,9 @@ def simulate(
                 f"{profile.name}, seed {seed}; {sum(counts.values())} messages"
             )
         if render is not None:
-            from underhand_cli.ingest.render import write_rendered_frames
+            from underhand_cli.ingest import write_rendered_frames
+            from underhand_cli.logio import SETTLE_NS, START_NS, STEP_NS
             from underhand_cli.se3 import Pose
-            from underhand_cli.session import SETTLE_NS, START_NS, STEP_NS
 
             times = [START_NS + k * STEP_NS + SETTLE_NS for k in range(steps + 1)]
             poms = [
@@ -342,11 +347,15 @@ def estimate(
     def body() -> dict[str, Any]:
         from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
 
-        from underhand_cli.estimate_output import EstimateWriter, estimate_summary, plot_estimate
-        from underhand_cli.estimator import EstimatorSettings, run_estimator
-        from underhand_cli.logio import read_log
-        from underhand_cli.motion import MotionModel
-        from underhand_cli.session import make_metadata, session_from_log
+        from underhand_cli.estimate import (
+            EstimateWriter,
+            EstimatorSettings,
+            estimate_summary,
+            plot_estimate,
+            run_estimator,
+        )
+        from underhand_cli.logio import make_metadata, read_log, session_from_log
+        from underhand_cli.model import MotionModel
 
         if particles < 1:
             raise UsageError(f"--particles must be a positive count, found {particles}")

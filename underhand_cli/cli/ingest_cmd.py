@@ -41,9 +41,7 @@ from underhand_cli.cli.common import Ctx, ForceOpt, JsonOpt, _ctx, console, run,
 from underhand_cli.errors import UsageError
 
 if TYPE_CHECKING:
-    from underhand_cli.ingest.motors import MotorSeries
-    from underhand_cli.ingest.poselogs import PoseSeries
-    from underhand_cli.ingest.session import SessionRecords
+    from underhand_cli.ingest import MotorSeries, PoseSeries, SessionRecords
 
 __all__ = ["ingest_app", "register"]
 
@@ -107,7 +105,7 @@ def _motor_unit(text: str) -> tuple[str, float | None]:
 
 
 def _read_motors(path: Path | None, unit_text: str) -> MotorSeries | None:
-    from underhand_cli.ingest.motors import read_motor_csv
+    from underhand_cli.ingest import read_motor_csv
 
     unit, ticks_per_rad = _motor_unit(unit_text)
     if path is None:
@@ -132,7 +130,7 @@ def _write_log(
 
 
 def _metadata(c: Ctx, **extra: Any) -> dict[str, str]:
-    from underhand_cli.session import make_metadata
+    from underhand_cli.logio import make_metadata
 
     return make_metadata(c.command, None, None, None, **{k: v for k, v in extra.items() if v})
 
@@ -145,7 +143,7 @@ def _relay(
 ) -> None:
     """Print the library's warnings, then each input's repairs prefixed with its file, through
     :func:`warn` (so the JSON summary has them too)."""
-    from underhand_cli.ingest.session import IDENTITY_EXTRINSIC_WARNING
+    from underhand_cli.ingest import IDENTITY_EXTRINSIC_WARNING
 
     for line in summary.pop("warnings", []):
         if line == IDENTITY_EXTRINSIC_WARNING and extra_hint:
@@ -159,7 +157,7 @@ def _relay(
 def _merge(poses: PoseSeries, motors: MotorSeries | None, path: Path) -> SessionRecords:
     """:func:`build_pose_log_records`, naming ``path`` in an error about the merge."""
     from underhand_cli.errors import InputFormatError
-    from underhand_cli.ingest.session import build_pose_log_records
+    from underhand_cli.ingest import build_pose_log_records
 
     try:
         return build_pose_log_records(poses, motors)
@@ -282,10 +280,14 @@ def frames(
 
     def body() -> dict[str, Any]:
         from underhand_cli.atomic import check_output_path
-        from underhand_cli.ingest.apriltag import DetectorParams, parse_family
-        from underhand_cli.ingest.calibration import read_extrinsic, read_intrinsics
-        from underhand_cli.ingest.frames import open_frames
-        from underhand_cli.ingest.session import build_session_records
+        from underhand_cli.ingest import (
+            DetectorParams,
+            build_session_records,
+            open_frames,
+            parse_family,
+            read_extrinsic,
+            read_intrinsics,
+        )
 
         inputs = [p for p in (source, calib, motors) if p is not None]
         if output is not None:
@@ -415,7 +417,7 @@ def poses(
 
     def body() -> dict[str, Any]:
         from underhand_cli.atomic import check_output_path
-        from underhand_cli.ingest.poselogs import read_pose_log
+        from underhand_cli.ingest import read_pose_log
 
         inputs = [p for p in (file, motors) if p is not None]
         if output is not None:
@@ -479,7 +481,7 @@ def rosbag(
 
     def body() -> dict[str, Any]:
         from underhand_cli.atomic import check_output_path
-        from underhand_cli.ingest.rosbag import read_rosbag
+        from underhand_cli.ingest import read_rosbag
 
         if output is not None:
             check_output_path(output, [bag], force=force)

@@ -1,7 +1,7 @@
 """``underhand plan`` and ``underhand replay``: thin commands over planner and replay.
 
 ``register(app)`` adds both commands to the typer application. Each validates its
-arguments, calls :mod:`underhand_cli.planner` / :mod:`underhand_cli.replay`, and renders
+arguments, calls :mod:`underhand_cli.plan.planner` / :mod:`underhand_cli.plan.replay`, and renders
 the summary those return: a rich table on stderr, or one JSON object on stdout with
 ``--json`` (keys in ``docs/planning.md``).
 """
@@ -29,7 +29,7 @@ from underhand_cli.cli.common import (
 from underhand_cli.errors import UsageError
 
 if TYPE_CHECKING:
-    from underhand_cli.paths import Plane
+    from underhand_cli.plan import Plane
 
 __all__ = ["register"]
 
@@ -68,7 +68,7 @@ def _waypoints(
     seed: int,
 ) -> tuple[Any, str]:
     """The path the options ask for, and a one-line description of it."""
-    from underhand_cli.paths import (
+    from underhand_cli.plan import (
         DEFAULT_SIZE_M,
         DEFAULT_SPACING_M,
         letter_path,
@@ -266,8 +266,9 @@ def register(app: typer.Typer) -> None:
 
         def body() -> dict[str, Any]:
             from underhand_cli.atomic import check_output_path
-            from underhand_cli.motion import MotionModel
-            from underhand_cli.planner import (
+            from underhand_cli.logio import make_metadata
+            from underhand_cli.model import MotionModel
+            from underhand_cli.plan import (
                 PlannerSettings,
                 StepMethod,
                 default_estimate,
@@ -276,7 +277,6 @@ def register(app: typer.Typer) -> None:
                 plot_plan,
                 write_plan,
             )
-            from underhand_cli.session import make_metadata
 
             try:
                 step = StepMethod(method)
@@ -392,10 +392,15 @@ def register(app: typer.Typer) -> None:
 
         def body() -> dict[str, Any]:
             from underhand_cli.atomic import check_output_path
-            from underhand_cli.planner import read_plan
-            from underhand_cli.replay import ReplaySettings, plot_replay, replay_plan, write_replay
-            from underhand_cli.session import make_metadata
-            from underhand_cli.sim import noise_profile
+            from underhand_cli.logio import make_metadata
+            from underhand_cli.model import noise_profile
+            from underhand_cli.plan import (
+                ReplaySettings,
+                plot_replay,
+                read_plan,
+                replay_plan,
+                write_replay,
+            )
 
             _check_seed(seed)
             if noise is not None:

@@ -54,8 +54,11 @@ from underhand_cli.ingest.render import (
     default_intrinsics,
     render_frame,
     tag_in_camera,
+    write_rendered_frames,
 )
+from underhand_cli.ingest.rosbag import read_rosbag
 from underhand_cli.ingest.session import (
+    IDENTITY_EXTRINSIC_WARNING,
     SessionRecords,
     build_pose_log_records,
     build_session_records,
@@ -65,6 +68,7 @@ __all__ = [
     "DEFAULT_PAIR_WINDOW_NS",
     "DEFAULT_SAME_INSTANT_NS",
     "DEFAULT_T_PALM_CAMERA",
+    "IDENTITY_EXTRINSIC_WARNING",
     "CameraIntrinsics",
     "CornerRefinement",
     "DetectorParams",
@@ -96,8 +100,10 @@ __all__ = [
     "read_intrinsics",
     "read_motor_csv",
     "read_pose_log",
+    "read_rosbag",
     "render_frame",
     "tag_in_camera",
     "write_extrinsic",
     "write_intrinsics",
+    "write_rendered_frames",
 ]

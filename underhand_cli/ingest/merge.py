@@ -81,7 +81,7 @@ __all__ = [
 IntArray = npt.NDArray[np.int64]
 
 #: Default pairing window, ns (1 s): the default of ``estimate --pair-tolerance``
-#: (``underhand_cli.session.DEFAULT_PAIR_TOLERANCE_NS``; a test keeps the two equal).
+#: (``underhand_cli.logio.session.DEFAULT_PAIR_TOLERANCE_NS``; a test keeps the two equal).
 DEFAULT_PAIR_WINDOW_NS = 1_000_000_000
 #: Default width of the same-instant check (rule 6), ns (20 ms).
 DEFAULT_SAME_INSTANT_NS = 20_000_000
@@ -191,7 +191,7 @@ def paired_pose_index(
     """For each motor sample, the index of the pose the estimator pairs with it: the last
     pose in ``(t_k, min(t_{k+1}, t_k + window)]`` (rule 3), or -1. Both inputs sorted, ns.
 
-    This is ``underhand_cli.session``'s pairing, restated here so that ingest does not
+    This is ``underhand_cli.logio.session``'s pairing, restated here so that ingest does not
     import the simulator; a test checks that the two agree.
     """
     motor = np.asarray(motor_t_ns, dtype=np.int64)

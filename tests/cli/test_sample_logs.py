@@ -1,0 +1,79 @@
+"""Golden checks over the committed sample_logs/ (exact counts).
+
+The sample logs are made by (README, "Examples"):
+
+    underhand simulate --hand model_o --noise paper --seed 7 --steps 40 \
+        -o sample_logs/model_o_paper.mcap
+    underhand simulate --hand t42 --noise paper --seed 3 --steps 40 -o sample_logs/t42_paper.mcap
+    underhand estimate sample_logs/model_o_paper.mcap -o sample_logs/model_o_estimate.mcap
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import pytest
+
+from underhand_cli.logio import read_log, summarize
+from underhand_cli.logio.session import load_session
+
+SAMPLES = Path(__file__).resolve().parents[2] / "sample_logs"
+
+
+@pytest.mark.parametrize(
+    ("name", "hand", "seed", "joints"),
+    [("model_o_paper.mcap", "model_o", "7", 6), ("t42_paper.mcap", "t42", "3", 4)],
+)
+def test_simulated_sample(name: str, hand: str, seed: str, joints: int) -> None:
+    summary = summarize(SAMPLES / name)
+    counts = {t.topic: t.message_count for t in summary.topics.values()}
+    assert counts == {
+        "/hand/actuation": 41,
+        "/pom/pose": 41,
+        "/truth/pom": 41,
+        "/truth/config": 41,
+        "/hand/transforms": 41,
+    }
+    assert summary.start_time_ns == 1_000_000_000
+    assert summary.end_time_ns == 21_250_000_000
+    meta = summary.metadata["underhand"]
+    assert meta["hand_name"] == hand
+    assert meta["seed"] == seed
+    assert meta["noise_profile"] == "paper"
+    assert meta["failed_steps"] == "0"
+    session = load_session(SAMPLES / name)
+    assert session.n_states == 41
+    assert session.n_observed == 41
+    assert session.truth_config is not None
+    assert session.truth_config.shape == (41, joints)
+    assert session.repairs == []
+
+
+def test_estimate_sample() -> None:
+    log = read_log(SAMPLES / "model_o_estimate.mcap")
+    counts = {t: len(m) for t, m in log.messages.items()}
+    assert counts["/estimate/state"] == 40
+    assert counts["/estimate/contacts"] == 40
+    assert counts["/estimate/transforms"] == 40
+    assert counts["/estimate/refined"] == 41
+    assert counts["/estimate/summary"] == 1
+    assert counts["/pom/pose"] == 41  # the session is copied through
+    settings = json.loads(log.metadata["underhand"]["estimator_settings"])
+    assert settings["particles"] == 10_000
+    assert log.metadata["input.underhand"]["seed"] == "7"
+    # Golden figures of the run that wrote the sample (the README's command, seed 0).
+    assert log.metadata["underhand.estimate"] == {
+        "failed_solves": "993",
+        "converged": "true",
+        "iterations_to_converge": "28",
+    }
+    summary = log.messages["/estimate/summary"][0].data
+    assert summary is not None
+    assert len(summary["final_config"]) == 6
+    truth = log.messages["/truth/config"][-1].data
+    assert truth is not None
+    error = max(
+        abs(a - b) for a, b in zip(summary["final_config"], truth["positions"], strict=True)
+    )
+    assert error < 0.05

@@ -1,0 +1,240 @@
+"""Tests of underhand_cli.plan.replay: the simulated real hand, the anchored POM filter, open- and
+closed-loop replay against the true POM, and replay files."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from underhand_cli.errors import UsageError
+from underhand_cli.logio.session import load_session, make_metadata
+from underhand_cli.model.grasps import sample_grasps
+from underhand_cli.model.hand import load_hand
+from underhand_cli.model.motion import MotionModel
+from underhand_cli.model.sim import noise_profile
+from underhand_cli.model.simulate import real_hand_parameters
+from underhand_cli.model.stops import JOINT_STOP_TOLERANCE_RAD
+from underhand_cli.plan.figures import plot_replay
+from underhand_cli.plan.font import letter_path
+from underhand_cli.plan.paths import WaypointKind, Waypoints
+from underhand_cli.plan.perception import AnchoredPomFilter
+from underhand_cli.plan.planfile import as_loaded
+from underhand_cli.plan.planner import plan_path
+from underhand_cli.plan.replay import ReplaySettings, replay_plan, simulated_hand
+from underhand_cli.plan.replayfile import write_replay
+from underhand_cli.plan.settings import PlannerSettings
+from underhand_cli.plan.start import PlanStart, PlanTruth
+from underhand_cli.se3 import Pose, compose, matrix_from_rotvec
+
+
+@pytest.fixture(scope="module")
+def model_o() -> MotionModel:
+    return MotionModel(load_hand("model_o"))
+
+
+@pytest.fixture(scope="module")
+def start(model_o: MotionModel) -> PlanStart:
+    """A simulated chain without noise: the estimate is the truth, the real hand nominal."""
+    lim = model_o.hand.joint_limits
+    grasps = sample_grasps(model_o, 20, np.random.default_rng(11))
+    grasp = max(grasps, key=lambda g: float(np.min(g.config - lim[:, 0])))
+    g = model_o.grasp_frames(grasp.config[None])
+    pom = compose(Pose(g.R[0], g.t[0]), grasp.pom_in_grasp)
+    pom = Pose(pom.R, pom.t)
+    hand = model_o.hand
+    return PlanStart(
+        hand=hand,
+        config=grasp.config,
+        pom=pom,
+        motors=np.zeros(hand.n_fingers),
+        motor_names=hand.motor_names,
+        truth=PlanTruth(
+            config=grasp.config.copy(),
+            pom=pom,
+            real_hand_parameters=real_hand_parameters(hand, hand),
+            noise_profile="none",
+        ),
+    )
+
+
+def reachable(model: MotionModel, start: PlanStart, du: np.ndarray) -> Waypoints:
+    """A start waypoint and one the model reaches with the feasible motor step ``du``."""
+    result, pred = model.motion(start.config[None], du[None], start.pom)
+    lim = model.hand.joint_limits
+    assert result.ok[0]
+    assert np.all((result.c[0] >= lim[:, 0]) & (result.c[0] <= lim[:, 1]))
+    return Waypoints(
+        positions=np.vstack([np.zeros(3), pred.t[0] - start.pom.t]),
+        rotvecs=None,
+        scored=np.array([False, True]),
+        labels=("", ""),
+        kind=WaypointKind.TRANSLATION,
+    )
+
+
+def test_truth_hand_reproduces_the_simulated_grasp(start: PlanStart) -> None:
+    sim, origin = simulated_hand(start, noise_profile("paper"), np.random.default_rng(0))
+    assert origin == "truth"
+    assert start.truth is not None
+    np.testing.assert_allclose(sim.config, start.truth.config)
+    np.testing.assert_allclose(sim.pom().t, start.truth.pom.t, atol=1e-12)
+    assert sim.real_hand.k_tendon == start.hand.k_tendon  # the session's (here nominal) hand
+
+
+def test_fresh_hand_holds_the_estimated_grasp(start: PlanStart) -> None:
+    bare = PlanStart(
+        hand=start.hand,
+        config=start.config,
+        pom=start.pom,
+        motors=start.motors,
+        motor_names=start.motor_names,
+    )
+    sim, origin = simulated_hand(bare, noise_profile("paper"), np.random.default_rng(0))
+    assert origin == "fresh"
+    np.testing.assert_allclose(sim.pom().t, start.pom.t, atol=1e-12)
+    assert sim.real_hand.k_tendon != start.hand.k_tendon  # drawn within +-20%
+
+
+def test_closed_loop_replay_reaches_a_reachable_waypoint_under_no_noise(
+    model_o: MotionModel, start: PlanStart
+) -> None:
+    path = reachable(model_o, start, np.array([0.03, -0.01, 0.02]))
+    # The controller stops within 0.02 mm of what it believes; with no noise the truth follows.
+    planner = PlannerSettings(tolerance_m=2e-5)
+    plan = plan_path(model_o, start, path, planner)
+    replay = replay_plan(
+        as_loaded(plan),
+        ReplaySettings(closed_loop=True),
+        np.random.default_rng(1),
+        noise="none",
+        planner=planner,
+    )
+    assert replay.origin == "truth"
+    assert replay.noise.name == "none"
+    r = replay.results[1]
+    assert r.reason is None
+    assert r.position_error_m < 5e-5  # 0.05 mm against the TRUE POM
+    assert 1 <= r.iterations <= planner.max_iterations
+    assert replay.failed_steps == 0
+    stats = replay.statistics()
+    assert stats["max_position_error_mm"] < 0.05
+    assert stats["unreachable_waypoints"] == []
+
+
+def test_open_loop_replay_on_the_exact_model_matches_the_plan(
+    model_o: MotionModel, start: PlanStart
+) -> None:
+    path = letter_path("I", size_m=0.002, spacing_m=0.0005)
+    plan = plan_path(model_o, start, path)
+    replay = replay_plan(as_loaded(plan), ReplaySettings(), np.random.default_rng(2), noise="none")
+    assert replay.mode == "open_loop"
+    for planned, replayed in zip(plan.results, replay.results, strict=True):
+        assert replayed.iterations == planned.iterations
+        assert replayed.reason == planned.reason
+        assert replayed.position_error_m == pytest.approx(planned.position_error_m, abs=1e-9)
+    assert len(replay.steps) == plan.n_commands + 1
+
+
+def test_closed_loop_under_paper_noise_is_bounded(model_o: MotionModel, start: PlanStart) -> None:
+    path = reachable(model_o, start, np.array([0.03, -0.01, 0.02]))
+    plan = plan_path(model_o, start, path)
+    settings = ReplaySettings(closed_loop=True)
+    a = replay_plan(as_loaded(plan), settings, np.random.default_rng(3), noise="paper")
+    b = replay_plan(as_loaded(plan), settings, np.random.default_rng(3), noise="paper")
+    r = a.results[1]
+    assert r.iterations <= 10
+    assert r.position_error_m < 1.5e-3  # with 0.5 mm camera noise the filtered belief is close
+    # Same seed, same replay.
+    assert [x.position_error_m for x in a.results] == [x.position_error_m for x in b.results]
+
+
+def test_the_true_hand_stops_at_its_joint_limits(model_o: MotionModel, start: PlanStart) -> None:
+    """A plan made past the limits (allowance 1 rad): the hand without stops follows it past
+    them; the default replay hand stops there, and says so in its statistics."""
+    lim = model_o.hand.joint_limits
+    du = np.array([0.3, 0.0, 0.0])  # takes a joint 0.08 rad past its lower limit on the model
+    result, pred = model_o.motion(start.config[None], du[None], start.pom)
+    assert result.ok[0]
+    assert float(np.min(result.c[0] - lim[:, 0])) < -0.05
+    path = Waypoints(
+        positions=np.vstack([np.zeros(3), pred.t[0] - start.pom.t]),
+        rotvecs=None,
+        scored=np.array([False, True]),
+        labels=("", ""),
+        kind=WaypointKind.TRANSLATION,
+    )
+    plan = plan_path(model_o, start, path, PlannerSettings(limit_allowance_rad=1.0))
+    assert plan.results[1].reached
+    free = replay_plan(
+        as_loaded(plan), ReplaySettings(joint_stops=False), np.random.default_rng(0), noise="none"
+    )
+    stopped = replay_plan(as_loaded(plan), ReplaySettings(), np.random.default_rng(0), noise="none")
+    assert ReplaySettings().joint_stops is True
+    assert ReplaySettings().to_dict()["joint_stops"] is True
+    free_stats, stats = free.statistics(), stopped.statistics()
+    assert free_stats["true_joint_limit_states"] >= 1
+    assert free_stats["max_true_joint_limit_excess_rad"] > 0.05
+    assert stats["true_joint_limit_states"] == 0
+    assert stats["max_true_joint_limit_excess_rad"] <= JOINT_STOP_TOLERANCE_RAD
+    assert stats["true_joint_stop_states"] >= 1
+    for step in stopped.steps:
+        assert np.all(step.true_config >= lim[:, 0] - JOINT_STOP_TOLERANCE_RAD)
+    # Held at the stop, the hand cannot follow the plan to the waypoint.
+    assert free.results[1].reached
+    assert stopped.results[1].position_error_m > 1e-3
+
+
+def test_anchored_filter_averages_a_resting_pom_and_refines_the_anchor() -> None:
+    rng = np.random.default_rng(4)
+    truth = Pose(matrix_from_rotvec(np.array([0.1, 0.2, -0.1])), np.array([0.01, 0.02, 0.1]))
+    sigma = 5e-4
+    f = AnchoredPomFilter(
+        Pose(truth.R, truth.t + rng.normal(0, sigma, 3)),
+        sigma,
+        0.01,
+        fraction=0.0,
+        floor_m=0.0,
+        floor_rad=0.0,
+    )
+    step = np.array([1e-3, 0.0, 0.0])
+    now = truth.t.copy()
+    for _ in range(200):
+        f.predict(step, np.eye(3))  # a known displacement: the model is exact here
+        now = now + step
+        obs = Pose(
+            truth.R @ matrix_from_rotvec(rng.normal(0, 0.01, 3)), now + rng.normal(0, sigma, 3)
+        )
+        f.update(obs, sigma, 0.01)
+    # Every frame informs the anchor through the (trusted) displacement: ~sigma / sqrt(200).
+    assert np.linalg.norm(f.start.t - truth.t) < 4 * sigma / np.sqrt(200) * np.sqrt(3)
+    assert np.linalg.norm(f.current.t - now) < 4 * sigma / np.sqrt(200) * np.sqrt(3)
+    assert f.P[0, 0] == pytest.approx(sigma**2 / 201, rel=1e-6)  # 1 + 200 frames, averaged
+
+
+def test_replay_file_is_a_session(model_o: MotionModel, start: PlanStart, tmp_path: Path) -> None:
+    path = reachable(model_o, start, np.array([0.02, 0.0, 0.01]))
+    plan = plan_path(model_o, start, path)
+    replay = replay_plan(
+        as_loaded(plan), ReplaySettings(closed_loop=True), np.random.default_rng(5), noise="paper"
+    )
+    out = tmp_path / "replay.mcap"
+    counts = write_replay(out, replay, make_metadata("test", start.hand, 5, "paper"))
+    assert counts["/replay/result"] == len(path)
+    assert counts["/hand/actuation"] == len(replay.steps)
+    session = load_session(out)
+    assert session.n_states == len(replay.steps)
+    assert session.truth_config is not None
+    np.testing.assert_allclose(session.truth_config[-1], replay.steps[-1].true_config)
+    png = tmp_path / "replay.png"
+    plot_replay(png, replay)
+    assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+
+
+def test_replay_settings_and_noise_are_validated(model_o: MotionModel, start: PlanStart) -> None:
+    with pytest.raises(UsageError, match="tracker_particles must be >= 1"):
+        ReplaySettings(tracker_particles=0).validate()
+    plan = plan_path(model_o, start, reachable(model_o, start, np.array([0.01, 0.0, 0.0])))
+    with pytest.raises(UsageError, match="unknown noise profile 'loud'"):
+        replay_plan(as_loaded(plan), ReplaySettings(), np.random.default_rng(0), noise="loud")

@@ -1,0 +1,482 @@
+"""Hand-configuration estimation: the particle filter of Algorithm 2, plus offline refinement.
+
+The filter (:class:`ParticleFilter`) is an iterator: each ``next()`` processes one motor step
+of the session and returns a :class:`StepReport`; :func:`run_estimator` drains it and then
+refines the result by batch least squares (:mod:`underhand_cli.estimate.refine`).
+
+One step (paper Algorithm 2, with the changes measured in ``shared/docs/modeling-notes.md``
+sec. 4 and documented in ``docs/estimator.md``):
+
+1. **Propagate.** ``c_t = G(c_{t-1}, du_t)`` for every particle (eq. 7). The motion noise of
+   eq. (10) is *not* added after the solve, which would break each hypothesis' rigidity; the
+   hypotheses are instead roughened after resampling (step 5), before their grasp distances
+   and grasp frames are computed. A failed solve gives the particle weight 0 (``lw = -inf``).
+2. **Weight** (eq. 11), only if the state is observed. Each particle predicts the POM from
+   the last observed pose ``f_a`` and its own grasp frame ``G_a`` at that time:
+   ``f_t = G(c_t) inv(G_a) f_a`` (eq. 8; with no gap ``a = t-1``). The log-likelihood is
+   ``-1/2 (|dp|^2 / sigma_p^2 + theta^2 / sigma_r^2)`` with ``theta`` the geodesic angle.
+3. **Temper.** The likelihood is very peaked; it is raised to the largest ``beta <= 1`` that
+   keeps ``ESS >= temper_target * N`` (bisection on ``log10 beta``), so one update never
+   collapses the particle set.
+4. **Resample** systematically when ``ESS < ess_resample * N``.
+5. **Roughen**: add ``N(0, (roughening * std_j * N^(-1/d))^2)`` per joint ``j`` (``d`` the
+   number of joints), clip to the joint limits and, for hands whose equilibria do not fill
+   the configuration space (the T42), project back onto them with ``G(c, 0)``.
+
+**Convergence.** The paper stops "once the variance of all particles is below 0.01 rad".
+We use: the largest per-joint *weighted standard deviation* of the particles after the
+weight update (before resampling and roughening) is below ``convergence_spread``
+(default 0.01 rad). After convergence the set is downsampled by weight to
+``tracking_particles`` (100, as in the paper) and the configuration is tracked to the end of
+the log.
+
+**Degenerate weights.** If every particle failed, or the observation is farther than
+``outlier_sigma`` standard deviations from every prediction (e.g. a pose 10 cm off), the
+observation is not used (the step is predict-only) and a warning event is logged; after
+``respread_after`` such observations in a row, the particles are re-spread over the prior
+around the current observation. Weights never become NaN.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterator
+from dataclasses import dataclass
+
+import numpy as np
+import numpy.typing as npt
+
+from underhand_cli.errors import LogSchemaError, UsageError
+from underhand_cli.estimate.resampling import ess, normalise, systematic
+from underhand_cli.estimate.settings import EstimatorSettings
+from underhand_cli.logio.session import Session
+from underhand_cli.model.motion import MotionModel
+from underhand_cli.se3 import (
+    Pose,
+    compose,
+    geodesic_angle,
+    invert,
+)
+
+__all__ = [
+    "ParticleFilter",
+    "StepReport",
+]
+
+FloatArray = npt.NDArray[np.float64]
+
+
+@dataclass(frozen=True)
+class StepReport:
+    """What one filter step did.
+
+    Attributes:
+        state: Index of the motor state reached.
+        iteration: Filter iterations (observed updates) so far.
+        observed: Whether the state had a usable observation.
+        phase: ``"estimate"`` or ``"track"``.
+        mean: ``(n,) rad``: weighted mean configuration.
+        map: ``(n,) rad``: the highest-weight particle.
+        spread: ``(n,) rad``: per-joint weighted standard deviation (before resampling).
+        ess: Effective sample size after the update.
+        beta: Tempering exponent reached (1 = full likelihood; 0 for predict-only steps).
+        stages: Tempering stages used to assimilate the observation.
+        converged: The stop rule holds (at or after this step).
+        failed_solves: Particles whose motion solve failed in this step.
+        resampled: Whether the set was resampled.
+        particles: Particle count during the step.
+        events: Warnings raised in this step.
+        contacts_mean: ``(C, 3) m``: contact points of the weighted mean.
+        contacts_sample: ``(S, C, 3) m``: contact points of a subsample of particles.
+    """
+
+    state: int
+    iteration: int
+    observed: bool
+    phase: str
+    mean: FloatArray
+    map: FloatArray
+    spread: FloatArray
+    ess: float
+    beta: float
+    stages: int
+    converged: bool
+    failed_solves: int
+    resampled: bool
+    particles: int
+    events: tuple[str, ...]
+    contacts_mean: FloatArray
+    contacts_sample: FloatArray
+
+
+def _temper(lw: FloatArray, ll: FloatArray, target: float) -> float:
+    """Largest beta in (0, 1] with ESS(lw + beta ll) >= target * N.
+
+    Bisection on ``log10(beta)`` over ``[-12, 0]``, 24 halvings: beta is found to a
+    relative precision of about 2e-6, at any scale.
+    """
+    N = len(lw)
+    if ess(lw + ll) >= target * N:
+        return 1.0
+    lo, hi = -12.0, 0.0
+    if ess(lw + 10.0**lo * ll) < target * N:
+        return 1e-12
+    for _ in range(24):
+        mid = 0.5 * (lo + hi)
+        if ess(lw + 10.0**mid * ll) >= target * N:
+            lo = mid
+        else:
+            hi = mid
+    return float(10.0**lo)
+
+
+class ParticleFilter(Iterator[StepReport]):
+    """Algorithm 2 over a recorded session, one motor step per ``next()``.
+
+    Args:
+        model: The motion model of the nominal hand.
+        session: The paired session (motors and observed POM poses).
+        settings: Estimator settings.
+        rng: The only source of randomness.
+    """
+
+    def __init__(
+        self,
+        model: MotionModel,
+        session: Session,
+        settings: EstimatorSettings,
+        rng: np.random.Generator,
+    ) -> None:
+        settings.validate()
+        hand = model.hand
+        if len(session.motor_names) != hand.n_fingers:
+            raise UsageError(
+                f"the session has {len(session.motor_names)} motors {list(session.motor_names)}"
+                f", hand '{hand.name}' has {hand.n_fingers} {list(hand.motor_names)}: choose the"
+                " session's hand with --hand",
+                session.path,
+            )
+        if session.n_states < 2:
+            raise LogSchemaError(
+                f"topic /hand/actuation: {session.n_states} motor state; estimation needs at "
+                "least 2 (one motor step)",
+                session.path,
+            )
+        self.session = session
+        self._setup(model, settings, rng)
+        if settings.prior_low is not None or settings.prior_high is not None:
+            box = model.hand.prior_ranges
+            self.prior_low = np.asarray(settings.prior_low or box[:, 0], dtype=np.float64)
+            self.prior_high = np.asarray(settings.prior_high or box[:, 1], dtype=np.float64)
+            if self.prior_low.shape != (self.n,) or self.prior_high.shape != (self.n,):
+                raise UsageError(f"the prior bounds must have {self.n} values each")
+            if not np.all(self.prior_low < self.prior_high):
+                raise UsageError("every prior lower bound must be below its upper bound")
+        self.c = self._sample_prior(settings.particles)
+        self.lw = np.zeros(len(self.c))
+        if session.observed[0]:
+            self._set_anchor(0, self._obs(0))
+
+    @classmethod
+    def tracker(
+        cls,
+        model: MotionModel,
+        particles: FloatArray,
+        obs: Pose,
+        settings: EstimatorSettings,
+        rng: np.random.Generator,
+    ) -> ParticleFilter:
+        """A converged filter in its tracking phase, started from ``particles (M, n) rad``
+        (e.g. drawn around an estimate) and the POM pose ``obs`` observed there.
+
+        Feed it with :meth:`update`; it is what closed-loop replay tracks with.
+        """
+        self = cls.__new__(cls)
+        self.session = None  # type: ignore[assignment]
+        self._setup(model, settings, rng)
+        self.converged = True
+        self.converged_at = 0
+        self.converged_state = 0
+        self.c = np.array(particles, dtype=np.float64)
+        self.lw = np.zeros(len(self.c))
+        self._set_anchor(0, obs)
+        return self
+
+    def _setup(
+        self, model: MotionModel, settings: EstimatorSettings, rng: np.random.Generator
+    ) -> None:
+        hand = model.hand
+        self.model = model
+        self.settings = settings
+        self.rng = rng
+        self.n = hand.n_joints
+        box = hand.prior_ranges
+        self.prior_low = box[:, 0].copy()
+        self.prior_high = box[:, 1].copy()
+        self.limits = hand.joint_limits
+        # Hands whose equilibria do not fill the configuration space need a projection.
+        self._project = hand.n_joints > hand.n_fingers + len(model.arrays.pairs)
+        self.k = 0
+        self.iteration = 0
+        self.converged = False
+        self.converged_at: int | None = None
+        self.converged_state: int | None = None
+        self.failed_solves = 0
+        self.rejected_in_row = 0
+        self.events: list[tuple[int, str]] = []
+        self.anchor: Pose | None = None  # per-particle T_grasp_pom at the last observation
+        self.anchor_obs: Pose | None = None  # the observation it was computed from
+        self.anchor_state = -1
+
+    # -- helpers ---------------------------------------------------------------------
+
+    def _sample_prior(self, N: int) -> FloatArray:
+        c = self.rng.uniform(self.prior_low, self.prior_high, size=(N, self.n))
+        if self._project:
+            settled = self.model.settle(c)
+            c = np.where(settled.ok[:, None], settled.c, c)
+        return c
+
+    def _obs(self, k: int) -> Pose:
+        return Pose(self.session.pom_R[k], self.session.pom_t[k])
+
+    def _set_anchor(self, k: int, obs: Pose) -> None:
+        """Anchor the POM predictions at the observation ``obs`` of state ``k``.
+
+        Each hypothesis keeps the POM pose the observation implies in its grasp frame,
+        ``T_grasp_pom = inv(G(c_a)) f_a`` (eq. 8 with ``a`` the anchor state).
+        """
+        g = self.model.grasp_frames(self.c)
+        self.anchor = compose(invert(g), Pose(obs.R[None], obs.t[None]))
+        self.anchor_obs = obs
+        self.anchor_state = k
+
+    def _carry(self, idx: npt.NDArray[np.int64], c_from: FloatArray, c_to: FloatArray) -> None:
+        """Resampling and roughening at the anchor state, between tempering stages:
+        hypothesis ``i`` takes its ancestor's POM at that state,
+        ``G(c_from[i]) T_grasp_pom[idx[i]]`` (the anchor observation, up to rounding), and
+        re-expresses it in its own (roughened) grasp frame ``G(c_to[i])``."""
+        if self.anchor is None:
+            return
+        M = Pose(self.anchor.R[idx], self.anchor.t[idx])
+        P = compose(self.model.grasp_frames(c_from), M)
+        self.anchor = compose(invert(self.model.grasp_frames(c_to)), P)
+
+    def _log_likelihood(
+        self, obs: Pose, ok: npt.NDArray[np.bool_]
+    ) -> tuple[FloatArray, FloatArray]:
+        """Log-likelihood and chi-square of ``obs`` for every hypothesis (module docstring)."""
+        assert self.anchor is not None
+        g = self.model.grasp_frames(self.c)
+        s = self.settings
+        if self.model.backend == "numpy":
+            pred = compose(g, self.anchor)
+            dp = np.linalg.norm(pred.t - obs.t, axis=-1)
+            dr = geodesic_angle(pred.R, obs.R)
+            chi2 = (dp / s.sigma_position) ** 2 + (dr / s.sigma_rotation) ** 2
+        else:
+            from underhand_cli.model._kin_numba import pom_chi2_numba
+
+            chi2 = pom_chi2_numba(g, self.anchor, obs, s.sigma_position, s.sigma_rotation)
+        chi2 = np.where(ok & np.isfinite(chi2), chi2, np.inf)
+        return -0.5 * chi2, chi2
+
+    def _roughened(self, c: FloatArray, move: float | None = None) -> FloatArray:
+        """Roughening of resampled hypotheses (module docstring, step 5).
+
+        With ``move``, the std is ``move * std_j`` instead (the move between tempering
+        stages, which must keep the cloud from collapsing onto a few ancestors).
+        """
+        s = self.settings
+        N = len(c)
+        std = np.std(c, axis=0)
+        factor = s.roughening * N ** (-1.0 / self.n) if move is None else move
+        scale = np.maximum(factor * std, s.roughening_floor)
+        out = c + self.rng.normal(0.0, 1.0, size=c.shape) * scale
+        out = np.clip(out, self.limits[:, 0], self.limits[:, 1])
+        if self._project:
+            settled = self.model.settle(out)
+            out = np.where(settled.ok[:, None], settled.c, c)
+        return np.asarray(out, dtype=np.float64)
+
+    def _summary(self, W: FloatArray) -> tuple[FloatArray, FloatArray, FloatArray]:
+        if not np.any(W > 0):
+            W = np.full(len(self.c), 1.0 / len(self.c))
+        mean = W @ self.c
+        spread = np.sqrt(np.maximum(W @ (self.c - mean) ** 2, 0.0))
+        # A copy: a view would keep the whole particle array of every step alive.
+        return mean, self.c[int(np.argmax(W))].copy(), spread
+
+    def _contacts(self, mean: FloatArray, W: FloatArray) -> tuple[FloatArray, FloatArray]:
+        from underhand_cli.model.kinematics import contact_points
+
+        S = min(200, len(self.c))
+        # A fixed generator: the drawing subsample must not consume the filter's randomness.
+        pick = systematic(W, np.random.default_rng(self.k), S) if np.any(W > 0) else np.arange(S)
+        pts = contact_points(self.model.arrays, self.c[pick])
+        return contact_points(self.model.arrays, mean[None])[0], pts
+
+    # -- iteration -------------------------------------------------------------------
+
+    @property
+    def done(self) -> bool:
+        """Whether every step of the session has been processed."""
+        return self.k >= self.session.n_states - 1
+
+    def _assimilate(
+        self, k: int, du: FloatArray, c_prev: FloatArray, obs: Pose, ll: FloatArray
+    ) -> tuple[float, int, int]:
+        """Tempered assimilation of observation ``k``, in stages (annealed SMC).
+
+        Stage: the largest increment of beta that keeps ESS >= ``temper_target * N`` is
+        applied; while beta < 1 the set is resampled, roughened at state ``k - 1`` (before
+        its grasp distances and grasp frame are computed, so each hypothesis stays rigid)
+        and propagated again, and the remaining likelihood is applied in the next stage.
+        Returns ``(beta, stages, extra_failed_solves)``.
+        """
+        s = self.settings
+        beta = 0.0
+        stages = 0
+        extra_failed = 0
+        gap = self.anchor_state != k - 1
+        while True:
+            stages += 1
+            remaining = 1.0 - beta
+            inc = _temper(self.lw, remaining * ll, s.temper_target) * remaining
+            self.lw = self.lw + inc * ll
+            beta += inc
+            if beta >= 1.0 - 1e-12 or stages >= s.max_stages or gap:
+                return min(beta, 1.0), stages, extra_failed
+            idx = systematic(normalise(self.lw), self.rng, len(self.lw))
+            ancestors = c_prev[idx]
+            c_prev = self._roughened(ancestors, s.stage_move)
+            self.lw = np.zeros(len(idx))
+            self._carry(idx, ancestors, c_prev)
+            result = self.model.step(c_prev, du)
+            extra_failed += result.failed
+            self.c = result.c
+            self.lw = np.where(result.ok, self.lw, -np.inf)
+            ll, _ = self._log_likelihood(obs, result.ok)
+
+    def __next__(self) -> StepReport:
+        if self.done:
+            raise StopIteration
+        k = self.k + 1
+        du = self.session.motors[k] - self.session.motors[k - 1]
+        return self.update(du, self._obs(k) if self.session.observed[k] else None)
+
+    def update(self, du: FloatArray, obs: Pose | None) -> StepReport:
+        """One step: motor change ``du (F,) rad`` and the POM observed after it, or None.
+
+        This is the whole of Algorithm 2's loop body; :meth:`__next__` feeds it from the
+        session, and closed-loop replay feeds it live.
+        """
+        s = self.settings
+        k = self.k + 1
+        c_prev = self.c
+        result = self.model.step(c_prev, du)
+        self.c = result.c
+        failed = result.failed
+        self.lw = np.where(result.ok, self.lw, -np.inf)
+        events: list[str] = []
+        beta = 0.0
+        stages = 0
+        resampled = False
+        used = False
+        if obs is not None and self.anchor is None:
+            self._set_anchor(k, obs)
+        elif obs is not None:
+            ll, chi2 = self._log_likelihood(obs, result.ok)
+            best = float(np.min(chi2))
+            if not np.isfinite(best) or best > s.outlier_sigma**2:
+                self.rejected_in_row += 1
+                why = (
+                    "every hypothesis failed its motion solve"
+                    if not np.isfinite(best)
+                    else f"the observation is {np.sqrt(best):.0f} sigma from every hypothesis"
+                )
+                if self.rejected_in_row >= s.respread_after or not np.any(np.isfinite(self.lw)):
+                    events.append(f"state {k}: degenerate weights ({why}); particles re-spread")
+                    self.c = self._sample_prior(len(self.c))
+                    self.lw = np.zeros(len(self.c))
+                    self._set_anchor(k, obs)
+                    self.rejected_in_row = 0
+                    self.converged = False
+                else:
+                    events.append(f"state {k}: observation rejected ({why}); predict-only")
+            else:
+                self.rejected_in_row = 0
+                beta, stages, extra = self._assimilate(k, du, c_prev, obs, ll)
+                failed += extra
+                self.iteration += 1
+                used = True
+        self.failed_solves += failed
+        W = normalise(self.lw)
+        if not np.any(W > 0):  # every particle failed: re-spread (never NaN)
+            events.append(f"state {k}: every particle failed; particles re-spread")
+            self.c = self._sample_prior(len(self.c))
+            self.lw = np.zeros(len(self.c))
+            W = normalise(self.lw)
+            if obs is not None:
+                self._set_anchor(k, obs)
+        mean, best_particle, spread = self._summary(W)
+        current_ess = ess(self.lw)
+        contacts_mean, contacts_sample = self._contacts(mean, W)
+        phase = "track" if self.converged else "estimate"
+        if used:
+            if not self.converged and float(np.max(spread)) < s.convergence_spread:
+                self.converged = True
+                self.converged_at = self.iteration
+                self.converged_state = k
+                idx = systematic(W, self.rng, s.tracking_particles)
+                resampled = True
+            elif current_ess < s.ess_resample * len(self.c):
+                idx = systematic(W, self.rng, len(self.c))
+                resampled = True
+            if resampled:
+                self.c = self._roughened(self.c[idx])
+                self.lw = np.zeros(len(self.c))
+            assert obs is not None
+            self._set_anchor(k, obs)  # anchored afresh: nothing to carry through resampling
+        for e in events:
+            self.events.append((k, e))
+        self.k = k
+        return StepReport(
+            state=k,
+            iteration=self.iteration,
+            observed=used,
+            phase=phase,
+            mean=mean,
+            map=best_particle,
+            spread=spread,
+            ess=current_ess,
+            beta=beta,
+            stages=stages,
+            converged=self.converged,
+            failed_solves=failed,
+            resampled=resampled,
+            particles=len(W),
+            events=tuple(events),
+            contacts_mean=contacts_mean,
+            contacts_sample=contacts_sample,
+        )
+
+    def estimate(self) -> tuple[FloatArray, FloatArray]:
+        """Current weighted mean and per-joint spread."""
+        mean, _, spread = self._summary(normalise(self.lw))
+        return mean, spread
+
+    def modes(self, count: int) -> FloatArray:
+        """Up to ``count`` distinct high-weight particles ``(m, n)``, best first."""
+        W = normalise(self.lw)
+        order = np.argsort(-W)
+        picked: list[FloatArray] = []
+        for i in order:
+            if W[i] <= 0 and picked:
+                break
+            ci = self.c[i]
+            if all(np.max(np.abs(ci - p)) > 0.05 for p in picked):
+                picked.append(ci)
+            if len(picked) >= count:
+                break
+        mean, _ = self.estimate()
+        return np.stack([mean, *picked])

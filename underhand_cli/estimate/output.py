@@ -1,0 +1,331 @@
+"""Writing an estimation run to MCAP, its JSON summary and its Fig. 8-style plot.
+
+Output topics (``docs/schema.md``):
+
+=========================  ===============================  ================================
+topic                      schema                           content
+=========================  ===============================  ================================
+``/estimate/state``        ``underhand.Estimate``           per step: mean, MAP, spread, ESS,
+                                                            tempering exponent, converged
+``/estimate/contacts``     ``foxglove.SceneUpdate``         particle contacts (small cubes) and
+                                                            the weighted mean (spheres)
+``/estimate/transforms``   ``foxglove.FrameTransforms``     links of the estimated hand,
+                                                            frames ``estimate/<finger>/...``
+``/estimate/refined``      ``underhand.HandConfiguration``  refined configuration per state
+``/estimate/summary``      ``underhand.EstimateSummary``    the final result, once
+``/events``                ``foxglove.Log``                 degenerate-weight recoveries etc.
+=========================  ===============================  ================================
+
+The input session's topics are copied through unchanged (same schemas and times), so an
+estimate file is a complete session that ``plan`` and ``replay`` can read on its own.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+from types import TracebackType
+from typing import Any
+
+import numpy as np
+
+from underhand_cli.estimate.filter import StepReport
+from underhand_cli.estimate.run import EstimateResult
+from underhand_cli.logio import LogFile, LogWriter, schema_names
+from underhand_cli.logio.messages import LOG_WARNING, configuration, log_event, scene_update, stamp
+from underhand_cli.logio.session import TOPIC_EVENTS, Session
+from underhand_cli.model.hand import HandModel
+from underhand_cli.model.transforms import frame_transforms
+
+__all__ = [
+    "RESULT_METADATA",
+    "TOPIC_CONTACTS",
+    "TOPIC_ESTIMATE",
+    "TOPIC_REFINED",
+    "TOPIC_SUMMARY",
+    "TOPIC_TRANSFORMS_EST",
+    "EstimateWriter",
+    "estimate_summary",
+    "plot_estimate",
+    "write_estimate",
+]
+
+
+TOPIC_ESTIMATE = "/estimate/state"
+TOPIC_CONTACTS = "/estimate/contacts"
+TOPIC_TRANSFORMS_EST = "/estimate/transforms"
+TOPIC_REFINED = "/estimate/refined"
+TOPIC_SUMMARY = "/estimate/summary"
+
+#: Metadata record an estimate file ends with: ``failed_solves``, ``converged``,
+#: ``iterations_to_converge`` (JSON values as strings).
+RESULT_METADATA = "underhand.estimate"
+
+
+def _errors(result: EstimateResult, session: Session) -> dict[str, Any]:
+    """Per-joint errors against ground truth, when the log has it."""
+    truth = session.truth_config
+    if truth is None or not session.truth_observed[-1]:
+        return {}
+    final_truth = truth[-1]
+    out: dict[str, Any] = {
+        "true_final_config": final_truth.tolist(),
+        "filter_joint_error_rad": np.abs(result.filter_config - final_truth).tolist(),
+        "filter_max_joint_error_rad": float(np.max(np.abs(result.filter_config - final_truth))),
+    }
+    if result.refined_config is not None:
+        err = np.abs(result.refined_config - final_truth)
+        out["refined_joint_error_rad"] = err.tolist()
+        out["refined_max_joint_error_rad"] = float(np.max(err))
+    k = result.converged_state
+    if k is not None and session.truth_observed[k]:
+        report = result.reports[k - 1]
+        out["max_joint_error_at_convergence_rad"] = float(np.max(np.abs(report.mean - truth[k])))
+        if result.refined_trajectory is not None:
+            out["refined_max_joint_error_at_convergence_rad"] = float(
+                np.max(np.abs(result.refined_trajectory[k] - truth[k]))
+            )
+    out["max_joint_error_rad"] = out.get(
+        "refined_max_joint_error_rad", out["filter_max_joint_error_rad"]
+    )
+    return out
+
+
+def estimate_summary(
+    result: EstimateResult, session: Session, hand: HandModel, output: Path | None
+) -> dict[str, Any]:
+    """The JSON summary of ``underhand estimate --json``."""
+    final = result.refined_config if result.refined_config is not None else result.filter_config
+    summary: dict[str, Any] = {
+        "input": str(session.path),
+        "output": None if output is None else str(output),
+        "hand": hand.name,
+        "joint_names": list(hand.joint_names),
+        "particles": result.settings.particles,
+        "steps": session.n_states - 1,
+        "observed_states": session.n_observed,
+        "iterations_to_converge": result.iterations_to_converge,
+        "converged": result.converged,
+        "converged_state": result.converged_state,
+        "final_config": [float(v) for v in final],
+        "final_spread": [float(v) for v in result.filter_spread],
+        "filter_config": [float(v) for v in result.filter_config],
+        "refined_config": None
+        if result.refined_config is None
+        else [float(v) for v in result.refined_config],
+        "refine_rms_residual": result.refine_rms,
+        "stiffness_ratio": result.stiffness_ratio,
+        "failed_solves": result.failed_solves,
+        "seconds_per_iteration": result.seconds_per_iteration,
+        "seconds_per_tracking_step": result.seconds_per_tracking_step,
+        "events": [{"state": k, "message": m} for k, m in result.events],
+        "repairs": list(session.repairs),
+        "salvaged": session.salvaged,
+    }
+    summary.update(_errors(result, session))
+    return summary
+
+
+class EstimateWriter:
+    """The estimate file, written as the filter runs (so per-step data need not be kept).
+
+    Use as a context manager: entering opens the output (atomically: it appears only when
+    the block ends without an error) and copies the input session's topics; :meth:`step`
+    writes one filter step; :meth:`finish` writes the refinement and the summary.
+    """
+
+    def __init__(
+        self,
+        output: Path,
+        log: LogFile,
+        session: Session,
+        hand: HandModel,
+        metadata: dict[str, str],
+        *,
+        force: bool = False,
+    ) -> None:
+        self.counts: dict[str, int] = {}
+        self._log = log
+        self._session = session
+        self._hand = hand
+        self._names = list(hand.joint_names)
+        self._writer = LogWriter(output, metadata=metadata, force=force, inputs=[log.path])
+
+    def __enter__(self) -> EstimateWriter:
+        self._writer.__enter__()
+        known = set(schema_names())
+        for name, record in self._log.metadata.items():
+            self._writer.add_metadata(f"input.{name}", record)
+        for topic, info in self._log.channels.items():
+            if info.message_encoding != "json" or info.schema_name not in known:
+                continue
+            for m in self._log.messages[topic]:
+                if m.data is not None:
+                    self._put(topic, info.schema_name, m.log_time_ns, m.data)
+        return self
+
+    def __exit__(
+        self,
+        exc_type: type[BaseException] | None,
+        exc: BaseException | None,
+        traceback: TracebackType | None,
+    ) -> None:
+        self._writer.__exit__(exc_type, exc, traceback)
+
+    def _put(self, topic: str, schema: str, ns: int, msg: dict[str, Any]) -> None:
+        self._writer.write(topic, schema, ns, msg)
+        self.counts[topic] = self.counts.get(topic, 0) + 1
+
+    def step(self, r: StepReport) -> None:
+        """Write the messages of one filter step."""
+        ns = int(self._session.t_ns[r.state]) + 1
+        self._put(
+            TOPIC_ESTIMATE,
+            "underhand.Estimate",
+            ns,
+            {
+                "timestamp": stamp(ns),
+                "state": r.state,
+                "iteration": r.iteration,
+                "phase": r.phase,
+                "observed": r.observed,
+                "joint_names": self._names,
+                "mean": r.mean.tolist(),
+                "map": r.map.tolist(),
+                "spread": r.spread.tolist(),
+                "ess": float(r.ess),
+                "beta": float(r.beta),
+                "stages": r.stages,
+                "converged": r.converged,
+                "particles": r.particles,
+                "failed_solves": r.failed_solves,
+                "resampled": r.resampled,
+            },
+        )
+        self._put(
+            TOPIC_CONTACTS,
+            "foxglove.SceneUpdate",
+            ns,
+            scene_update(ns, "estimate", r.contacts_sample.reshape(-1, 3), r.contacts_mean),
+        )
+        self._put(
+            TOPIC_TRANSFORMS_EST,
+            "foxglove.FrameTransforms",
+            ns,
+            frame_transforms(ns, self._hand, r.mean, prefix="estimate/"),
+        )
+        for e in r.events:
+            self._put(TOPIC_EVENTS, "foxglove.Log", ns, log_event(ns, LOG_WARNING, e, "estimate"))
+
+    def finish(self, result: EstimateResult) -> dict[str, int]:
+        """Write the refined trajectory, the summary and the :data:`RESULT_METADATA` record
+        (the motion model's failed solves); returns message counts per topic."""
+        session = self._session
+        # Known only now, so in a record of its own (the "underhand" record opens the file).
+        self._writer.add_metadata(
+            RESULT_METADATA,
+            {
+                "failed_solves": str(result.failed_solves),
+                "converged": json.dumps(result.converged),
+                "iterations_to_converge": json.dumps(result.iterations_to_converge),
+            },
+        )
+        if result.refined_trajectory is not None:
+            for k, c in enumerate(result.refined_trajectory):
+                ns = int(session.t_ns[k]) + 2
+                self._put(
+                    TOPIC_REFINED,
+                    "underhand.HandConfiguration",
+                    ns,
+                    configuration(ns, self._names, c),
+                )
+        ns_end = int(session.t_ns[-1]) + 3
+        final = result.refined_config if result.refined_config is not None else result.filter_config
+        self._put(
+            TOPIC_SUMMARY,
+            "underhand.EstimateSummary",
+            ns_end,
+            {
+                "timestamp": stamp(ns_end),
+                "joint_names": self._names,
+                "converged": result.converged,
+                "iterations_to_converge": result.iterations_to_converge,
+                "filter_config": result.filter_config.tolist(),
+                "filter_spread": result.filter_spread.tolist(),
+                "refined_config": None
+                if result.refined_config is None
+                else result.refined_config.tolist(),
+                "final_config": final.tolist(),
+                "failed_solves": result.failed_solves,
+            },
+        )
+        return dict(self.counts)
+
+
+def write_estimate(
+    output: Path,
+    log: LogFile,
+    session: Session,
+    result: EstimateResult,
+    hand: HandModel,
+    metadata: dict[str, str],
+    *,
+    force: bool = False,
+) -> dict[str, int]:
+    """Write the estimate file of a finished run (its reports must hold their contact
+    samples, i.e. ``run_estimator(..., keep_contacts=True)``); returns message counts."""
+    with EstimateWriter(output, log, session, hand, metadata, force=force) as w:
+        for r in result.reports:
+            w.step(r)
+        return w.finish(result)
+
+
+def plot_estimate(
+    path: Path, result: EstimateResult, session: Session, hand: HandModel, *, force: bool = False
+) -> None:
+    """A PNG like the paper's Fig. 8: estimated and true joints per iteration, total error."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from underhand_cli.atomic import save_figure
+
+    reports = [r for r in result.reports if r.observed]
+    it = np.array([r.iteration for r in reports])
+    est = np.array([r.mean for r in reports])
+    truth = session.truth_config
+    has_truth = truth is not None and bool(
+        np.all(session.truth_observed[[r.state for r in reports]])
+    )
+    n = hand.n_joints
+    fig, axes = plt.subplots(2, 1, figsize=(9, 6.5), sharex=True)
+    for j in range(n):
+        axes[0].plot(it, est[:, j], color="tab:blue", lw=1.2, label="estimated" if j == 0 else None)
+        if has_truth:
+            assert truth is not None
+            axes[0].plot(
+                it,
+                truth[[r.state for r in reports], j],
+                color="tab:red",
+                lw=1.0,
+                ls="--",
+                label="true" if j == 0 else None,
+            )
+    if result.iterations_to_converge is not None:
+        for ax in axes:
+            ax.axvline(result.iterations_to_converge, color="0.5", lw=0.8, ls=":")
+    axes[0].set_ylabel("joint angle (rad)")
+    axes[0].legend(loc="upper right")
+    axes[0].set_title(f"{hand.name}: {session.path.name}")
+    if has_truth:
+        assert truth is not None
+        total = np.sum(np.abs(est - truth[[r.state for r in reports]]), axis=1)
+        axes[1].plot(it, total, color="k")
+        axes[1].set_ylabel("total joint error (rad)")
+    else:
+        axes[1].plot(it, np.max([r.spread for r in reports], axis=1), color="k")
+        axes[1].set_ylabel("max joint spread (rad)")
+    axes[1].set_xlabel("iteration")
+    fig.tight_layout()
+    save_figure(fig, path, [session.path], force=force)

@@ -1,0 +1,155 @@
+"""One estimation run: the filter to convergence, the tracker to the end, the refinement."""
+
+from __future__ import annotations
+
+import time
+from dataclasses import asdict, dataclass, replace
+from typing import Any
+
+import numpy as np
+import numpy.typing as npt
+
+from underhand_cli.estimate.filter import ParticleFilter, StepReport
+from underhand_cli.estimate.settings import EstimatorSettings
+from underhand_cli.logio.session import Session
+from underhand_cli.model.motion import MotionModel
+
+__all__ = [
+    "EstimateResult",
+    "run_estimator",
+]
+
+FloatArray = npt.NDArray[np.float64]
+
+
+@dataclass(frozen=True)
+class EstimateResult:
+    """Everything an estimation run produced.
+
+    Attributes:
+        reports: One :class:`StepReport` per motor step.
+        converged: Whether the stop rule was met.
+        iterations_to_converge: Filter iterations until convergence (None if never).
+        converged_state: Motor state at convergence.
+        filter_config: ``(n,) rad``: filter estimate at the final state.
+        filter_spread: ``(n,) rad``: its spread.
+        refined_config: ``(n,) rad`` or None: refined estimate at the final state.
+        refined_trajectory: ``(K+1, n) rad`` or None: refined estimate at every state.
+        refine_cost: Final least-squares cost (sum of squared normalised residuals).
+        refine_rms: RMS normalised residual of the refined fit.
+        failed_solves: Motion-model solves that failed, over the whole run.
+        seconds_per_iteration: Median wall time of a filter step during estimation, s.
+        seconds_per_tracking_step: Median wall time of a tracking step, s.
+        events: ``(state, message)`` warnings.
+        settings: The settings used.
+        stiffness_ratio: The refined ``k_d / k_p`` with ``estimate_stiffness``, else None.
+    """
+
+    reports: list[StepReport]
+    converged: bool
+    iterations_to_converge: int | None
+    converged_state: int | None
+    filter_config: FloatArray
+    filter_spread: FloatArray
+    refined_config: FloatArray | None
+    refined_trajectory: FloatArray | None
+    refine_cost: float | None
+    refine_rms: float | None
+    failed_solves: int
+    seconds_per_iteration: float | None
+    seconds_per_tracking_step: float | None
+    events: list[tuple[int, str]]
+    settings: EstimatorSettings
+    stiffness_ratio: float | None = None
+
+    def settings_dict(self) -> dict[str, Any]:
+        """The settings as plain data."""
+        return asdict(self.settings)
+
+
+def run_estimator(
+    model: MotionModel,
+    session: Session,
+    settings: EstimatorSettings,
+    rng: np.random.Generator,
+    *,
+    on_step: Any = None,
+    keep_contacts: bool = True,
+) -> EstimateResult:
+    """Run the filter over the whole session, then refine (see the module docstring).
+
+    Args:
+        on_step: Optional callback ``on_step(report, n_steps)`` (progress bars, writing the
+            output as the filter runs).
+        keep_contacts: Keep each report's particle contact sample in the result. Without
+            it (when ``on_step`` has written them) the kept reports hold an empty sample, so
+            the memory the result holds per step is a few hundred bytes.
+    """
+    pf = ParticleFilter(model, session, settings, rng)
+    reports: list[StepReport] = []
+    est_times: list[float] = []
+    track_times: list[float] = []
+    total = session.n_states - 1
+    while not pf.done:
+        t0 = time.perf_counter()
+        report = next(pf)
+        dt = time.perf_counter() - t0
+        (track_times if report.phase == "track" else est_times).append(dt)
+        if on_step is not None:
+            on_step(report, total)
+        if not keep_contacts:
+            report = replace(report, contacts_sample=report.contacts_sample[:0].copy())
+        reports.append(report)
+    mean, spread = pf.estimate()
+    refined_config = refined_traj = cost = rms = None
+    stiffness_ratio: float | None = None
+    if settings.refine and session.n_observed >= 2:
+        from underhand_cli.estimate.refine import refine_configuration, screen_starts
+
+        # Starts: distinct modes at the final state, and the filter's mean at a few earlier
+        # observed states (a shorter roll back to the initial state is less likely to cross
+        # a fold of the motion model).
+        modes = pf.modes(settings.refine_candidates)
+        observed = [r for r in reports if r.observed]
+        picks = observed[:: max(1, len(observed) // settings.refine_candidates)]
+        starts = np.vstack([modes, *[r.mean[None] for r in picks]])
+        states = np.array(
+            [session.n_states - 1] * len(modes) + [r.state for r in picks], dtype=np.int64
+        )
+        screened = None
+        if settings.refine_screen > 0:
+            screened = screen_starts(
+                model,
+                session,
+                rng,
+                settings.refine_screen,
+                settings.refine_candidates,
+                settings.sigma_position,
+                settings.sigma_rotation,
+                states=settings.refine_screen_states,
+            )
+        fit = refine_configuration(
+            model, session, starts, settings, start_states=states, initial_starts=screened
+        )
+        if fit is not None:
+            refined_traj, cost, rms = fit.trajectory, fit.cost, fit.rms
+            refined_config = refined_traj[-1]
+            stiffness_ratio = fit.stiffness_ratio
+    return EstimateResult(
+        reports=reports,
+        converged=pf.converged_at is not None,
+        iterations_to_converge=pf.converged_at,
+        converged_state=pf.converged_state,
+        filter_config=mean,
+        filter_spread=spread,
+        refined_config=refined_config,
+        refined_trajectory=refined_traj,
+        refine_cost=cost,
+        refine_rms=rms,
+        failed_solves=pf.failed_solves,
+        seconds_per_iteration=float(np.median(est_times)) if est_times else None,
+        seconds_per_tracking_step=float(np.median(track_times)) if track_times else None,
+        events=pf.events,
+        settings=settings,
+        stiffness_ratio=stiffness_ratio,
+    )

@@ -1,0 +1,56 @@
+"""The hand model: hand descriptions, kinematics, the motion model G and the simulated hand.
+
+* :mod:`~underhand_cli.model.hand`: hand descriptions (``hands/*.toml``) and their lookup.
+* :mod:`~underhand_cli.model.kinematics`: forward kinematics batched over configurations.
+* :mod:`~underhand_cli.model.motion`: the quasi-static motion model G(c, u), numpy reference
+  and numba kernels (``_motion_numba`` drives ``_kkt_numba`` and ``_terms_numba``;
+  ``_kin_numba`` holds the grasp frames and the POM likelihood).
+* :mod:`~underhand_cli.model.sim`, :mod:`~underhand_cli.model.stops`,
+  :mod:`~underhand_cli.model.grasps`: the simulated "real" hand, its joint stops and slack
+  tendons, and its grasps.
+* :mod:`~underhand_cli.model.simulate`: simulated sessions, written in the common schema.
+
+It may use :mod:`underhand_cli.logio` and the foundations, never estimate, plan or cli.
+"""
+
+from underhand_cli.model.grasps import Grasp, GraspSpec, sample_grasps
+from underhand_cli.model.hand import SHIPPED_HANDS, Finger, HandModel, load_hand, resolve_hand
+from underhand_cli.model.motion import MotionModel
+from underhand_cli.model.sim import NoiseProfile, SimulatedHand, noise_profile
+from underhand_cli.model.simulate import (
+    SimulatedSession,
+    real_hand_from_metadata,
+    real_hand_parameters,
+    session_in_memory,
+    simulate_session,
+    write_simulated_session,
+)
+from underhand_cli.model.stops import JOINT_STOP_TOLERANCE_RAD, solve_with_stops
+from underhand_cli.model.transforms import frame_transforms
+from underhand_cli.model.types import MotionResult, SolverSettings
+
+__all__ = [
+    "JOINT_STOP_TOLERANCE_RAD",
+    "SHIPPED_HANDS",
+    "Finger",
+    "Grasp",
+    "GraspSpec",
+    "HandModel",
+    "MotionModel",
+    "MotionResult",
+    "NoiseProfile",
+    "SimulatedHand",
+    "SimulatedSession",
+    "SolverSettings",
+    "frame_transforms",
+    "load_hand",
+    "noise_profile",
+    "real_hand_from_metadata",
+    "real_hand_parameters",
+    "resolve_hand",
+    "sample_grasps",
+    "session_in_memory",
+    "simulate_session",
+    "solve_with_stops",
+    "write_simulated_session",
+]

@@ -1,0 +1,464 @@
+"""Numba kernel of the motion model G (see :mod:`underhand_cli.model.motion` for the formulation).
+
+One hypothesis at a time per thread, allocation-free inside the loop, parallel over the
+cores: each thread claims chunks of 256 hypotheses from a shared counter (dynamic load
+balance); a batch of at most one chunk, or a single configured thread, runs serially.
+The batched numpy reference :func:`underhand_cli.model.motion.solve_numpy` computes the same thing
+and the tests compare the two. The algorithm (equilibrium at ``c0``, Newton-KKT with the
+exact Lagrangian Hessian, the sub-step retry and the positive-definiteness test of the
+reduced Hessian) is unchanged; the work per hypothesis is organised as follows.
+
+Structure exploited (all exact; only rounding differs from the dense formulation):
+
+* forward kinematics is evaluated once per Newton iterate; the evaluation at ``c0`` that
+  fixes the rigid distances and the equilibrium is reused by the first Newton iteration;
+* each rigidity row of ``A`` has four nonzeros (two joints of each finger of the pair), so
+  ``A`` is stored as ``(P, 4)`` values; the energy Hessian is one 2x2 block per finger and
+  the Lagrangian Hessian is assembled from per-finger Gram matrices and per-pair blocks;
+  the reciprocals of the rigid distances are computed once per hypothesis;
+* the equilibrium least-squares problem (tensions + multipliers) is reduced analytically:
+  each tendon column acts on one finger only, so eliminating the tension leaves one scalar
+  equation per finger (the joint torque balance perpendicular to the pulley-radius vector)
+  in the ``P`` multipliers: a 3x3 solve for Model O, a 2x1 least squares for the T42;
+* the KKT system ``[H A^T; A 0]`` is augmented to ``H + rho A^T A`` (same solution) and solved
+  by the Schur complement on an ``L D L^T`` factorisation of the ``n x n`` block and a
+  ``P x P`` pivoted LU, with a fallback to a dense pivoted LU of the whole KKT matrix;
+* the positive-definiteness test (Debreu's lemma) uses the square-root-free ``L D L^T``.
+
+Compilation: the hand's sizes and geometry are passed as tuples, so ``F`` and ``P`` are
+compile-time constants (one specialisation per hand shape, cached on disk) and the small
+loops can unroll completely (they are written with full ranges and the triangular bounds as
+conditions for that). The hot helpers are inlined (``inline="always"``). All scratch
+arrays of a thread are views, without meminfo, into one buffer allocated by
+:func:`solve_numba` (see :func:`_view`): numba's reference counting of arrays passed
+between functions is an atomic operation per array and call, and cost more than the
+arithmetic of this kernel. ``fastmath`` is restricted to ``nsz, arcp`` (no
+reassociation, so no vectorised reductions over these tiny loops; no ``nnan``/``ninf``, so
+the finiteness tests stay; no ``contract``: fused multiply-adds made a kernel compiled in one
+process differ in the last bits from the same kernel loaded from the cache, and the filter
+carries such differences into its output, so the same seed must not depend on them).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numba
+import numpy as np
+import numpy.typing as npt
+from numba.core import types
+from numba.extending import intrinsic
+
+from underhand_cli.model._jit import _JIT, _JIT_INLINE, _view
+from underhand_cli.model._kkt_numba import _kkt_solve, _lu_solve_call, _reduced_hessian_pd
+from underhand_cli.model._terms_numba import _fingers, _hessian, _pairs
+from underhand_cli.model.kinematics import HandArrays
+from underhand_cli.model.types import MotionResult, SolverSettings
+
+__all__ = [
+    "solve_numba",
+]
+
+
+FloatArray = npt.NDArray[np.float64]
+
+
+@numba.njit(**_JIT)
+def _equilibrium(  # type: ignore[no-untyped-def]
+    c0, lp, pf, pg, As, r0, r1, kp, kd, kt, lam0, s0, E, e, G, gv
+):
+    """Tendon stretch s0 (F,) and multipliers lam0 (P,) that make c0 stationary:
+    ``dE/dc + A^T lam = 0`` with ``dE/dc = K c - k_t s r`` per finger, least squares.
+
+    The tension of finger f enters only that finger's two equations, along the radius
+    vector r; eliminating it leaves, per finger, the balance perpendicular to r,
+    ``p.(A^T lam)_f = p.(-K c)_f`` (p = unit vector perpendicular to r): F equations in P
+    unknowns (solved directly when F == P, by normal equations when F > P), after which
+    the tension is the r-component of the residual. Returns False if singular.
+    """
+    F = len(lp)
+    P = len(pf)
+    rr = r0 * r0 + r1 * r1
+    rn = math.sqrt(rr)
+    p0 = -r1 / rn
+    p1 = r0 / rn
+    if F >= P:
+        # E (F, P), e (F,): the reduced system.
+        for i in range(F * P):
+            E[i] = 0.0
+        for f in range(F):
+            e[f] = -(p0 * kp * c0[2 * f] + p1 * kd * c0[2 * f + 1])
+        for k in range(P):
+            E[pf[k] * P + k] += p0 * As[4 * k] + p1 * As[4 * k + 1]
+            E[pg[k] * P + k] += p0 * As[4 * k + 2] + p1 * As[4 * k + 3]
+        if F == P:
+            for i in range(P * P):
+                G[i] = E[i]
+            for k in range(P):
+                lam0[k] = e[k]
+        else:
+            for a in range(P):
+                for b in range(P):
+                    acc = 0.0
+                    for f in range(F):
+                        acc += E[f * P + a] * E[f * P + b]
+                    G[a * P + b] = acc
+                acc = 0.0
+                for f in range(F):
+                    acc += E[f * P + a] * e[f]
+                lam0[a] = acc
+        if not _lu_solve_call(G, lam0, P):
+            return False
+    else:
+        # More distances than fingers: the full column-scaled normal equations (as the
+        # numpy reference), unknowns y = (tensions, multipliers); E is (n, F + P).
+        n = 2 * F
+        nu = F + P
+        for i in range(n * nu):
+            E[i] = 0.0
+        for f in range(F):
+            E[(2 * f) * nu + f] = -r0
+            E[(2 * f + 1) * nu + f] = -r1
+        for k in range(P):
+            E[(2 * pf[k]) * nu + F + k] = As[4 * k]
+            E[(2 * pf[k] + 1) * nu + F + k] = As[4 * k + 1]
+            E[(2 * pg[k]) * nu + F + k] = As[4 * k + 2]
+            E[(2 * pg[k] + 1) * nu + F + k] = As[4 * k + 3]
+        for j in range(nu):
+            acc = 0.0
+            for i in range(n):
+                acc += E[i * nu + j] * E[i * nu + j]
+            sc = math.sqrt(acc)
+            if sc < 1e-300:
+                return False
+            e[j] = sc
+            for i in range(n):
+                E[i * nu + j] /= sc
+        for a in range(nu):
+            for b in range(nu):
+                acc = 0.0
+                for i in range(n):
+                    acc += E[i * nu + a] * E[i * nu + b]
+                G[a * nu + b] = acc + (1e-14 if a == b else 0.0)
+            acc = 0.0
+            for i in range(n):
+                acc += E[i * nu + a] * (-(kp if i % 2 == 0 else kd) * c0[i])
+            gv[a] = acc
+        if not _lu_solve_call(G, gv, nu):
+            return False
+        for f in range(F):
+            s0[f] = gv[f] / e[f] / kt
+        for k in range(P):
+            lam0[k] = gv[F + k] / e[F + k]
+        return True
+    # Tensions: the r-component of the torque balance, r.((A^T lam)_f + K c_f) / |r|^2.
+    for f in range(F):
+        gv[2 * f] = kp * c0[2 * f]
+        gv[2 * f + 1] = kd * c0[2 * f + 1]
+    for k in range(P):
+        gv[2 * pf[k]] += As[4 * k] * lam0[k]
+        gv[2 * pf[k] + 1] += As[4 * k + 1] * lam0[k]
+        gv[2 * pg[k]] += As[4 * k + 2] * lam0[k]
+        gv[2 * pg[k] + 1] += As[4 * k + 3] * lam0[k]
+    for f in range(F):
+        s0[f] = (r0 * gv[2 * f] + r1 * gv[2 * f + 1]) / rr / kt
+    return True
+
+
+@numba.njit(**_JIT_INLINE)
+def _solve_one(c0, du, geom, par, ipar, ws1, ws2):  # type: ignore[no-untyped-def]
+    """Solve one hypothesis. Returns (ok, iterations); result in c, tensions in tens.
+
+    The arguments are bundled in tuples (few arguments, so that the call can be inlined):
+    geometry, float settings, int settings and the scratch arrays."""
+    qc, flex, lp, cx, cy, pf, pg = geom
+    r0, r1, kp, kd, kt, rm, tol_h, tol_g, max_step, jump_check = par
+    max_iter, substeps = ipar
+    c, lam, lam0, s0, tens, d, q, J, kin, gram, ab, h, As, he = ws1
+    H, L, Dv, B, S, t, K, R, rhs, E, e, G, gv = ws2
+    F = len(lp)
+    P = len(pf)
+    n = 2 * F
+    for i in range(n):
+        c[i] = c0[i]
+    for f in range(F):
+        tens[f] = 0.0
+    # Distances at c0: the rigid grasp of this hypothesis.
+    _fingers(c0, qc, flex, lp, cx, cy, q, J, kin, gram)
+    for k in range(P):
+        f = pf[k]
+        g = pg[k]
+        acc = 0.0
+        for i in range(3):
+            diff = q[3 * f + i] - q[3 * g + i]
+            acc += diff * diff
+        d[k] = math.sqrt(acc)
+        d[P + k] = 1.0 / d[k]
+        if d[k] < 1e-9:
+            return False, 0
+    _pairs(pf, pg, flex, d, q, kin, ab, h, As)
+    # Equilibrium at c0 (the state at c0 is reused by the first Newton iteration).
+    if not _equilibrium(c0, lp, pf, pg, As, r0, r1, kp, kd, kt, lam0, s0, E, e, G, gv):
+        return False, 0
+    for f in range(F):
+        tens[f] = kt * s0[f]
+    # Constant energy Hessian, the same 2x2 block for every finger.
+    he[0] = kt * r0 * r0 + kp
+    he[1] = kt * r0 * r1
+    he[2] = kt * r1 * r1 + kd
+    hscale = max(abs(he[0]), abs(he[2]))
+    total = 0
+    for attempt in range(2):
+        nsub = 1 if attempt == 0 else substeps
+        if nsub < 1:
+            break
+        for i in range(n):
+            c[i] = c0[i]
+        for k in range(P):
+            lam[k] = lam0[k]
+        good = True
+        for sub in range(nsub):
+            frac = (sub + 1.0) / nsub
+            converged = False
+            for it in range(max_iter):
+                if attempt > 0 or sub > 0 or it > 0:
+                    _fingers(c, qc, flex, lp, cx, cy, q, J, kin, gram)
+                    _pairs(pf, pg, flex, d, q, kin, ab, h, As)
+                worst_h = 0.0
+                for k in range(P):
+                    worst_h = max(worst_h, abs(h[k]))
+                    rhs[n + k] = -h[k]
+                for f in range(F):
+                    s = s0[f] + rm * du[f] * frac
+                    s -= r0 * (c[2 * f] - c0[2 * f]) + r1 * (c[2 * f + 1] - c0[2 * f + 1])
+                    rhs[2 * f] = kp * c[2 * f] - kt * s * r0
+                    rhs[2 * f + 1] = kd * c[2 * f + 1] - kt * s * r1
+                for k in range(P):
+                    f = pf[k]
+                    g = pg[k]
+                    lk = lam[k]
+                    rhs[2 * f] += As[4 * k] * lk
+                    rhs[2 * f + 1] += As[4 * k + 1] * lk
+                    rhs[2 * g] += As[4 * k + 2] * lk
+                    rhs[2 * g + 1] += As[4 * k + 3] * lk
+                worst_g = 0.0
+                for i in range(n):
+                    worst_g = max(worst_g, abs(rhs[i]))
+                    rhs[i] = -rhs[i]
+                if worst_h < tol_h and worst_g < tol_g:
+                    converged = True
+                    break
+                total += 1
+                _hessian(lp, pf, pg, d, lam, he, J, kin, gram, ab, H)
+                if not _kkt_solve(lp, pf, pg, H, As, rhs, L, Dv, B, S, t, K):
+                    break
+                big = 0.0
+                for i in range(n):
+                    big = max(big, abs(rhs[i]))
+                fac = 1.0 if big <= max_step else max_step / big
+                for i in range(n):
+                    c[i] += fac * rhs[i]
+                for k in range(P):
+                    lam[k] += fac * rhs[n + k]
+            if not converged:
+                good = False
+                break
+        if good:
+            change = 0.0
+            for i in range(n):
+                change = max(change, abs(c[i] - c0[i]))
+            if attempt == 0 and change > jump_check and substeps > 1:
+                continue  # a large change: confirm it by following the path in sub-steps
+            # A true minimum: the reduced Hessian of the Lagrangian is positive definite.
+            _hessian(lp, pf, pg, d, lam, he, J, kin, gram, ab, H)
+            if _reduced_hessian_pd(lp, pf, pg, H, As, R, Dv, t, hscale):
+                for f in range(F):
+                    s = s0[f] + rm * du[f]
+                    s -= r0 * (c[2 * f] - c0[2 * f]) + r1 * (c[2 * f + 1] - c0[2 * f + 1])
+                    tens[f] = kt * s
+                return True, total
+    for i in range(n):
+        c[i] = c0[i]
+    return False, total
+
+
+@numba.njit(**_JIT_INLINE)
+def _scratch_size(F, P):  # type: ignore[no-untyped-def]
+    """Length of the scratch buffer of one thread (the views of :func:`_solve_range`)."""
+    n = 2 * F
+    m = n + P
+    nu = F + P
+    state = 2 * n + 3 * F + 2 * P  # c0, c; du, s0, tens; lam, lam0
+    terms = 2 * P + 16 * F + 8 * P + 3  # d; q, J, kin, gram; ab, h, As; he
+    linalg = 3 * n * n + 2 * n + n * (P + 1) + P * P + max(n, P) + m * m + m  # H, L, R .. rhs
+    equil = max(F * P, n * nu) + max(F, nu) + max(P * P, nu * nu) + max(n, nu)  # E, e, G, gv
+    return state + terms + linalg + equil
+
+
+@numba.njit(**_JIT_INLINE)
+def _scratch_stride(F, P):  # type: ignore[no-untyped-def]
+    """Spacing of the threads' scratch buffers: the size rounded up to 16 doubles plus a
+    gap of 16, so that no two threads write to the same cache line."""
+    return (_scratch_size(F, P) + 15) // 16 * 16 + 16
+
+
+@numba.njit(**_JIT)
+def _solve_range(  # type: ignore[no-untyped-def]
+    c0s, dus, geom, par, ipar, out_c, out_ok, out_it, out_t, start, stop, buf, off
+):
+    """Solve hypotheses start..stop-1, with scratch arrays carved out of buf[off:]. One call
+    per chunk; the per-hypothesis solve is inlined and its arrays carry no meminfo, so no
+    reference counting happens per hypothesis. geom, par, ipar: see :func:`_solve_one`."""
+    lp = geom[2]
+    pf = geom[5]
+    off0 = off
+    F = len(lp)
+    P = len(pf)
+    n = 2 * F
+    m = n + P
+    nu = F + P
+    c0, off = _view(buf, off, n)
+    du, off = _view(buf, off, F)
+    c, off = _view(buf, off, n)
+    lam, off = _view(buf, off, P)
+    lam0, off = _view(buf, off, P)
+    s0, off = _view(buf, off, F)
+    tens, off = _view(buf, off, F)
+    d, off = _view(buf, off, 2 * P)
+    q, off = _view(buf, off, 3 * F)
+    J, off = _view(buf, off, 6 * F)
+    kin, off = _view(buf, off, 4 * F)
+    gram, off = _view(buf, off, 3 * F)
+    ab, off = _view(buf, off, 3 * P)
+    h, off = _view(buf, off, P)
+    As, off = _view(buf, off, 4 * P)
+    he, off = _view(buf, off, 3)
+    H, off = _view(buf, off, n * n)
+    L, off = _view(buf, off, n * n)
+    Dv, off = _view(buf, off, 2 * n)
+    B, off = _view(buf, off, n * (P + 1))
+    S, off = _view(buf, off, P * P)
+    t, off = _view(buf, off, max(n, P))
+    K, off = _view(buf, off, m * m)
+    R, off = _view(buf, off, n * n)
+    rhs, off = _view(buf, off, m)
+    E, off = _view(buf, off, max(F * P, n * nu))
+    e, off = _view(buf, off, max(F, nu))
+    G, off = _view(buf, off, max(P * P, nu * nu))
+    gv, off = _view(buf, off, max(n, nu))
+    if off - off0 != _scratch_size(F, P) or off > buf.shape[0]:
+        raise AssertionError("scratch layout out of step with _scratch_size")
+    ws1 = (c, lam, lam0, s0, tens, d, q, J, kin, gram, ab, h, As, he)
+    ws2 = (H, L, Dv, B, S, t, K, R, rhs, E, e, G, gv)
+    for p in range(start, stop):
+        for i in range(n):
+            c0[i] = c0s[p, i]
+        for f in range(F):
+            du[f] = dus[p, f]
+        ok, it = _solve_one(c0, du, geom, par, ipar, ws1, ws2)
+        out_ok[p] = ok
+        out_it[p] = it
+        for i in range(n):
+            out_c[p, i] = c[i]
+        for f in range(F):
+            out_t[p, f] = tens[f]
+
+
+# Hypotheses per chunk claimed by a thread (about 0.1-0.3 ms of work).
+_CHUNK = 256
+
+
+@intrinsic
+def _claim(typingctx, counter):  # type: ignore[no-untyped-def]
+    """Atomically increment ``counter[0]`` (int64) and return its previous value."""
+    if not (isinstance(counter, types.Array) and counter.dtype == types.int64):
+        return None
+
+    def codegen(context, builder, sig, args):  # type: ignore[no-untyped-def]
+        ary = context.make_array(sig.args[0])(context, builder, args[0])
+        one = context.get_constant(types.int64, 1)
+        return builder.atomic_rmw("add", ary.data, one, "monotonic")
+
+    return types.int64(counter), codegen
+
+
+@numba.njit(parallel=True, **_JIT)
+def _solve_batch(  # type: ignore[no-untyped-def]
+    c0s, dus, qc, flex, lp, cx, cy, pf, pg, par, ipar, out_c, out_ok, out_it, out_t, buf, counter
+):
+    """One prange iteration per thread; each claims chunks of hypotheses from a shared
+    counter until none are left (dynamic load balance: a thread slowed down by another
+    process on its core does less of the work). Worker w uses scratch buf[w * W:]. (The
+    geometry tuples are separate arguments: a tuple of tuples cannot enter a prange.)"""
+    N = c0s.shape[0]
+    W = _scratch_stride(len(lp), len(pf))
+    n_workers = max(1, buf.shape[0] // W)
+    n_chunks = max(n_workers, (N + _CHUNK - 1) // _CHUNK)
+    for w in numba.prange(n_workers):
+        while True:
+            chunk: int = _claim(counter)  # type: ignore[call-arg]
+            if chunk >= n_chunks:
+                break
+            start = chunk * N // n_chunks
+            stop = (chunk + 1) * N // n_chunks
+            geom = (qc, flex, lp, cx, cy, pf, pg)
+            _solve_range(
+                c0s, dus, geom, par, ipar, out_c, out_ok, out_it, out_t, start, stop, buf, w * W
+            )
+
+
+def _floats(x: npt.ArrayLike) -> tuple[float, ...]:
+    return tuple(float(v) for v in np.asarray(x, dtype=np.float64).ravel())
+
+
+def solve_numba(
+    arrays: HandArrays, c0: FloatArray, du: FloatArray, settings: SolverSettings
+) -> MotionResult:
+    """Numba implementation of G; same contract as :func:`underhand_cli.model.motion.solve_numpy`.
+
+    A hypothesis whose rigid distances or equilibrium are degenerate (coincident contact
+    centres, a singular equilibrium system) is returned unchanged with ``ok = False`` and
+    zero tension.
+    """
+    assert isinstance(settings, SolverSettings)
+    N, n = c0.shape
+    F = len(arrays.lp)
+    c0 = np.ascontiguousarray(c0, dtype=np.float64)
+    du = np.ascontiguousarray(du, dtype=np.float64)
+    out_c = np.empty((N, n))
+    out_ok = np.zeros(N, dtype=np.bool_)
+    out_it = np.zeros(N, dtype=np.int64)
+    out_t = np.zeros((N, F))
+    n_workers = max(1, min(numba.get_num_threads(), -(-N // _CHUNK)))
+    par = (
+        float(arrays.radii[0]),
+        float(arrays.radii[1]),
+        float(arrays.stiffness[0]),
+        float(arrays.stiffness[1]),
+        float(arrays.k_tendon),
+        float(arrays.spool_radius),
+        float(settings.tol_rigidity),
+        float(settings.tol_stationarity),
+        float(settings.max_step),
+        float(settings.jump_check),
+    )
+    ipar = (int(settings.max_iterations), int(settings.substeps))
+    geom = (
+        _floats(arrays.bases + arrays.centre_local[:, 2, None] * arrays.axes),  # (F*3,)
+        _floats(arrays.flex),  # (F*3,)
+        _floats(arrays.lp),
+        _floats(arrays.centre_local[:, 0]),
+        _floats(arrays.centre_local[:, 1]),
+        tuple(int(i) for i in arrays.pairs[:, 0]),
+        tuple(int(i) for i in arrays.pairs[:, 1]),
+    )
+    buf = np.empty(n_workers * _scratch_stride(F, len(arrays.pairs)))  # per-thread scratch
+    out = (out_c, out_ok, out_it, out_t)
+    if n_workers == 1:
+        # One thread's worth of work (or one thread): no parallel region, whose launch and
+        # closing barrier cost milliseconds when another process holds the other core.
+        _solve_range(c0, du, geom, par, ipar, *out, 0, N, buf, 0)
+    else:
+        counter = np.zeros(1, dtype=np.int64)  # chunks claimed so far
+        _solve_batch(c0, du, *geom, par, ipar, *out, buf, counter)
+    return MotionResult(c=out_c, ok=out_ok, iterations=out_it, tension=out_t)

@@ -1,0 +1,246 @@
+"""The simulated "real" hand that tests, ``simulate`` and ``replay`` run against.
+
+It uses the same model family as the estimator (:class:`~underhand_cli.model.motion.MotionModel`),
+but its parameters can differ from the nominal hand the estimator assumes, as a named noise
+profile says:
+
+========  ===========================================================================
+profile   what differs from the nominal model
+========  ===========================================================================
+none      nothing: exact actuation, exact POM observations.
+paper     POM observed with sigma 0.5 mm and 0.01 rad (AprilTag level); actuation noise of
+          1% of each motor step; the real hand's k_p, k_d, k_t drawn within +-20% of
+          nominal; the real contact points offset by up to 1 mm.
+harsh     twice every number of ``paper``.
+========  ===========================================================================
+
+Joint stops
+-----------
+The motion model (:mod:`underhand_cli.model.motion`) has no joint limits: its energy is quadratic
+in every joint and its tendons push as well as pull, so a commanded motion can take a joint
+past the mechanical stop of the real finger (``distal >= 0``, ``proximal >= -0.1`` rad on
+Model O). With ``joint_stops=True`` the simulated hand is mechanical: each joint limit is a
+stop (an exact constraint while the stop pushes), a tendon carries load only while
+stretched (a slack tendon cannot push), and a step is solved as the constrained energy
+minimum at the *absolute* motor positions (the tendon stretch
+``s_i = r_m u_i - r_p theta_p - r_d theta_d``, motor zero = no tendon wound). A joint that
+meets its stop stays there (within :data:`JOINT_STOP_TOLERANCE_RAD`) while the rest of the
+hand and the object keep moving, as on the real hand; a step whose equilibrium vanishes on
+the way (a snap-through) is refused. See :func:`solve_with_stops`. Without stops (the
+default, which every existing caller gets) ``execute`` is the motion model's step.
+
+Every random number comes from the injected :class:`numpy.random.Generator`.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from enum import Enum
+
+import numpy as np
+import numpy.typing as npt
+
+from underhand_cli.errors import UsageError
+from underhand_cli.model.grasps import Grasp, GraspSpec, sample_grasps
+from underhand_cli.model.hand import HandModel
+from underhand_cli.model.kinematics import (
+    contact_centres,
+    hand_arrays,
+)
+from underhand_cli.model.motion import MotionModel
+from underhand_cli.model.stops import _settle_with_stops, _tendon_stretch, solve_with_stops
+from underhand_cli.se3 import Pose, compose, matrix_from_rotvec
+
+__all__ = [
+    "NoiseProfile",
+    "SimulatedHand",
+    "noise_profile",
+]
+
+FloatArray = npt.NDArray[np.float64]
+
+
+class NoiseName(str, Enum):
+    """Names of the noise profiles."""
+
+    NONE = "none"
+    PAPER = "paper"
+    HARSH = "harsh"
+
+
+@dataclass(frozen=True)
+class NoiseProfile:
+    """A noise profile (see the module docstring).
+
+    Attributes:
+        name: ``none``, ``paper`` or ``harsh``.
+        sigma_position: POM position noise, m (per axis).
+        sigma_rotation: POM rotation noise, rad (rotation-vector std per axis).
+        actuation_fraction: std of the executed motor step as a fraction of the command.
+        stiffness_fraction: the real springs and tendon are drawn uniformly in +-this.
+        contact_offset: the real contact points are offset by up to this, m.
+    """
+
+    name: str
+    sigma_position: float
+    sigma_rotation: float
+    actuation_fraction: float
+    stiffness_fraction: float
+    contact_offset: float
+
+
+_PAPER = NoiseProfile("paper", 0.5e-3, 0.01, 0.01, 0.20, 1e-3)
+
+
+def noise_profile(name: str) -> NoiseProfile:
+    """The named profile; ``UsageError`` for an unknown name."""
+    if name == "none":
+        return NoiseProfile("none", 0.0, 0.0, 0.0, 0.0, 0.0)
+    if name == "paper":
+        return _PAPER
+    if name == "harsh":
+        p = _PAPER
+        return NoiseProfile(
+            "harsh",
+            2 * p.sigma_position,
+            2 * p.sigma_rotation,
+            2 * p.actuation_fraction,
+            2 * p.stiffness_fraction,
+            2 * p.contact_offset,
+        )
+    raise UsageError(f"unknown noise profile '{name}': expected none, paper or harsh")
+
+
+class SimulatedHand:
+    """A simulated hand holding an object, stepped by motor commands.
+
+    Args:
+        nominal: The nominal hand description (what the estimator assumes).
+        profile: The noise profile.
+        rng: The only source of randomness.
+        grasp: The grasp to hold; sampled with :func:`sample_grasps` from the *real* hand
+            when omitted.
+        backend: Motion-model backend.
+        spec: What grasp to sample when ``grasp`` is omitted (an "object").
+        joint_stops: Give the hand mechanical joint stops (module docstring, "Joint
+            stops"): ``execute`` solves with :func:`solve_with_stops`, and the grasp is first
+            settled at its motors with the stops (a grasp past a limit is pushed back to
+            it). False (the default): ``execute`` is the motion model's step, which
+            ignores the joint limits.
+
+    Attributes:
+        real_hand: The hand with the profile's parameter errors applied.
+        config: ``(n_joints,)`` the current true configuration, rad.
+        motors: ``(n_fingers,)`` the current true motor positions, rad.
+    """
+
+    def __init__(
+        self,
+        nominal: HandModel,
+        profile: NoiseProfile,
+        rng: np.random.Generator,
+        grasp: Grasp | None = None,
+        backend: str = "numba",
+        spec: GraspSpec | None = None,
+        *,
+        joint_stops: bool = False,
+    ) -> None:
+        self.nominal = nominal
+        self.joint_stops = bool(joint_stops)
+        self.profile = profile
+        self.rng = rng
+        f = profile.stiffness_fraction
+        scale = rng.uniform(1.0 - f, 1.0 + f, size=3) if f > 0 else np.ones(3)
+        # One offset per finger, shared by its contacts (the T42's split tip moves as one),
+        # so the real grasp stays rigid.
+        per_finger = (
+            rng.uniform(-1.0, 1.0, size=(nominal.n_fingers, 3))
+            * (profile.contact_offset / np.sqrt(3))
+            if profile.contact_offset > 0
+            else np.zeros((nominal.n_fingers, 3))
+        )
+        offsets = per_finger[hand_arrays(nominal).contact_finger]
+        self.real_hand = nominal.with_parameters(
+            k_proximal=nominal.k_proximal * scale[0],
+            k_distal=nominal.k_distal * scale[1],
+            k_tendon=nominal.k_tendon * scale[2],
+        ).with_contact_offsets(offsets)
+        self.model = MotionModel(self.real_hand, backend=backend)  # type: ignore[arg-type]
+        if grasp is None:
+            grasp = sample_grasps(self.model, 1, rng, spec)[0]
+        self.grasp = grasp
+        self.config = grasp.config.copy()
+        tension = self.model.equilibrium_tension(self.config[None])[0]
+        hand = self.real_hand
+        # Motor zero: no tendon wound. u r_m = r_p theta_p + r_d theta_d + stretch.
+        tp, td = self.config[0::2], self.config[1::2]
+        self.motors = (
+            hand.proximal_pulley_radius * tp
+            + hand.distal_pulley_radius * td
+            + tension / hand.k_tendon
+        ) / hand.spool_radius
+        self.failed_steps = 0
+        q = contact_centres(self.model.arrays, self.config[None])[0]
+        pairs = self.model.arrays.pairs
+        #: ``(P,) m``: the rigid contact distances of the grasp.
+        self.distances = np.linalg.norm(q[pairs[:, 0]] - q[pairs[:, 1]], axis=-1)
+        if self.joint_stops:
+            settled = _settle_with_stops(self.model, self.config, self.motors, self.distances)
+            if not settled.ok:
+                from underhand_cli.errors import MotionModelError
+
+                raise MotionModelError(
+                    f"hand '{hand.name}': the grasp (configuration "
+                    f"{np.array2string(self.config, precision=3)} rad) has no stable "
+                    "equilibrium with the joint stops at its motor positions"
+                )
+            self.config = settled.config
+
+    def tension(self) -> FloatArray:
+        """``(F,) float64, N``: the true tendon tensions ``k_t s``; negative: slack (by
+        ``-tension / k_t`` m; with ``joint_stops`` a slack tendon carries no load, without
+        them the motion model lets it push)."""
+        arrays = self.model.arrays
+        return np.asarray(
+            arrays.k_tendon * _tendon_stretch(arrays, self.config, self.motors), dtype=np.float64
+        )
+
+    def pom(self) -> Pose:
+        """The true POM pose ``T_palm_pom``."""
+        g = self.model.grasp_frames(self.config[None])
+        p = compose(Pose(g.R[0], g.t[0]), self.grasp.pom_in_grasp)
+        return Pose(p.R, p.t)
+
+    def observe(self) -> Pose:
+        """The POM as the camera sees it: the truth with the profile's perception noise."""
+        true = self.pom()
+        if self.profile.sigma_position == 0 and self.profile.sigma_rotation == 0:
+            return true
+        dt = self.rng.normal(0.0, self.profile.sigma_position, size=3)
+        dr = self.rng.normal(0.0, self.profile.sigma_rotation, size=3)
+        return Pose(true.R @ matrix_from_rotvec(dr), true.t + dt)
+
+    def execute(self, du_command: FloatArray) -> bool:
+        """Execute a motor step ``(n_fingers,) rad``; returns False if the hand could not.
+
+        The executed step differs from the command by the profile's actuation noise. A step
+        the real hand cannot solve leaves it where it is (counted in ``failed_steps``). With
+        ``joint_stops`` the step is solved by :func:`solve_with_stops`.
+        """
+        du = np.asarray(du_command, dtype=np.float64)
+        if self.profile.actuation_fraction > 0:
+            du = du * (1.0 + self.rng.normal(0.0, self.profile.actuation_fraction, size=du.shape))
+        if self.joint_stops:
+            solved = solve_with_stops(
+                self.model, self.config, self.motors, du, distances=self.distances
+            )
+            ok, config = solved.ok, solved.config
+        else:
+            result = self.model.step(self.config[None], du[None])
+            ok, config = bool(result.ok[0]), result.c[0]
+        if not ok:
+            self.failed_steps += 1
+            return False
+        self.config = config
+        self.motors = self.motors + du
+        return True

@@ -1,0 +1,324 @@
+"""Mechanical joint stops and slack tendons of the simulated hand.
+
+:func:`solve_with_stops` finds the quasi-static equilibrium with every joint held within its
+limits (a joint pushed into its stop stays there) and every tendon one-sided (a slack tendon
+carries no tension), by an active-set solve over the held joints and slack tendons.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import numpy.typing as npt
+
+from underhand_cli.model.kinematics import (
+    HandArrays,
+    contact_centres,
+)
+from underhand_cli.model.motion import MotionModel, _constraint_terms
+from underhand_cli.model.types import SolverSettings
+
+__all__ = [
+    "JOINT_STOP_TOLERANCE_RAD",
+    "solve_with_stops",
+]
+
+FloatArray = npt.NDArray[np.float64]
+BoolArray = npt.NDArray[np.bool_]
+
+#: How far past a limit a joint may sit and still count as held by its stop, rad (the
+#: stops are exact constraints in :func:`solve_with_stops`; this absorbs rounding and the
+#: solver's tolerances).
+JOINT_STOP_TOLERANCE_RAD = 1e-6
+
+#: Largest motor change of one sub-step of :func:`solve_with_stops`, rad (path following).
+_STOP_SUBSTEP_RAD = 0.05
+
+#: Largest joint change of one sub-step, rad; more means a snap-through (see the solver).
+_STOP_MAX_JOINT_STEP_RAD = 0.3
+
+#: Rounding allowance of the active-set tests (rad of joint, m of tendon stretch).
+_ACTIVE_EPS = 1e-12
+
+
+@dataclass(frozen=True)
+class StopSolve:
+    """Result of :func:`solve_with_stops`.
+
+    Attributes:
+        config: ``(n,) float64, rad``: the equilibrium (the start where ``ok`` is False).
+        ok: Converged to a constrained energy minimum (KKT residuals, consistent stops and
+            slack tendons, a positive definite reduced Hessian).
+        iterations: Newton iterations, sub-steps and active-set rounds summed.
+        tension: ``(F,) float64, N``: ``k_t s`` there; negative: the tendon is slack by
+            ``-tension / k_t`` m and carries no load.
+    """
+
+    config: FloatArray
+    ok: bool
+    iterations: int
+    tension: FloatArray
+
+
+def _tendon_stretch(arrays: HandArrays, c: FloatArray, motors: FloatArray) -> FloatArray:
+    """``(F,) m``: ``r_m u - r_p theta_p - r_d theta_d`` per finger (motor zero: no tendon)."""
+    r = arrays.radii
+    return np.asarray(
+        arrays.spool_radius * motors - r[0] * c[0::2] - r[1] * c[1::2], dtype=np.float64
+    )
+
+
+def _energy_hessian(arrays: HandArrays, slack: BoolArray) -> FloatArray:
+    """``(n, n)``: the Hessian of the spring and tendon energy; a slack tendon adds none."""
+    F = len(slack)
+    r = arrays.radii
+    taut = (~slack).astype(np.float64)
+    return np.asarray(
+        np.kron(np.eye(F), np.diag(arrays.stiffness))
+        + np.kron(np.diag(taut), arrays.k_tendon * np.outer(r, r)),
+        dtype=np.float64,
+    )
+
+
+def _held_rows(held: npt.NDArray[np.intp], n: int) -> FloatArray:
+    """``(S, n)``: the gradients of the stop constraints ``theta_j = stop_j``, j in ``held``."""
+    E = np.zeros((len(held), n))
+    E[np.arange(len(held)), held] = 1.0
+    return E
+
+
+def _solve_active_set(
+    arrays: HandArrays,
+    c_start: FloatArray,
+    motors: FloatArray,
+    distances: FloatArray,
+    stops: FloatArray,
+    slack: BoolArray,
+    settings: SolverSettings,
+) -> tuple[FloatArray, FloatArray, FloatArray, bool, int]:
+    """Newton-KKT for one active set: joints with a finite ``stops[j]`` held there, tendons
+    with ``slack[i]`` carrying no load. Returns ``(c, lam, mu, converged, iterations)``
+    (``mu``: the stop multipliers, one per held joint, in joint order)."""
+    n = c_start.shape[0]
+    F, P = n // 2, len(arrays.pairs)
+    held = np.flatnonzero(np.isfinite(stops))
+    S = len(held)
+    r = arrays.radii
+    kdiag = np.tile(arrays.stiffness, F)
+    rvec = np.tile(r, F)
+    finger = np.repeat(np.arange(F), 2)
+    taut = (~slack).astype(np.float64)
+    HE = _energy_hessian(arrays, slack)
+    E = _held_rows(held, n)
+    d = distances[None, :]
+
+    def gradient(c: FloatArray) -> FloatArray:
+        tension = arrays.k_tendon * _tendon_stretch(arrays, c, motors) * taut
+        return np.asarray(kdiag * c - tension[finger] * rvec, dtype=np.float64)
+
+    c = c_start.copy()
+    c[held] = stops[held]
+    terms = _constraint_terms(arrays, c[None], d)
+    B = np.vstack([terms.A[0], E])  # (P + S, n): every constraint's gradient
+    y = np.linalg.lstsq(B.T, -gradient(c), rcond=None)[0]
+    lam, mu = y[:P], y[P:]
+    for it in range(settings.max_iterations):
+        terms = _constraint_terms(arrays, c[None], d)
+        A = terms.A[0]
+        res1 = gradient(c) + A.T @ lam + E.T @ mu
+        h = terms.h[0]
+        if np.max(np.abs(h)) < settings.tol_rigidity and (
+            np.max(np.abs(res1)) < settings.tol_stationarity
+        ):
+            return c, lam, mu, True, it
+        H = HE + np.einsum("p,pij->ij", lam, terms.Hc[0])
+        m = P + S
+        K = np.zeros((n + m, n + m))
+        K[:n, :n] = H
+        K[:n, n:] = np.vstack([A, E]).T
+        K[n:, :n] = np.vstack([A, E])
+        rhs = -np.concatenate([res1, h, np.zeros(S)])
+        try:
+            step = np.linalg.solve(K, rhs)
+        except np.linalg.LinAlgError:
+            return c_start, lam, mu, False, it
+        big = float(np.max(np.abs(step[:n])))
+        factor = settings.max_step / big if big > settings.max_step else 1.0
+        c = c + factor * step[:n]
+        lam = lam + factor * step[n : n + P]
+        mu = mu + factor * step[n + P :]
+        if not np.all(np.isfinite(c)):
+            return c_start, lam, mu, False, it + 1
+    return c_start, lam, mu, False, settings.max_iterations
+
+
+def _equilibrium_with_stops(
+    arrays: HandArrays,
+    limits: FloatArray,
+    c_start: FloatArray,
+    motors: FloatArray,
+    distances: FloatArray,
+    settings: SolverSettings,
+) -> tuple[FloatArray, bool, int]:
+    """The energy minimum with joint stops and one-sided tendons at fixed ``motors``:
+    a primal-dual active-set loop around :func:`_solve_active_set`."""
+    n = c_start.shape[0]
+    F = n // 2
+    lo, hi = limits[:, 0], limits[:, 1]
+    c = c_start.copy()
+    stops = np.full(n, np.nan)
+    at_lo, at_hi = c <= lo + _ACTIVE_EPS, c >= hi - _ACTIVE_EPS
+    stops[at_lo], stops[at_hi] = lo[at_lo], hi[at_hi]
+    slack = _tendon_stretch(arrays, c, motors) < -_ACTIVE_EPS
+    seen: set[bytes] = set()
+    total = 0
+    for _ in range(4 * n + 2 * F + 1):
+        key = np.concatenate([np.isfinite(stops), slack]).tobytes()
+        if key in seen:
+            return c_start, False, total  # the active set cycles
+        seen.add(key)
+        c_new, lam, mu, ok, its = _solve_active_set(
+            arrays, c, motors, distances, stops, slack, settings
+        )
+        total += its
+        if not ok:
+            return c_start, False, total
+        held = np.flatnonzero(np.isfinite(stops))
+        # A stop can only push: a lower stop a positive torque (mu <= 0), an upper one a
+        # negative torque (mu >= 0); release the stops that would have to pull.
+        pulls = np.where(stops[held] == lo[held], mu > 0.0, mu < 0.0)
+        s = _tendon_stretch(arrays, c_new, motors)
+        past_lo = ~np.isfinite(stops) & (c_new < lo - _ACTIVE_EPS)
+        past_hi = ~np.isfinite(stops) & (c_new > hi + _ACTIVE_EPS)
+        goes_slack = ~slack & (s < -_ACTIVE_EPS)
+        goes_taut = slack & (s > _ACTIVE_EPS)
+        if not (np.any(pulls) or np.any(past_lo | past_hi) or np.any(goes_slack | goes_taut)):
+            # A true minimum: the reduced Hessian on the tangent space of every active
+            # constraint (rigidity and the held joints) is positive definite.
+            terms = _constraint_terms(arrays, c_new[None], distances[None, :])
+            r = arrays.radii
+            H = _energy_hessian(arrays, slack) + np.einsum("p,pij->ij", lam, terms.Hc[0])
+            B = np.vstack([terms.A[0], _held_rows(held, n)])
+            _, sv, Vt = np.linalg.svd(B)
+            rank = int(np.sum(sv > 1e-9 * sv[0])) if len(sv) else 0
+            Z = Vt[rank:].T
+            if Z.shape[1] == 0:
+                return c_new, True, total
+            min_eig = float(np.linalg.eigvalsh(Z.T @ H @ Z)[0])
+            scale = float(np.max(arrays.stiffness)) + arrays.k_tendon * float(r @ r)
+            return c_new, bool(min_eig > 1e-9 * scale), total
+        # Change the single most violated element (comparable units: N m at the joint),
+        # which cycles far less than changing every violated one at once.
+        stiff = arrays.k_tendon * float(arrays.radii @ arrays.radii)
+        scores = np.concatenate(
+            [
+                np.where(pulls, np.abs(mu), 0.0),
+                stiff * np.where(past_lo, lo - c_new, np.where(past_hi, c_new - hi, 0.0)),
+                arrays.k_tendon * arrays.radii[0] * np.abs(s) * (goes_slack | goes_taut),
+            ]
+        )
+        k = int(np.argmax(scores))
+        if k < len(held):
+            stops[held[k]] = np.nan
+        elif k < len(held) + n:
+            j = k - len(held)
+            stops[j] = lo[j] if past_lo[j] else hi[j]
+        else:
+            i = k - len(held) - n
+            slack[i] = not slack[i]
+        c = c_new
+    return c_start, False, total
+
+
+def solve_with_stops(
+    model: MotionModel,
+    config: FloatArray,
+    motors: FloatArray,
+    du: FloatArray,
+    *,
+    distances: FloatArray | None = None,
+) -> StopSolve:
+    """The equilibrium of a hand with joint stops after the motor step ``du``.
+
+    Minimises ``sum_i 1/2 k_p theta_p^2 + 1/2 k_d theta_d^2 + 1/2 k_t max(s_i, 0)^2`` subject
+    to the rigid-grasp distances and the joint limits, at the absolute motor positions
+    ``motors + du`` (tendon stretch ``s_i = r_m u_i - r_p theta_p - r_d theta_d``; a slack
+    tendon, ``s_i <= 0``, carries no load). The limits are mechanical stops: exact
+    constraints, active while the stop pushes. Solved by a primal-dual active-set loop
+    (which joints are held by their stop, which tendons are slack; a stop that would have
+    to pull is released, a joint past its limit is held, a tendon changes side with the
+    sign of its stretch) around a Newton-KKT solve with the exact Lagrangian Hessian,
+    following the motor path in sub-steps of at most 0.05 rad, each warm-started from the
+    last. A sub-step that does not converge to a minimum, or moves a joint by more than
+    0.3 rad (the equilibrium it followed vanished: a snap-through), is retried at half the
+    size, up to three times; then the step fails. Where no stop is met and every tendon stays
+    taut this is the motion model's ``G`` (same energy, same constraints;
+    ``tests/model/test_sim.py`` checks it to 1e-9 rad).
+
+    Args:
+        model: The motion model of the (real) hand: geometry, stiffness, limits, settings.
+        config: ``(n,) float64, rad``: the current configuration (an equilibrium at
+            ``motors``).
+        motors: ``(F,) float64, rad``: the current absolute motor positions.
+        du: ``(F,) float64, rad``: the motor step.
+        distances: ``(P,) m``: the rigid contact distances (default: those of ``config``).
+    """
+    arrays = model.arrays
+    c0 = np.asarray(config, dtype=np.float64).copy()
+    u0 = np.asarray(motors, dtype=np.float64)
+    step = np.asarray(du, dtype=np.float64)
+    if distances is None:
+        q = contact_centres(arrays, c0[None])[0]
+        distances = np.linalg.norm(q[arrays.pairs[:, 0]] - q[arrays.pairs[:, 1]], axis=-1)
+    d = np.asarray(distances, dtype=np.float64)
+    limits = model.hand.joint_limits
+    big = float(np.max(np.abs(step))) if step.size else 0.0
+    pieces = max(1, int(np.ceil(big / _STOP_SUBSTEP_RAD - 1e-12)))
+    c, done, total = c0, 0.0, 0
+    for _ in range(4):  # up to three halvings of the sub-step
+        ok = True
+        fractions = done + (1.0 - done) * np.arange(1, pieces + 1) / pieces
+        for frac in fractions:
+            c_new, ok, its = _equilibrium_with_stops(
+                arrays, limits, c, u0 + frac * step, d, model.settings
+            )
+            total += its
+            # A sub-step that moves a joint far has crossed a fold (the equilibrium it
+            # followed vanished, a snap-through): retry finer, then refuse.
+            ok = ok and float(np.max(np.abs(c_new - c))) <= _STOP_MAX_JOINT_STEP_RAD
+            if not ok:
+                break
+            c, done = c_new, float(frac)
+        if ok:
+            tension = arrays.k_tendon * _tendon_stretch(arrays, c, u0 + step)
+            return StopSolve(config=c, ok=True, iterations=total, tension=tension)
+        pieces *= 2
+    tension = arrays.k_tendon * _tendon_stretch(arrays, c0, u0)
+    return StopSolve(config=c0, ok=False, iterations=total, tension=tension)
+
+
+def _settle_with_stops(
+    model: MotionModel, config: FloatArray, motors: FloatArray, distances: FloatArray
+) -> StopSolve:
+    """The equilibrium with stops at fixed motors, from a configuration that may be past a
+    limit: the stops are moved from where the joints are onto the limits in steps of at
+    most 0.02 rad (each solve warm-started from the last), then solved at the limits."""
+    limits = model.hand.joint_limits
+    c = np.asarray(config, dtype=np.float64).copy()
+    u = np.asarray(motors, dtype=np.float64)
+    start = np.stack([np.minimum(limits[:, 0], c), np.maximum(limits[:, 1], c)], axis=1)
+    gap = float(np.max(np.abs(start - limits)))
+    pieces = int(np.ceil(gap / 0.02 - 1e-12))
+    total = 0
+    for k in range(1, pieces + 1):
+        here = start + (limits - start) * (k / pieces)
+        c_new, ok, its = _equilibrium_with_stops(
+            model.arrays, here, c, u, distances, model.settings
+        )
+        total += its
+        if not ok or float(np.max(np.abs(c_new - c))) > _STOP_MAX_JOINT_STEP_RAD:
+            return StopSolve(config=c, ok=False, iterations=total, tension=np.zeros(len(u)))
+        c = c_new
+    result = solve_with_stops(model, c, u, np.zeros(len(u)), distances=distances)
+    return StopSolve(result.config, result.ok, total + result.iterations, result.tension)
