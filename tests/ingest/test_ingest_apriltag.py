@@ -1,4 +1,5 @@
-"""AprilTag detection and pose: real photos, the C library's conventions, synthetic renders."""
+"""AprilTag detection and pose: real photos (tests/data), the C library's conventions, both
+detectors (the AprilTag 3 C library, the default, and OpenCV's aruco), synthetic renders."""
 
 from __future__ import annotations
 
@@ -12,6 +13,7 @@ from underhand_cli.errors import DetectionError, UsageError
 from underhand_cli.ingest import apriltag
 from underhand_cli.ingest.apriltag import (
     CornerRefinement,
+    DetectorKind,
     DetectorParams,
     TagDetection,
     TagDetector,
@@ -32,8 +34,8 @@ from underhand_cli.se3 import Pose, geodesic_angle, matrix_from_rotvec
 
 cv2 = pytest.importorskip("cv2")
 
-PHOTOS = Path(__file__).resolve().parents[2].parent / "shared" / "data" / "apriltag-photos"
-needs_photos = pytest.mark.skipif(not PHOTOS.is_dir(), reason=f"no photos at {PHOTOS}")
+PHOTOS = Path(__file__).resolve().parents[1] / "data" / "apriltag-photos"
+OPENCV = DetectorParams(detector=DetectorKind.OPENCV)
 
 # From duckietown/test_info.yaml, rotation_test.
 DUCKIETOWN_K = np.array(
@@ -57,9 +59,9 @@ def _gray(path: Path) -> np.ndarray:
     return image
 
 
-@pytest.fixture(scope="module")
-def detector() -> TagDetector:
-    return TagDetector()
+@pytest.fixture(scope="module", params=[DetectorKind.APRILTAG, DetectorKind.OPENCV])
+def detector(request: pytest.FixtureRequest) -> TagDetector:
+    return TagDetector(DetectorParams(detector=request.param))
 
 
 def _yaw_deg(R: np.ndarray) -> float:
@@ -70,7 +72,6 @@ def _yaw_deg(R: np.ndarray) -> float:
     return float(-np.degrees(np.arctan2(n[0], n[2])))
 
 
-@needs_photos
 def test_duckietown_rotation_yaw_within_4_degrees_on_every_image(detector: TagDetector) -> None:
     camera = CameraIntrinsics(K=DUCKIETOWN_K, dist=np.zeros(5), width=1056, height=792)
     estimator = TagPoseEstimator(camera, DUCKIETOWN_TAG_SIZE)
@@ -91,7 +92,6 @@ def test_duckietown_rotation_yaw_within_4_degrees_on_every_image(detector: TagDe
     assert np.mean(np.abs(list(errors.values()))) < 2.6, errors  # measured 2.16
 
 
-@needs_photos
 def test_apriltags_jl_centres_within_half_a_pixel(detector: TagDetector) -> None:
     found = detector.detect(_gray(PHOTOS / "apriltags-jl" / "tagtest.jpg"))
     assert sorted(d.tag_id for d in found) == [5, 6, 9]
@@ -102,7 +102,6 @@ def test_apriltags_jl_centres_within_half_a_pixel(detector: TagDetector) -> None
         assert d.decision_margin > 10.0
 
 
-@needs_photos
 def test_corners_follow_the_c_library_order_and_pixel_convention(detector: TagDetector) -> None:
     """Same order (a wrong order is off by tens of px) and the same +0.5 px convention (which
     alone would be 0.7 px off). Tag 9 is seen very obliquely; its acute corner differs most."""
@@ -115,10 +114,11 @@ def test_corners_follow_the_c_library_order_and_pixel_convention(detector: TagDe
     assert np.mean(errors) < 0.25, errors  # measured 0.16
 
 
-@needs_photos
 def test_opencv_default_corners_are_worse_than_refined() -> None:
     image = _gray(PHOTOS / "apriltags-jl" / "tagtest.jpg")
-    coarse = TagDetector(DetectorParams(refinement=CornerRefinement.NONE)).detect(image)
+    coarse = TagDetector(
+        DetectorParams(detector=DetectorKind.OPENCV, refinement=CornerRefinement.NONE)
+    ).detect(image)
     errors = [
         np.linalg.norm(d.corners_px - np.array(JL_C_LIBRARY_CORNERS[d.tag_id]), axis=1).mean()
         for d in coarse
@@ -127,12 +127,13 @@ def test_opencv_default_corners_are_worse_than_refined() -> None:
     assert not any(d.refined for d in coarse)
 
 
-@needs_photos
-def test_recall_of_the_default_detection_is_kept() -> None:
+def test_recall_of_opencvs_default_detection_is_kept_by_its_refinement() -> None:
     for name in ("test_image.png", "test_image_multiple_01.png", "test_image_multiple_10.png"):
         image = _gray(PHOTOS / "duckietown" / name)
-        default = TagDetector(DetectorParams(refinement=CornerRefinement.NONE)).detect(image)
-        refined = TagDetector().detect(image)
+        default = TagDetector(
+            DetectorParams(detector=DetectorKind.OPENCV, refinement=CornerRefinement.NONE)
+        ).detect(image)
+        refined = TagDetector(OPENCV).detect(image)
         assert [d.tag_id for d in refined] == [d.tag_id for d in default], name
         assert all(d.refined for d in refined), name
 
@@ -182,7 +183,7 @@ def _rendered(
 @pytest.mark.parametrize("ids_shape", ["column", "flat", "none", "empty"])
 def test_ids_array_shapes_of_opencv_4_and_5_are_accepted(ids_shape: str) -> None:
     image = _rendered()
-    detector = TagDetector()
+    detector = TagDetector(OPENCV)
     corners, ids, rejected = detector._detector.detectMarkers(image)
     flat = np.asarray(ids).reshape(-1)
 
@@ -201,19 +202,22 @@ def test_ids_array_shapes_of_opencv_4_and_5_are_accepted(ids_shape: str) -> None
     assert [d.tag_id for d in found] == ([3] if ids_shape in ("column", "flat") else [])
 
 
+@pytest.mark.parametrize("kind", list(DetectorKind))
 @pytest.mark.parametrize("family", list(TagFamily))
-def test_every_family_detects_its_own_rendered_tag(family: TagFamily) -> None:
-    found = TagDetector(DetectorParams(family=family)).detect(_rendered(tag_id=2, family=family))
+def test_every_family_detects_its_own_rendered_tag(family: TagFamily, kind: DetectorKind) -> None:
+    params = DetectorParams(family=family, detector=kind)
+    found = TagDetector(params).detect(_rendered(tag_id=2, family=family))
     assert [d.tag_id for d in found] == [2]
 
 
-def test_corner_p0_is_the_bottom_left_of_the_upright_official_tag() -> None:
+@pytest.mark.parametrize("kind", list(DetectorKind))
+def test_corner_p0_is_the_bottom_left_of_the_upright_official_tag(kind: DetectorKind) -> None:
     # Upright, facing the camera: official x right, y down, so p0 (-s/2, +s/2) is bottom-left.
     T = Pose(np.eye(3), np.array([0.0, 0.0, 0.25]))
     image = render_frame(
         T, default_intrinsics(), np.random.default_rng(0), RenderSettings(tag_id=7)
     )
-    (d,) = TagDetector().detect(image)
+    (d,) = TagDetector(DetectorParams(detector=kind)).detect(image)
     centre = d.center_px
     p0, p1, p2, p3 = d.corners_px
     assert p0[0] < centre[0]
@@ -228,11 +232,12 @@ def test_corner_p0_is_the_bottom_left_of_the_upright_official_tag() -> None:
     assert np.allclose(centre, [640.0, 360.0], atol=0.05)
 
 
-def test_render_then_detect_recovers_the_pose() -> None:
+@pytest.mark.parametrize("kind", list(DetectorKind))
+def test_render_then_detect_recovers_the_pose(kind: DetectorKind) -> None:
     """Random POM poses near the default camera: median error <= 0.5 mm and <= 0.01 rad."""
     rng = np.random.default_rng(2024)
     intrinsics = default_intrinsics()
-    detector = TagDetector()
+    detector = TagDetector(DetectorParams(detector=kind))
     estimator = TagPoseEstimator(intrinsics, 0.025)
     position_errors, rotation_errors = [], []
     for _ in range(30):
@@ -253,10 +258,10 @@ def test_render_then_detect_recovers_the_pose() -> None:
     assert max(rotation_errors) <= 0.02
 
 
-def test_tag_seen_from_behind_is_not_drawn() -> None:
+def test_tag_seen_from_behind_is_not_drawn(detector: TagDetector) -> None:
     T = Pose(matrix_from_rotvec(np.array([np.pi, 0.0, 0.0])), np.array([0.0, 0.0, 0.25]))
     image = render_frame(T, default_intrinsics(), np.random.default_rng(0))
-    assert TagDetector().detect(image) == []
+    assert detector.detect(image) == []
 
 
 def test_pose_of_a_distorted_camera_uses_undistorted_corners() -> None:
@@ -289,3 +294,63 @@ def test_failed_refinement_keeps_the_coarse_corners() -> None:
     quad = np.array([[30.0, 30.0], [70.0, 30.0], [70.0, 70.0], [30.0, 70.0]])
     assert apriltag.refine_quad_edges(flat, quad) is None
     assert np.allclose(tag_center_px(quad), [50.0, 50.0])
+
+
+# Every tag in the 640x480 Duckietown photos (checked by eye on the images: the C library
+# finds these, and there is no other tag in them).
+DUCKIETOWN_TAGS = {
+    "test_image.png": [60, 82, 318, 328, 387],
+    "test_image_multiple_01.png": [22, 24, 58, 85, 144, 198],
+    "test_image_multiple_05.png": [22, 24, 85, 198],
+    "test_image_multiple_10.png": [24, 58, 85, 198],
+}
+
+
+@pytest.mark.parametrize("name", sorted(DUCKIETOWN_TAGS))
+def test_the_c_library_finds_every_tag_of_the_duckietown_photos(name: str) -> None:
+    found = TagDetector().detect(_gray(PHOTOS / "duckietown" / name))
+    assert [d.tag_id for d in found] == DUCKIETOWN_TAGS[name]
+    assert all(d.refined and d.decision_margin > 20.0 for d in found)
+
+
+def test_opencv_finds_a_subset_of_the_c_librarys_tags() -> None:
+    found = total = 0
+    for name, ids in DUCKIETOWN_TAGS.items():
+        cv_ids = [d.tag_id for d in TagDetector(OPENCV).detect(_gray(PHOTOS / "duckietown" / name))]
+        assert set(cv_ids) <= set(ids), name
+        found += len(cv_ids)
+        total += len(ids)
+    assert found <= total
+
+
+def test_the_c_library_corners_are_its_reference_corners() -> None:
+    """The default detector is the reference: within 0.1 px of pupil-apriltags 1.0.4's
+    corners (same algorithm, C core 3.1 there, 3.4.5 here), same order."""
+    found = {
+        d.tag_id: d for d in TagDetector().detect(_gray(PHOTOS / "apriltags-jl" / "tagtest.jpg"))
+    }
+    assert sorted(found) == [5, 6, 9]
+    for tag_id, reference in JL_C_LIBRARY_CORNERS.items():
+        error = np.linalg.norm(found[tag_id].corners_px - np.array(reference), axis=1)
+        assert error.max() < 0.1, (tag_id, error)
+
+
+def test_apriltag_detector_parameters_are_checked() -> None:
+    with pytest.raises(UsageError, match="unknown detector 'aruco'; known detectors: apriltag"):
+        DetectorParams(detector="aruco")  # type: ignore[arg-type]
+    with pytest.raises(UsageError, match="decimate must be >= 1"):
+        DetectorParams(decimate=0.5)
+    with pytest.raises(UsageError, match="blur must be >= 0"):
+        DetectorParams(blur=-1.0)
+    assert DetectorParams(detector="OpenCV").detector is DetectorKind.OPENCV  # type: ignore[arg-type]
+
+
+def test_a_missing_binding_names_the_package_and_the_fallback(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    import sys
+
+    monkeypatch.setitem(sys.modules, "apriltag", None)
+    with pytest.raises(DetectionError, match=r"apriltag-python.*--detector opencv"):
+        TagDetector()
+    TagDetector(OPENCV)  # the fallback needs no binding

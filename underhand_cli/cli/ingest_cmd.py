@@ -236,6 +236,13 @@ def frames(
         str,
         typer.Option("--tag-family", help="tag36h11 | tag36h10 | tag25h9 | tag16h5."),
     ] = "tag36h11",
+    detector: Annotated[
+        str,
+        typer.Option(
+            "--detector",
+            help="apriltag: the AprilTag 3 C library (default) | opencv: OpenCV's aruco.",
+        ),
+    ] = "apriltag",
     tag_id: Annotated[
         int | None,
         typer.Option("--tag-id", help="Id of the POM tag (default: the lowest id in each frame)."),
@@ -284,6 +291,7 @@ def frames(
             DetectorParams,
             build_session_records,
             open_frames,
+            parse_detector,
             parse_family,
             read_extrinsic,
             read_intrinsics,
@@ -293,6 +301,7 @@ def frames(
         if output is not None:
             check_output_path(output, inputs, force=force)
         family = parse_family(tag_family)
+        detector_kind = parse_detector(detector)
         if not tag_size > 0 or tag_size == float("inf"):
             raise UsageError(f"--tag-size must be a positive number of metres, found {tag_size}")
         if tag_id is not None and tag_id < 0:
@@ -329,7 +338,7 @@ def frames(
                 frame_source,
                 intrinsics,
                 tag_size,
-                detector_params=DetectorParams(family=family),
+                detector_params=DetectorParams(family=family, detector=detector_kind),
                 tag_id=tag_id,
                 T_palm_camera=T_palm_camera,
                 T_tag_pom=T_tag_pom,
@@ -343,6 +352,7 @@ def frames(
             "output": None if output is None else str(output),
             "calibration": str(calib),
             "tag_family": family.value,
+            "detector": detector_kind.value,
             "tag_size_m": tag_size,
             "tag_id": tag_id,
             "camera_in_palm": camera_in_palm,
@@ -366,6 +376,7 @@ def frames(
                 camera_in_palm=camera_in_palm or "identity",
                 tag_to_pom=tag_to_pom,
                 tag_family=family.value,
+                detector=detector_kind.value,
                 tag_size_m=repr(tag_size),
                 tag_id="" if tag_id is None else str(tag_id),
                 motors="" if motors is None else str(motors),

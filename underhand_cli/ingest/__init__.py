@@ -2,7 +2,8 @@
 the common log schema.
 
 * :mod:`~underhand_cli.ingest.calibration`: camera intrinsics and the camera-in-palm extrinsic.
-* :mod:`~underhand_cli.ingest.apriltag`: tag detection and tag pose (C-library conventions).
+* :mod:`~underhand_cli.ingest.apriltag`: tag detection and tag pose (C-library conventions);
+  :mod:`~underhand_cli.ingest.apriltag3`: the AprilTag 3 C library, the default detector.
 * :mod:`~underhand_cli.ingest.frames`: video files and image folders, and the detection pipeline.
 * :mod:`~underhand_cli.ingest.poselogs`, :mod:`~underhand_cli.ingest.motors`,
   :mod:`~underhand_cli.ingest.rosbag`: pose and motor inputs.
@@ -16,12 +17,14 @@ subclasses naming the file, line or field.
 
 from underhand_cli.ingest.apriltag import (
     CornerRefinement,
+    DetectorKind,
     DetectorParams,
     TagDetection,
     TagDetector,
     TagFamily,
     TagPose,
     TagPoseEstimator,
+    parse_detector,
     parse_family,
 )
 from underhand_cli.ingest.calibration import (
@@ -71,6 +74,7 @@ __all__ = [
     "IDENTITY_EXTRINSIC_WARNING",
     "CameraIntrinsics",
     "CornerRefinement",
+    "DetectorKind",
     "DetectorParams",
     "FrameRef",
     "FrameResult",
@@ -94,6 +98,7 @@ __all__ = [
     "detect_frames",
     "merge_motors_and_poses",
     "open_frames",
+    "parse_detector",
     "parse_extrinsic_string",
     "parse_family",
     "read_extrinsic",

@@ -1,13 +1,22 @@
-"""AprilTag detection and tag pose on top of OpenCV's ``cv2.aruco``.
+"""AprilTag detection and tag pose: the AprilTag 3 C library (default) or OpenCV's aruco.
+
+Two detectors
+-------------
+:class:`TagDetector` runs one of two detectors (:class:`DetectorKind`, ``--detector``):
+
+* ``apriltag`` (default): the AprilTag 3 C library itself (AprilRobotics/apriltag, the
+  library behind ``apriltag_ros``), through :mod:`~underhand_cli.ingest.apriltag3`. Its
+  detections are in the conventions below as they come. It finds more tags on hard real
+  photos and gives the reference corners (``docs/results.md``).
+* ``opencv``: ``cv2.aruco.ArucoDetector`` with an AprilTag dictionary, converted to the same
+  conventions as described next.
 
 What OpenCV gives, and what this module hands on
 ------------------------------------------------
-:class:`TagDetector` runs ``cv2.aruco.ArucoDetector`` with an AprilTag dictionary and returns
-detections in the conventions of the **AprilTag C library** (AprilRobotics/apriltag, the
-library behind ``apriltag_ros`` and ``pupil-apriltags``), because that is what downstream
-tools and the ``/tag/detections`` topic expect. Four differences matter; each was measured on
-the real photos in ``shared/data/apriltag-photos`` against the C library (pupil-apriltags
-1.0.4, ``quad_decimate=1``, ``refine_edges=1``):
+With ``opencv``, detections are returned in the conventions of the **AprilTag C library**,
+because that is what downstream tools and the ``/tag/detections`` topic expect. Four
+differences matter; each was measured on the real photos in ``tests/data/apriltag-photos``
+against the C library (pupil-apriltags 1.0.4, ``quad_decimate=1``, ``refine_edges=1``):
 
 * **Corner order.** OpenCV's AprilTag patterns are the official ones turned by 180°, and its
   corners run the other way round: OpenCV lists ``c0..c3`` clockwise on screen starting at
@@ -68,12 +77,14 @@ import numpy as np
 import numpy.typing as npt
 
 from underhand_cli.errors import DetectionError, UsageError
+from underhand_cli.ingest.apriltag3 import AprilTag3Detector
 from underhand_cli.ingest.calibration import CameraIntrinsics
 from underhand_cli.ingest.quad_refine import decision_margin, refine_quad_edges
 from underhand_cli.se3 import Pose
 
 __all__ = [
     "CornerRefinement",
+    "DetectorKind",
     "DetectorParams",
     "TagDetection",
     "TagDetector",
@@ -81,6 +92,7 @@ __all__ = [
     "TagPose",
     "TagPoseEstimator",
     "official_from_opencv_corners",
+    "parse_detector",
     "parse_family",
     "tag_center_px",
 ]
@@ -126,8 +138,32 @@ def parse_family(name: str | TagFamily) -> TagFamily:
         raise DetectionError(f"unknown tag family {name!r}; known families: {known}") from None
 
 
+class DetectorKind(str, Enum):
+    """Which detector :class:`TagDetector` runs (see the module docstring)."""
+
+    #: The AprilTag 3 C library (default).
+    APRILTAG = "apriltag"
+    #: OpenCV's ``cv2.aruco`` with an AprilTag dictionary.
+    OPENCV = "opencv"
+
+
+def parse_detector(name: str | DetectorKind) -> DetectorKind:
+    """The :class:`DetectorKind` called ``name`` (case-insensitive).
+
+    Raises:
+        UsageError: Unknown detector; the message lists the known ones.
+    """
+    if isinstance(name, DetectorKind):
+        return name
+    try:
+        return DetectorKind(str(name).strip().lower())
+    except ValueError:
+        known = ", ".join(k.value for k in DetectorKind)
+        raise UsageError(f"unknown detector {name!r}; known detectors: {known}") from None
+
+
 class CornerRefinement(str, Enum):
-    """How tag corners are refined after OpenCV's detection (see the module docstring)."""
+    """How tag corners are refined after OpenCV's detection (``opencv`` detector only)."""
 
     #: OpenCV's default detection, then underhand's edge-line fit (default).
     EDGES = "edges"
@@ -143,7 +179,11 @@ class DetectorParams:
 
     Attributes:
         family: Tag family.
-        refinement: Corner refinement method.
+        detector: Which detector runs (default: the AprilTag 3 C library).
+        decimate: ``apriltag`` only: the C library's ``quad_decimate`` (1: full image).
+        blur: ``apriltag`` only: the C library's ``quad_sigma``, px (0: no blur).
+        refine_edges: ``apriltag`` only: the C library's edge refinement.
+        refinement: ``opencv`` only (so are the parameters below): corner refinement method.
         edge_search_px: Half-width of the first edge search, px (the coarse corners are
             within about 1.5 px of the edge).
         max_refine_shift_px: A refined corner further than this from the coarse one is
@@ -160,11 +200,15 @@ class DetectorParams:
             perimeter.
         error_correction_rate: Fraction of the family's correctable bits OpenCV may correct.
 
-    The OpenCV defaults are kept; they give the best detection recall on the test photos.
-    Invalid values raise :class:`~underhand_cli.errors.UsageError`.
+    The OpenCV defaults are kept; they give OpenCV's best detection recall on the test
+    photos. Invalid values raise :class:`~underhand_cli.errors.UsageError`.
     """
 
     family: TagFamily = TagFamily.TAG36H11
+    detector: DetectorKind = DetectorKind.APRILTAG
+    decimate: float = 1.0
+    blur: float = 0.0
+    refine_edges: bool = True
     refinement: CornerRefinement = CornerRefinement.EDGES
     edge_search_px: float = 2.5
     max_refine_shift_px: float = 4.0
@@ -179,6 +223,11 @@ class DetectorParams:
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "family", parse_family(self.family))
+        object.__setattr__(self, "detector", parse_detector(self.detector))
+        if not (np.isfinite(self.decimate) and self.decimate >= 1.0):
+            raise UsageError(f"detector parameter decimate must be >= 1, got {self.decimate!r}")
+        if not (np.isfinite(self.blur) and self.blur >= 0.0):
+            raise UsageError(f"detector parameter blur must be >= 0 px, got {self.blur!r}")
         try:
             object.__setattr__(self, "refinement", CornerRefinement(self.refinement))
         except ValueError:
@@ -273,16 +322,35 @@ def tag_center_px(corners_px: FloatArray) -> FloatArray:
 class TagDetector:
     """Detects AprilTags in greyscale images (see the module docstring).
 
-    Create one per thread and reuse it: it holds one ``cv2.aruco.ArucoDetector``.
+    Create one per thread and reuse it: it holds one C-library detector or one
+    ``cv2.aruco.ArucoDetector``.
 
     Args:
         params: Detector parameters.
+
+    Raises:
+        DetectionError: The ``apriltag`` detector's binding is not installed.
     """
 
     def __init__(self, params: DetectorParams | None = None) -> None:
+        self.params = params or DetectorParams()
+        self._apriltag: AprilTag3Detector | None = None
+        if self.params.detector is DetectorKind.APRILTAG:
+            self._apriltag = AprilTag3Detector(
+                self.params.family.value,
+                decimate=self.params.decimate,
+                blur=self.params.blur,
+                refine_edges=self.params.refine_edges,
+                # tag16h5's codes are 5 bits apart: one corrected bit already lets noise and
+                # texture decode as tags (a render shows one); the others correct one bit.
+                max_hamming=0 if self.params.family is TagFamily.TAG16H5 else 1,
+            )
+            return
+        self._init_opencv()
+
+    def _init_opencv(self) -> None:
         import cv2
 
-        self.params = params or DetectorParams()
         family = self.params.family
         self._dictionary = cv2.aruco.getPredefinedDictionary(family.aruco_dictionary_id)
         self._marker_bits = int(self._dictionary.markerSize)
@@ -308,6 +376,13 @@ class TagDetector:
             The detections, sorted by tag id (then by corner position).
         """
         gray = _as_gray(image)
+        if self._apriltag is not None:
+            return _sorted(
+                [
+                    TagDetection(tag_id, corners, margin, self.params.refine_edges)
+                    for tag_id, corners, margin in self._apriltag.detect(gray)
+                ]
+            )
         corners, ids, _ = self._detector.detectMarkers(gray)
         id_list = np.asarray(ids if ids is not None else [], dtype=np.int64).reshape(-1)
         if id_list.size == 0:
@@ -339,8 +414,14 @@ class TagDetector:
                     refined=refined,
                 )
             )
-        out.sort(key=lambda d: (d.tag_id, float(d.corners_px[0, 1]), float(d.corners_px[0, 0])))
-        return out
+        return _sorted(out)
+
+
+def _sorted(out: list[TagDetection]) -> list[TagDetection]:
+    """By tag id, then by corner position."""
+    return sorted(
+        out, key=lambda d: (d.tag_id, float(d.corners_px[0, 1]), float(d.corners_px[0, 0]))
+    )
 
 
 def _as_gray(image: npt.NDArray[Any]) -> UInt8Array:
