@@ -5,16 +5,25 @@ Run::
     .venv/bin/python benchmarks/bench_ingest.py            # all three sections
     .venv/bin/python benchmarks/bench_ingest.py --frames 600 --markdown
 
+Every section runs each detector configuration of ``CONFIGS``: the AprilTag 3 C library
+(``--detector apriltag``, the default; and, for comparison, with ``decimate=2``) and OpenCV's
+aruco (``--detector opencv``) with each of its corner refinements.
+
 1. **Speed.** ``--frames`` synthetic 640×480 frames with one 36h11 tag (f = 500 px, a
    25 mm tag at 0.16-0.22 m, random tilt), written as PNG files and as an MJPG video into
    a temporary folder, then run through :func:`underhand_cli.ingest.detect_frames` (decode,
-   detect, refine, pose) with 1 and 2 worker threads. Goal: >= 100 frames/s with 2 workers.
+   detect, refine, pose) with 1 and 2 worker threads; and the five real 640×480 photos of
+   ``tests/data/apriltag-photos``, each detected ``--photo-repeats`` times (detection only).
+   Goal: >= 100 frames/s at 640×480.
 2. **Synthetic accuracy** at the default render (1280×720, f = 900 px, 25 mm tag at about
    0.25 m near :data:`~underhand_cli.ingest.render.DEFAULT_T_PALM_CAMERA`): median and 95th
    percentile position (mm) and rotation (rad) error against the truth, per corner
    refinement. Goal: median <= 0.5 mm and <= 0.01 rad.
-3. **Real photos** in ``shared/data/apriltag-photos``: yaw error on the Duckietown rotation
-   set (goal <= 4° on every image) and the AprilTags.jl centres (goal <= 0.5 px).
+3. **Real photos** in ``tests/data/apriltag-photos`` (the same files as
+   ``shared/data/apriltag-photos``; ``--photos DIR`` reads another copy): recall (tags found
+   of the tags in each photo set) and mean corner distance from the C library's own corners
+   (full resolution, edge refinement) per set; yaw error on the Duckietown rotation set
+   (goal <= 4° on every image) and the AprilTags.jl centres (goal <= 0.5 px).
 4. **End to end** (``--only end-to-end``, not in the default run: it takes minutes), over
    ``--seeds`` seeds: ``underhand simulate --hand model_o --noise paper --seed S --steps
    --e2e-steps --render DIR``, the session's motor commands as a motor CSV, ``underhand ingest
@@ -52,6 +61,7 @@ from underhand_cli.ingest import (
     DEFAULT_T_PALM_CAMERA,
     CameraIntrinsics,
     CornerRefinement,
+    DetectorKind,
     DetectorParams,
     RenderSettings,
     TagDetector,
@@ -64,7 +74,28 @@ from underhand_cli.ingest import (
 )
 from underhand_cli.se3 import Pose, geodesic_angle, matrix_from_rotvec
 
-PHOTOS = ROOT.parent / "shared" / "data" / "apriltag-photos"
+PHOTOS = ROOT / "tests" / "data" / "apriltag-photos"
+OPENCV = DetectorKind.OPENCV
+CONFIGS: list[tuple[str, DetectorParams]] = [
+    ("apriltag (default)", DetectorParams()),
+    ("apriltag, decimate 2", DetectorParams(decimate=2.0)),
+    ("opencv, edges", DetectorParams(detector=OPENCV)),
+    ("opencv, CORNER_REFINE_APRILTAG", DetectorParams(detector=OPENCV, refinement="apriltag")),  # type: ignore[arg-type]
+    ("opencv, none", DetectorParams(detector=OPENCV, refinement=CornerRefinement.NONE)),
+]
+#: Every tag in each photo set (the C library finds exactly these; checked on the images).
+PHOTO_SETS: dict[str, dict[str, list[int]]] = {
+    "Duckietown 640x480 (4 photos)": {
+        "duckietown/test_image.png": [60, 82, 318, 328, 387],
+        "duckietown/test_image_multiple_01.png": [22, 24, 58, 85, 144, 198],
+        "duckietown/test_image_multiple_05.png": [22, 24, 85, 198],
+        "duckietown/test_image_multiple_10.png": [24, 58, 85, 198],
+    },
+    "Duckietown rotation 1056x792 (7 photos)": {
+        f"duckietown/test_image_rotation_{d}.png": [76] for d in (-60, -40, -20, 0, 20, 40, 60)
+    },
+    "AprilTags.jl 640x480 (1 photo)": {"apriltags-jl/tagtest.jpg": [5, 6, 9]},
+}
 DUCKIETOWN_K = [329.8729619143081, 0.0, 528.0, 0.0, 332.94611303946357, 396.0, 0.0, 0.0, 1.0]
 JL_REFERENCE_ROW_COL = {5: (404.5, 176.1), 6: (134.0, 216.1), 9: (412.0, 130.1)}
 
@@ -106,28 +137,57 @@ def _speed_frames(folder: Path, n: int, rng: np.random.Generator) -> None:
     video.release()
 
 
-def bench_speed(n_frames: int, markdown: bool) -> None:
+def bench_speed(n_frames: int, repeats: int, photos: Path, markdown: bool) -> None:
+    import cv2
+
     rng = np.random.default_rng(11)
     camera = CameraIntrinsics.pinhole(500.0, 640, 480)
     estimator = TagPoseEstimator(camera, 0.025)
     rows = []
+    real = [
+        cv2.imread(str(photos / f), cv2.IMREAD_GRAYSCALE)
+        for group in PHOTO_SETS.values()
+        for f in group
+    ]
+    real = [g for g in real if g is not None and g.shape == (480, 640)]
     with tempfile.TemporaryDirectory() as tmp:
         folder = Path(tmp)
         _speed_frames(folder, n_frames, rng)
-        for label, path in (("PNG folder", folder / "png"), ("MJPG video", folder / "video.avi")):
-            for workers in (1, 2):
-                source = open_frames(path, fps=30.0)
+        for name, params in CONFIGS:
+            for label, path in (
+                ("PNG folder", folder / "png"),
+                ("MJPG video", folder / "video.avi"),
+            ):
+                for workers in (1, 2):
+                    source = open_frames(path, fps=30.0)
+                    start = time.perf_counter()
+                    found = sum(
+                        bool(r.detections)
+                        for r in detect_frames(source, estimator, params, workers=workers)
+                    )
+                    elapsed = time.perf_counter() - start
+                    rows.append(
+                        [
+                            name,
+                            label,
+                            str(workers),
+                            f"{found}/{n_frames}",
+                            f"{n_frames / elapsed:.0f}",
+                        ]
+                    )
+            if real:
+                detector = TagDetector(params)
                 start = time.perf_counter()
-                found = sum(
-                    bool(r.detections) for r in detect_frames(source, estimator, workers=workers)
-                )
+                tags = sum(len(detector.detect(g)) for _ in range(repeats) for g in real)
                 elapsed = time.perf_counter() - start
+                n = repeats * len(real)
                 rows.append(
-                    [label, str(workers), str(n_frames), str(found), f"{n_frames / elapsed:.0f}"]
-                )
+                    [name, f"{len(real)} real photos, detect only", "1", f"{tags // repeats} tags",
+                     f"{n / elapsed:.0f}"]
+                )  # fmt: skip
     _table(
-        "Speed: 640x480 frames, one tag36h11, decode + detect + refine + pose",
-        ["input", "workers", "frames", "with tag", "frames/s"],
+        "Speed: 640x480 frames; renders with one tag36h11: decode + detect + refine + pose",
+        ["detector", "input", "workers", "found", "frames/s"],
         rows,
         markdown,
     )
@@ -136,9 +196,9 @@ def bench_speed(n_frames: int, markdown: bool) -> None:
 def bench_synthetic(n: int, markdown: bool) -> None:
     intrinsics = default_intrinsics()
     rows = []
-    for refinement in (CornerRefinement.EDGES, CornerRefinement.APRILTAG, CornerRefinement.NONE):
+    for name, params in CONFIGS:
         rng = np.random.default_rng(5)
-        detector = TagDetector(DetectorParams(refinement=refinement))
+        detector = TagDetector(params)
         estimator = TagPoseEstimator(intrinsics, 0.025)
         pos, rot, missed = [], [], 0
         for _ in range(n):
@@ -159,7 +219,7 @@ def bench_synthetic(n: int, markdown: bool) -> None:
             rot.append(float(geodesic_angle(pose.T_camera_tag.R, truth.R)))
         rows.append(
             [
-                refinement.value,
+                name,
                 f"{n - missed}/{n}",
                 f"{np.median(pos):.3f}",
                 f"{np.percentile(pos, 95):.3f}",
@@ -169,39 +229,80 @@ def bench_synthetic(n: int, markdown: bool) -> None:
         )
     _table(
         "Synthetic accuracy: 1280x720, f = 900 px, 25 mm tag at ~0.25 m, blur 0.7 px, noise 2",
-        ["refinement", "found", "pos median mm", "pos p95 mm", "rot median rad", "rot p95 rad"],
+        ["detector", "found", "pos median mm", "pos p95 mm", "rot median rad", "rot p95 rad"],
         rows,
         markdown,
     )
 
 
-def bench_photos(markdown: bool) -> None:
+def _nominal_yaw(path: Path) -> int:
+    return int(re.search(r"_(-?\d+)\.png$", path.name).group(1))  # type: ignore[union-attr]
+
+
+def bench_photos(photos: Path, markdown: bool) -> None:
     import cv2
 
-    if not PHOTOS.is_dir():
-        print(f"\n(real photos not found at {PHOTOS}; skipped)")
+    if not photos.is_dir():
+        print(f"\n(real photos not found at {photos}; skipped)")
         return
+    images = {
+        f: cv2.imread(str(photos / f), cv2.IMREAD_GRAYSCALE) for g in PHOTO_SETS.values() for f in g
+    }
+    reference = TagDetector()  # the C library at full resolution with its edge refinement
+    ref_corners = {
+        f: {d.tag_id: d.corners_px for d in reference.detect(g)} for f, g in images.items()
+    }
+    recall_rows = []
+    for name, params in CONFIGS:
+        detector = TagDetector(params)
+        row = [name]
+        total_found = total = 0
+        for group in PHOTO_SETS.values():
+            found = 0
+            errors = []
+            for f, ids in group.items():
+                for d in detector.detect(images[f]):
+                    if d.tag_id in ids:
+                        found += 1
+                        if d.tag_id in ref_corners[f]:
+                            errors.append(
+                                np.linalg.norm(
+                                    d.corners_px - ref_corners[f][d.tag_id], axis=1
+                                ).mean()
+                            )
+            n = sum(len(ids) for ids in group.values())
+            total_found += found
+            total += n
+            row += [f"{found}/{n}", f"{np.mean(errors):.3f}" if errors else "-"]
+        row.append(f"{total_found}/{total}")
+        recall_rows.append(row)
+    header = ["detector"]
+    for group_name in PHOTO_SETS:
+        header += [f"{group_name}: found", "corner err px"]
+    header.append("all: found")
+    _table(
+        "Real photos: tags found, and mean corner distance from the C library's corners",
+        header,
+        recall_rows,
+        markdown,
+    )
     K = np.array(DUCKIETOWN_K).reshape(3, 3)
     camera = CameraIntrinsics(K=K, dist=np.zeros(5), width=1056, height=792)
     estimator = TagPoseEstimator(camera, 0.065)
-    files = sorted(
-        (PHOTOS / "duckietown").glob("test_image_rotation_*.png"),
-        key=lambda p: int(re.search(r"_(-?\d+)\.png$", p.name).group(1)),  # type: ignore[union-attr]
-    )
+    files = sorted((photos / "duckietown").glob("test_image_rotation_*.png"), key=_nominal_yaw)
     rows = []
-    for refinement in (CornerRefinement.EDGES, CornerRefinement.APRILTAG, CornerRefinement.NONE):
-        detector = TagDetector(DetectorParams(refinement=refinement))
+    for name, params in CONFIGS:
+        detector = TagDetector(params)
         errors = []
         for f in files:
-            nominal = int(re.search(r"_(-?\d+)\.png$", f.name).group(1))  # type: ignore[union-attr]
             found = detector.detect(cv2.imread(str(f), cv2.IMREAD_GRAYSCALE))
             pose = estimator.estimate(found[0]) if found else None
             if pose is None:
                 errors.append(float("nan"))
                 continue
             n = pose.T_camera_tag.R[:, 2]
-            errors.append(-np.degrees(np.arctan2(n[0], n[2])) - nominal)
-        jl = cv2.imread(str(PHOTOS / "apriltags-jl" / "tagtest.jpg"), cv2.IMREAD_GRAYSCALE)
+            errors.append(-np.degrees(np.arctan2(n[0], n[2])) - _nominal_yaw(f))
+        jl = images["apriltags-jl/tagtest.jpg"]
         centres = {d.tag_id: d.center_px for d in detector.detect(jl)}
         centre_err = [
             float(np.hypot(centres[i][0] - col, centres[i][1] - row))
@@ -210,17 +311,16 @@ def bench_photos(markdown: bool) -> None:
             for i, (row, col) in JL_REFERENCE_ROW_COL.items()
         ]
         rows.append(
-            [refinement.value]
+            [name]
             + [f"{e:+.2f}" for e in errors]
             + [f"{np.nanmean(np.abs(errors)):.2f}", f"{np.nanmax(np.abs(errors)):.2f}"]
             + [f"{sum(np.isfinite(centre_err))}/3", f"{np.nanmax(centre_err):.2f}"]
         )
-    degs = [re.search(r"_(-?\d+)\.png$", f.name).group(1) for f in files]  # type: ignore[union-attr]
     _table(
         "Real photos: Duckietown yaw error (deg) per nominal yaw; AprilTags.jl centres",
         [
-            "refinement",
-            *[f"{d}°" for d in degs],
+            "detector",
+            *[f"{_nominal_yaw(f)}°" for f in files],
             "mean abs err",
             "max abs err",
             "jl found",
@@ -335,6 +435,8 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--frames", type=int, default=400, help="frames for the speed test")
     parser.add_argument("--synthetic", type=int, default=100, help="renders for the accuracy test")
+    parser.add_argument("--photo-repeats", type=int, default=20, help="passes over the photos")
+    parser.add_argument("--photos", type=Path, default=PHOTOS, help="the apriltag-photos folder")
     parser.add_argument("--markdown", action="store_true", help="print Markdown tables")
     parser.add_argument(
         "--only", choices=["speed", "synthetic", "photos", "end-to-end"], default=None
@@ -343,18 +445,22 @@ def main() -> None:
     parser.add_argument("--e2e-steps", type=int, default=40, help="steps of each session")
     parser.add_argument("--e2e-particles", type=int, default=10_000, help="particles")
     args = parser.parse_args()
+    import os
+    from importlib.metadata import version
+
     import cv2
 
     print(
-        f"OpenCV {cv2.__version__}, {cv2.getNumberOfCPUs()} CPUs, "
-        f"{cv2.getNumThreads()} OpenCV threads"
+        f"OpenCV {cv2.__version__}, apriltag-python {version('apriltag-python')}, "
+        f"{cv2.getNumberOfCPUs()} CPUs, {cv2.getNumThreads()} OpenCV threads; "
+        f"load average {', '.join(f'{v:.2f}' for v in os.getloadavg())}"
     )
     if args.only in (None, "speed"):
-        bench_speed(args.frames, args.markdown)
+        bench_speed(args.frames, args.photo_repeats, args.photos, args.markdown)
     if args.only in (None, "synthetic"):
         bench_synthetic(args.synthetic, args.markdown)
     if args.only in (None, "photos"):
-        bench_photos(args.markdown)
+        bench_photos(args.photos, args.markdown)
     if args.only == "end-to-end":
         bench_end_to_end(args.seeds, args.e2e_steps, args.e2e_particles, args.markdown)
 

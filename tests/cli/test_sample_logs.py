@@ -34,6 +34,7 @@ def test_simulated_sample(name: str, hand: str, seed: str, joints: int) -> None:
         "/truth/pom": 41,
         "/truth/config": 41,
         "/hand/transforms": 41,
+        "/hand/scene": 1,
     }
     assert summary.start_time_ns == 1_000_000_000
     assert summary.end_time_ns == 21_250_000_000
@@ -56,6 +57,8 @@ def test_estimate_sample() -> None:
     assert counts["/estimate/state"] == 40
     assert counts["/estimate/contacts"] == 40
     assert counts["/estimate/transforms"] == 40
+    assert counts["/estimate/scene"] == 1
+    assert counts["/hand/scene"] == 1  # the session's, copied through
     assert counts["/estimate/refined"] == 41
     assert counts["/estimate/summary"] == 1
     assert counts["/pom/pose"] == 41  # the session is copied through

@@ -11,6 +11,7 @@ topic                      schema                           content
                                                             the weighted mean (spheres)
 ``/estimate/transforms``   ``foxglove.FrameTransforms``     links of the estimated hand,
                                                             frames ``estimate/<finger>/...``
+``/estimate/scene``        ``foxglove.SceneUpdate``         the estimated hand's links (once)
 ``/estimate/refined``      ``underhand.HandConfiguration``  refined configuration per state
 ``/estimate/summary``      ``underhand.EstimateSummary``    the final result, once
 ``/events``                ``foxglove.Log``                 degenerate-weight recoveries etc.
@@ -35,13 +36,14 @@ from underhand_cli.logio import LogFile, LogWriter, schema_names
 from underhand_cli.logio.messages import LOG_WARNING, configuration, log_event, scene_update, stamp
 from underhand_cli.logio.session import TOPIC_EVENTS, Session
 from underhand_cli.model.hand import HandModel
-from underhand_cli.model.transforms import frame_transforms
+from underhand_cli.model.scene import ESTIMATE_COLOUR, hand_records
 
 __all__ = [
     "RESULT_METADATA",
     "TOPIC_CONTACTS",
     "TOPIC_ESTIMATE",
     "TOPIC_REFINED",
+    "TOPIC_SCENE_EST",
     "TOPIC_SUMMARY",
     "TOPIC_TRANSFORMS_EST",
     "EstimateWriter",
@@ -54,6 +56,7 @@ __all__ = [
 TOPIC_ESTIMATE = "/estimate/state"
 TOPIC_CONTACTS = "/estimate/contacts"
 TOPIC_TRANSFORMS_EST = "/estimate/transforms"
+TOPIC_SCENE_EST = "/estimate/scene"
 TOPIC_REFINED = "/estimate/refined"
 TOPIC_SUMMARY = "/estimate/summary"
 
@@ -208,12 +211,17 @@ class EstimateWriter:
             ns,
             scene_update(ns, "estimate", r.contacts_sample.reshape(-1, 3), r.contacts_mean),
         )
-        self._put(
-            TOPIC_TRANSFORMS_EST,
-            "foxglove.FrameTransforms",
+        scene = TOPIC_SCENE_EST if not self.counts.get(TOPIC_TRANSFORMS_EST) else None
+        for record in hand_records(
             ns,
-            frame_transforms(ns, self._hand, r.mean, prefix="estimate/"),
-        )
+            self._hand,
+            r.mean,
+            TOPIC_TRANSFORMS_EST,
+            scene,
+            prefix="estimate/",
+            colour=ESTIMATE_COLOUR,
+        ):
+            self._put(*record)
         for e in r.events:
             self._put(TOPIC_EVENTS, "foxglove.Log", ns, log_event(ns, LOG_WARNING, e, "estimate"))
 

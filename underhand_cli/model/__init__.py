@@ -9,6 +9,8 @@
   :mod:`~underhand_cli.model.grasps`: the simulated "real" hand, its joint stops and slack
   tendons, and its grasps.
 * :mod:`~underhand_cli.model.simulate`: simulated sessions, written in the common schema.
+* :mod:`~underhand_cli.model.transforms`, :mod:`~underhand_cli.model.scene`: the links'
+  kinematic chain of Foxglove transforms, and the primitives that draw them.
 
 It may use :mod:`underhand_cli.logio` and the foundations, never estimate, plan or cli.
 """
@@ -16,6 +18,14 @@ It may use :mod:`underhand_cli.logio` and the foundations, never estimate, plan 
 from underhand_cli.model.grasps import Grasp, GraspSpec, sample_grasps
 from underhand_cli.model.hand import SHIPPED_HANDS, Finger, HandModel, load_hand, resolve_hand
 from underhand_cli.model.motion import MotionModel
+from underhand_cli.model.scene import (
+    BELIEVED_COLOUR,
+    ESTIMATE_COLOUR,
+    TOPIC_HAND_SCENE,
+    TRUE_COLOUR,
+    hand_records,
+    hand_scene,
+)
 from underhand_cli.model.sim import NoiseProfile, SimulatedHand, noise_profile
 from underhand_cli.model.simulate import (
     SimulatedSession,
@@ -26,12 +36,17 @@ from underhand_cli.model.simulate import (
     write_simulated_session,
 )
 from underhand_cli.model.stops import JOINT_STOP_TOLERANCE_RAD, solve_with_stops
-from underhand_cli.model.transforms import frame_transforms
+from underhand_cli.model.transforms import LINKS, frame_transforms, kinematic_chain
 from underhand_cli.model.types import MotionResult, SolverSettings
 
 __all__ = [
+    "BELIEVED_COLOUR",
+    "ESTIMATE_COLOUR",
     "JOINT_STOP_TOLERANCE_RAD",
+    "LINKS",
     "SHIPPED_HANDS",
+    "TOPIC_HAND_SCENE",
+    "TRUE_COLOUR",
     "Finger",
     "Grasp",
     "GraspSpec",
@@ -43,6 +58,9 @@ __all__ = [
     "SimulatedSession",
     "SolverSettings",
     "frame_transforms",
+    "hand_records",
+    "hand_scene",
+    "kinematic_chain",
     "load_hand",
     "noise_profile",
     "real_hand_from_metadata",

@@ -31,8 +31,8 @@ from underhand_cli.logio.session import (
     Session,
 )
 from underhand_cli.model.hand import HandModel
+from underhand_cli.model.scene import TOPIC_HAND_SCENE, hand_records
 from underhand_cli.model.sim import NoiseProfile, SimulatedHand
-from underhand_cli.model.transforms import frame_transforms
 from underhand_cli.se3 import Pose
 
 __all__ = [
@@ -215,10 +215,9 @@ def write_simulated_session(
                 t_obs,
                 configuration(t_obs, nominal.joint_names, session.truth_config[k]),
             )
-            put(
-                TOPIC_TRANSFORMS,
-                "foxglove.FrameTransforms",
-                t_obs,
-                frame_transforms(t_obs, session.hand, session.truth_config[k]),
-            )
+            scene = TOPIC_HAND_SCENE if k == 0 else None
+            for record in hand_records(
+                t_obs, session.hand, session.truth_config[k], TOPIC_TRANSFORMS, scene
+            ):
+                put(*record)
     return counts

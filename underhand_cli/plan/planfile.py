@@ -39,6 +39,9 @@ TOPIC_PLAN_WAYPOINTS = "/plan/waypoints"
 TOPIC_PLAN_PATH = "/plan/path"
 TOPIC_PLAN_POM = "/plan/pom"
 TOPIC_PLAN_RESULT = "/plan/result"
+#: The predicted hand, frames ``plan/<finger>/...``: transforms per state, its links once.
+TOPIC_PLAN_TRANSFORMS = "/plan/transforms"
+TOPIC_PLAN_SCENE = "/plan/scene"
 TOPIC_EVENTS = "/events"
 
 #: Name of the metadata record that lets ``replay`` rebuild the plan.
@@ -136,7 +139,10 @@ def write_plan(
 
     Topics: ``/plan/waypoints`` and ``/plan/path`` (``foxglove.PosesInFrame``, once: the
     targets and the predicted POM path), ``/plan/pom`` (``foxglove.PoseInFrame``, the
-    predicted POM at each motor state), ``/hand/actuation`` (``underhand.Actuation``, the
+    predicted POM at each motor state), ``/plan/transforms`` (``foxglove.FrameTransforms``
+    per state: the predicted configuration's links, frames ``plan/<finger>/...``) with
+    ``/plan/scene`` (``foxglove.SceneUpdate``, once: their primitives),
+    ``/hand/actuation`` (``underhand.Actuation``, the
     start state then every planned command, absolute), ``/plan/result``
     (``underhand.Plan``, one per waypoint) and ``/events`` (``foxglove.Log``). The metadata
     record ``plan`` holds the start, the waypoints and the settings, for ``replay``.
@@ -150,6 +156,7 @@ def write_plan(
         poses_in_frame,
         stamp,
     )
+    from underhand_cli.model.scene import ESTIMATE_COLOUR, hand_records
 
     counts: dict[str, int] = {}
     inputs = [plan.start.source] if plan.start.source is not None else []
@@ -187,6 +194,16 @@ def write_plan(
                 ns + SETTLE_NS,
                 pose_in_frame(ns + SETTLE_NS, "palm", pose),
             )
+            for record in hand_records(
+                ns + SETTLE_NS,
+                plan.start.hand,
+                plan.configs[k],
+                TOPIC_PLAN_TRANSFORMS,
+                TOPIC_PLAN_SCENE if k == 0 else None,
+                prefix="plan/",
+                colour=ESTIMATE_COLOUR,
+            ):
+                put(*record)
         for r in plan.results:
             last = r.first_command + r.iterations
             ns = state_time_ns(last) + SETTLE_NS + 1 + r.index

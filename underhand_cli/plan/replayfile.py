@@ -22,6 +22,9 @@ TOPIC_REPLAY_ACHIEVED = "/replay/achieved"
 TOPIC_REPLAY_BELIEF = "/replay/belief"
 TOPIC_REPLAY_TRACKED = "/replay/tracked"
 TOPIC_REPLAY_RESULT = "/replay/result"
+#: The controller's believed hand (the tracked configuration), frames ``believed/<finger>/...``.
+TOPIC_REPLAY_TRANSFORMS = "/replay/transforms"
+TOPIC_REPLAY_SCENE = "/replay/scene"
 
 
 def write_replay(
@@ -38,9 +41,12 @@ def write_replay(
     the commands were predicted to give, the true POM path), ``/replay/belief``
     (``foxglove.PoseInFrame`` per state: the controller's POM estimate), ``/replay/tracked``
     (``underhand.HandConfiguration`` per state: the tracked configuration),
-    ``/replay/result`` (``underhand.ReplayResult`` per waypoint), and the session topics
-    ``/hand/actuation``, ``/pom/pose``, ``/truth/pom``, ``/truth/config``, so a replay file
-    is itself a session ``underhand estimate`` can read.
+    ``/replay/result`` (``underhand.ReplayResult`` per waypoint), the believed hand's links
+    (``/replay/transforms`` per state, frames ``believed/<finger>/...``, and
+    ``/replay/scene`` once), and the session topics
+    ``/hand/actuation``, ``/pom/pose``, ``/truth/pom``, ``/truth/config``, with the true
+    hand's ``/hand/transforms`` and ``/hand/scene``, so a replay file
+    is itself a session ``underhand estimate`` can read and Foxglove can play back.
     """
     from underhand_cli.logio import LogWriter
     from underhand_cli.logio.messages import (
@@ -56,9 +62,11 @@ def write_replay(
         TOPIC_ACTUATION,
         TOPIC_EVENTS,
         TOPIC_POM,
+        TOPIC_TRANSFORMS,
         TOPIC_TRUTH_CONFIG,
         TOPIC_TRUTH_POM,
     )
+    from underhand_cli.model.scene import BELIEVED_COLOUR, TOPIC_HAND_SCENE, hand_records
     from underhand_cli.plan.planfile import SETTLE_NS, state_time_ns
 
     counts: dict[str, int] = {}
@@ -130,6 +138,18 @@ def write_replay(
                 obs_ns + 1,
                 configuration(obs_ns + 1, hand.joint_names, s.tracked_config),
             )
+            for record in hand_records(
+                obs_ns, hand, s.true_config, TOPIC_TRANSFORMS, TOPIC_HAND_SCENE if k == 0 else None
+            ) + hand_records(
+                obs_ns + 1,
+                hand,
+                s.tracked_config,
+                TOPIC_REPLAY_TRANSFORMS,
+                TOPIC_REPLAY_SCENE if k == 0 else None,
+                prefix="believed/",
+                colour=BELIEVED_COLOUR,
+            ):
+                put(*record)
         for r in replay.results:
             last = r.first_command + r.iterations
             ns = state_time_ns(last) + SETTLE_NS + 2 + r.index
