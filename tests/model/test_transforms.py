@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from itertools import pairwise
 from pathlib import Path
 from typing import Any
 
@@ -61,7 +62,7 @@ def test_each_finger_is_a_chain_palm_base_proximal_distal_fingertip(name: str) -
     for f in hand.fingers:
         frames = ["palm"] + [f"estimate/{f.name}/{link}" for link in LINKS]
         edges = [(e.parent, e.child) for e in chain if e.child in frames]
-        assert edges == list(zip(frames[:-1], frames[1:], strict=True))
+        assert edges == list(pairwise(frames))
     for e in chain:
         assert np.allclose(e.R @ e.R.T, np.eye(3), atol=1e-12)
         assert np.linalg.det(e.R) == pytest.approx(1.0)
@@ -144,8 +145,35 @@ def test_a_simulated_session_draws_the_true_hand(tmp_path: Path) -> None:
     assert _check_scene_frames_reach_palm(path) == 1 + 4 * len(hand.fingers)
 
 
-@pytest.mark.parametrize(
-    "name", ["model_o_paper.mcap", "t42_paper.mcap", "model_o_estimate.mcap"]
-)
+@pytest.mark.parametrize("name", ["model_o_paper.mcap", "t42_paper.mcap", "model_o_estimate.mcap"])
 def test_every_scene_frame_of_the_sample_logs_reaches_palm(name: str) -> None:
     assert _check_scene_frames_reach_palm(SAMPLES / name) > 0
+
+
+def test_the_shipped_foxglove_layout_names_topics_the_tools_write() -> None:
+    import json
+
+    from underhand_cli.estimate import output
+    from underhand_cli.logio import session
+    from underhand_cli.model import scene
+    from underhand_cli.plan import planfile, replayfile
+
+    topics = {
+        v
+        for module in (output, session, scene, planfile, replayfile)
+        for k, v in vars(module).items()
+        if k.startswith("TOPIC_") and isinstance(v, str)
+    }
+    layout = json.loads(
+        (SAMPLES.parent / "docs" / "foxglove" / "underhand-layout.json").read_text()
+    )
+    panel = layout["configById"]["3D!hand"]
+    assert panel["followTf"] == "palm"
+    assert set(panel["topics"]) <= topics
+    assert {"/hand/scene", "/estimate/scene", "/estimate/contacts", "/pom/pose"} <= set(
+        panel["topics"]
+    )
+    for key, config in layout["configById"].items():
+        if key.startswith("Plot!"):
+            for p in config["paths"]:
+                assert p["value"].split(".")[0] in topics, p["value"]
