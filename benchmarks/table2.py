@@ -444,7 +444,7 @@ def figure(letter_trials: dict[str, list[Trial]], path: Path) -> None:
     import matplotlib.pyplot as plt
 
     from underhand_cli.atomic import atomic_path
-    from underhand_cli.plan.figures import draw_path, plot_axes
+    from underhand_cli.plan.figures import COLOURS, draw_path, plot_axes
 
     panels = [(L, letter_trials[L][0]) for L in "IJR"]
     if len(letter_trials["R"]) > 1:
@@ -458,15 +458,13 @@ def figure(letter_trials: dict[str, list[Trial]], path: Path) -> None:
         draw_path(
             ax,
             replay.plan.waypoints.positions,
-            [(achieved, "tab:green", "achieved (true POM)")],
+            [(achieved, COLOURS["achieved"], "achieved (true POM)")],
             plot_axes(replay.plan.waypoints),
             title=(
-                f'"{letter}" trial {trial.trial}: {stats["mean_position_error_mm"]:.2f} mm, '
-                f"{stats['mean_iterations_per_waypoint']:.1f} it/wp"
+                f'"{letter}" trial {trial.trial}: {stats["mean_position_error_mm"]:.2f} mm,\n'
+                f"{stats['mean_iterations_per_waypoint']:.1f} iterations per waypoint"
             ),
         )
-        ax.get_lines()[-1].set_color("k")  # waypoints black on green, as in the paper
-        ax.get_lines()[-1].set_markersize(4)
     np.atleast_1d(axes)[0].legend(loc="best", fontsize=7)
     fig.suptitle("Closed-loop replay, paper noise, Model O (cf. the paper's Fig. 10)", fontsize=10)
     fig.tight_layout()
