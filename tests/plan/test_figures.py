@@ -34,6 +34,9 @@ def test_a_text_plan_whose_path_is_small_gets_a_zoomed_panel() -> None:
     limits = _zoom_limits([(small, "r", "path")], (0, 1), wp.positions)
     assert limits is not None
     (x0, x1), (y0, y1) = limits
-    assert x0 <= 0.0 and x1 >= 15.0 and y0 <= -8.0 and y1 >= 0.0
+    assert x0 <= 0.0
+    assert x1 >= 15.0
+    assert y0 <= -8.0
+    assert y1 >= 0.0
     assert x1 - x0 < 40.0  # mm, far below the text's 230 mm
     assert _zoom_limits([(wp.positions, "r", "path")], (0, 1), wp.positions) is None
