@@ -76,7 +76,15 @@ def _root(
 def hands_show(
     ctx: typer.Context,
     name: Annotated[str, typer.Argument(help=f"{' | '.join(SHIPPED_HANDS)} | PATH.toml")],
+    plot: Annotated[
+        Path | None,
+        typer.Option(
+            "--plot",
+            help="Write a PNG of the hand, open and in a sample grasp (seed 0), side and top.",
+        ),
+    ] = None,
     json_mode: JsonOpt = False,
+    force: ForceOpt = False,
 ) -> None:
     """Print a resolved hand description."""
     c = _ctx(ctx, json_mode)
@@ -84,6 +92,13 @@ def hands_show(
     def body() -> dict[str, Any]:
         hand = load_hand(name)
         d = hand.to_dict()
+        if plot is not None:
+            from underhand_cli.model import MotionModel, plot_hand, sample_grasps
+
+            check_output_path(plot, force=force)
+            grasp = sample_grasps(MotionModel(hand), 1, np.random.default_rng(0))[0]
+            plot_hand(plot, hand, grasp.config, force=force)
+            d = {**d, "plot": str(plot), "grasp_config": grasp.config.tolist()}
         if not c.json:
             table = Table(title=f"{hand.name}: {hand.description}")
             for col in ("finger", "base (mm)", "axis", "L_p (mm)", "contacts (mm)", "limits"):

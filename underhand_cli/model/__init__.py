@@ -10,11 +10,13 @@
   tendons, and its grasps.
 * :mod:`~underhand_cli.model.simulate`: simulated sessions, written in the common schema.
 * :mod:`~underhand_cli.model.transforms`, :mod:`~underhand_cli.model.scene`: the links'
-  kinematic chain of Foxglove transforms, and the primitives that draw them.
+  kinematic chain of Foxglove transforms, and the primitives that draw them;
+  :mod:`~underhand_cli.model.figure`: the ``hands show --plot`` figure.
 
 It may use :mod:`underhand_cli.logio` and the foundations, never estimate, plan or cli.
 """
 
+from underhand_cli.model.figure import open_pose, plot_hand
 from underhand_cli.model.grasps import Grasp, GraspSpec, sample_grasps
 from underhand_cli.model.hand import SHIPPED_HANDS, Finger, HandModel, load_hand, resolve_hand
 from underhand_cli.model.motion import MotionModel
@@ -63,6 +65,8 @@ __all__ = [
     "kinematic_chain",
     "load_hand",
     "noise_profile",
+    "open_pose",
+    "plot_hand",
     "real_hand_from_metadata",
     "real_hand_parameters",
     "resolve_hand",

@@ -30,7 +30,14 @@ from underhand_cli.model.hand import HandModel
 from underhand_cli.model.kinematics import link_poses
 from underhand_cli.se3 import quat_xyzw_from_matrix
 
-__all__ = ["LINKS", "ChainLink", "frame_transforms", "kinematic_chain", "link_frame"]
+__all__ = [
+    "LINKS",
+    "ChainLink",
+    "frame_transforms",
+    "kinematic_chain",
+    "link_frame",
+    "palm_link_poses",
+]
 
 FloatArray = npt.NDArray[np.float64]
 
@@ -59,24 +66,36 @@ def link_frame(prefix: str, finger: str, link: str) -> str:
     return f"{prefix}{finger}/{link}"
 
 
-def kinematic_chain(hand: HandModel, config: FloatArray, prefix: str = "") -> list[ChainLink]:
-    """Every edge of every finger's chain for one configuration ``(n,) rad`` (module docstring).
-
-    Each finger's edges come root first; the frames' palm poses agree with
-    :func:`~underhand_cli.model.kinematics.link_poses`.
-    """
+def palm_link_poses(
+    hand: HandModel, config: FloatArray
+) -> list[list[tuple[FloatArray, FloatArray]]]:
+    """Per finger, the palm poses ``(R (3, 3), t (3,) m)`` of its :data:`LINKS` frames for
+    one configuration ``(n,) rad``; they agree with
+    :func:`~underhand_cli.model.kinematics.link_poses`."""
     c = np.asarray(config, dtype=np.float64).reshape(1, -1)
     proximal, distal = link_poses(hand, c)
     base, _ = link_poses(hand, np.zeros_like(c))
-    out: list[ChainLink] = []
+    out = []
     for i, finger in enumerate(hand.fingers):
-        palm_poses = [
-            (base.R[0, i], base.t[0, i]),
-            (proximal.R[0, i], proximal.t[0, i]),
-            (distal.R[0, i], distal.t[0, i]),
-        ]
-        R_d, t_d = palm_poses[2]
-        palm_poses.append((R_d, t_d + R_d[:, 2] * finger.distal_length))
+        R_d, t_d = distal.R[0, i], distal.t[0, i]
+        out.append(
+            [
+                (base.R[0, i], base.t[0, i]),
+                (proximal.R[0, i], proximal.t[0, i]),
+                (R_d, t_d),
+                (R_d, t_d + R_d[:, 2] * finger.distal_length),
+            ]
+        )
+    return out
+
+
+def kinematic_chain(hand: HandModel, config: FloatArray, prefix: str = "") -> list[ChainLink]:
+    """Every edge of every finger's chain for one configuration ``(n,) rad`` (module docstring).
+
+    Each finger's edges come root first.
+    """
+    out: list[ChainLink] = []
+    for finger, palm_poses in zip(hand.fingers, palm_link_poses(hand, config), strict=True):
         parent, R_p, t_p = "palm", np.eye(3), np.zeros(3)
         for link, (R, t) in zip(LINKS, palm_poses, strict=True):
             child = link_frame(prefix, finger.name, link)
