@@ -4,8 +4,8 @@ Each finger is drawn from its kinematic chain (:func:`~underhand_cli.model.trans
 palm_link_poses`): the proximal and distal links as thick bars from pivot to pivot and
 from the distal pivot to the fingertip arc centre, the fingertip arc as a circle of its CAD
 radius in the finger plane (projected onto the view), the pivots as dots, and the palm
-plate. The grasp panels add the contact points and the contact triangle. Side view: the palm x-z plane (seen along -y);
-top view: the x-y plane (seen from above, along -z). The open pose is every joint at 0
+plate. The grasp panels add the contact points and the contact triangle. Side view: the
+palm x-z plane (seen along -y); top view: the x-y plane (seen from above, along -z). The open pose is every joint at 0
 (the links along their rest direction), clipped into the joint limits.
 """
 
