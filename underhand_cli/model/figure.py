@@ -5,8 +5,9 @@ palm_link_poses`): the proximal and distal links as thick bars from pivot to piv
 from the distal pivot to the fingertip arc centre, the fingertip arc as a circle of its CAD
 radius in the finger plane (projected onto the view), the pivots as dots, and the palm
 plate. The grasp panels add the contact points and the contact triangle. Side view: the
-palm x-z plane (seen along -y); top view: the x-y plane (seen from above, along -z). The open pose is every joint at 0
-(the links along their rest direction), clipped into the joint limits.
+palm x-z plane (seen along -y); top view: the x-y plane (seen from above, along -z). The
+open pose is every joint at 0 (the links along their rest direction), clipped into the
+joint limits.
 """
 
 from __future__ import annotations
