@@ -6,7 +6,8 @@ Run::
     .venv/bin/python benchmarks/bench_ingest.py --frames 600 --markdown
 
 Every section runs each detector configuration of ``CONFIGS``: the AprilTag 3 C library
-(``--detector apriltag``, the default; and, for comparison, with ``decimate=2``) and OpenCV's
+(``--detector apriltag``, the default; and, for comparison, with ``decimate=2`` and with a
+0.8 px ``blur`` of the quad search image) and OpenCV's
 aruco (``--detector opencv``) with each of its corner refinements.
 
 1. **Speed.** ``--frames`` synthetic 640×480 frames with one 36h11 tag (f = 500 px, a
@@ -79,6 +80,7 @@ OPENCV = DetectorKind.OPENCV
 CONFIGS: list[tuple[str, DetectorParams]] = [
     ("apriltag (default)", DetectorParams()),
     ("apriltag, decimate 2", DetectorParams(decimate=2.0)),
+    ("apriltag, blur 0.8 px", DetectorParams(blur=0.8)),
     ("opencv, edges", DetectorParams(detector=OPENCV)),
     ("opencv, CORNER_REFINE_APRILTAG", DetectorParams(detector=OPENCV, refinement="apriltag")),  # type: ignore[arg-type]
     ("opencv, none", DetectorParams(detector=OPENCV, refinement=CornerRefinement.NONE)),
