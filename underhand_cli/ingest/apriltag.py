@@ -71,12 +71,12 @@ from __future__ import annotations
 import threading
 from dataclasses import dataclass, field
 from enum import Enum
-from typing import Any
+from typing import Any, TypeVar
 
 import numpy as np
 import numpy.typing as npt
 
-from underhand_cli.errors import DetectionError, UsageError
+from underhand_cli.errors import DetectionError, UnderhandError, UsageError
 from underhand_cli.ingest.apriltag3 import AprilTag3Detector
 from underhand_cli.ingest.calibration import CameraIntrinsics
 from underhand_cli.ingest.quad_refine import decision_margin, refine_quad_edges
@@ -129,13 +129,7 @@ def parse_family(name: str | TagFamily) -> TagFamily:
     Raises:
         DetectionError: Unknown family; the message lists the known ones.
     """
-    if isinstance(name, TagFamily):
-        return name
-    try:
-        return TagFamily(str(name).strip().lower())
-    except ValueError:
-        known = ", ".join(f.value for f in TagFamily)
-        raise DetectionError(f"unknown tag family {name!r}; known families: {known}") from None
+    return _parse(TagFamily, name, "tag family", "families", DetectionError)
 
 
 class DetectorKind(str, Enum):
@@ -153,13 +147,21 @@ def parse_detector(name: str | DetectorKind) -> DetectorKind:
     Raises:
         UsageError: Unknown detector; the message lists the known ones.
     """
-    if isinstance(name, DetectorKind):
+    return _parse(DetectorKind, name, "detector", "detectors", UsageError)
+
+
+_E = TypeVar("_E", bound=Enum)
+
+
+def _parse(kind: type[_E], name: object, what: str, plural: str, error: type[UnderhandError]) -> _E:
+    """The member of the string enum ``kind`` called ``name`` (case-insensitive)."""
+    if isinstance(name, kind):
         return name
     try:
-        return DetectorKind(str(name).strip().lower())
+        return kind(str(name).strip().lower())
     except ValueError:
-        known = ", ".join(k.value for k in DetectorKind)
-        raise UsageError(f"unknown detector {name!r}; known detectors: {known}") from None
+        known = ", ".join(str(k.value) for k in kind)
+        raise error(f"unknown {what} {name!r}; known {plural}: {known}") from None
 
 
 class CornerRefinement(str, Enum):
@@ -228,13 +230,10 @@ class DetectorParams:
             raise UsageError(f"detector parameter decimate must be >= 1, got {self.decimate!r}")
         if not (np.isfinite(self.blur) and self.blur >= 0.0):
             raise UsageError(f"detector parameter blur must be >= 0 px, got {self.blur!r}")
-        try:
-            object.__setattr__(self, "refinement", CornerRefinement(self.refinement))
-        except ValueError:
-            known = ", ".join(r.value for r in CornerRefinement)
-            raise UsageError(
-                f"unknown corner refinement {self.refinement!r}; known: {known}"
-            ) from None
+        refinement = _parse(
+            CornerRefinement, self.refinement, "corner refinement", "refinements", UsageError
+        )
+        object.__setattr__(self, "refinement", refinement)
         positive = {
             "edge_search_px": self.edge_search_px,
             "max_refine_shift_px": self.max_refine_shift_px,
