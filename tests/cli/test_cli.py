@@ -90,6 +90,7 @@ def test_simulate_writes_valid_messages(sim_log: Path) -> None:
         "/truth/pom": 13,
         "/truth/config": 13,
         "/hand/transforms": 13,
+        "/hand/scene": 1,
     }
     assert {t: len(m) for t, m in log.messages.items()} == expected
     for topic, info in log.channels.items():
@@ -121,7 +122,7 @@ def test_info_text_and_json(sim_log: Path) -> None:
     topics = {t["topic"]: t for t in d["topics"]}
     assert topics["/pom/pose"]["schema"] == "foxglove.PoseInFrame"
     assert topics["/pom/pose"]["messages"] == 13
-    assert d["messages"] == 65
+    assert d["messages"] == 66
     assert d["start_ns"] == 1_000_000_000
     assert d["metadata"]["underhand"]["seed"] == "7"
     code, _, stderr = invoke("info", str(sim_log))

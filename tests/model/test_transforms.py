@@ -4,12 +4,11 @@ from __future__ import annotations
 
 from itertools import pairwise
 from pathlib import Path
-from typing import Any
 
 import numpy as np
 import pytest
+from scene_frames import chain_of, check_scene_frames_reach_palm, to_palm
 
-from underhand_cli.logio import read_log
 from underhand_cli.model import (
     LINKS,
     TOPIC_HAND_SCENE,
@@ -24,32 +23,8 @@ from underhand_cli.model import (
     write_simulated_session,
 )
 from underhand_cli.model.kinematics import link_poses
-from underhand_cli.se3 import matrix_from_quat_xyzw
 
 SAMPLES = Path(__file__).resolve().parents[2] / "sample_logs"
-
-
-def _to_palm(chain: dict[str, tuple[str, np.ndarray, np.ndarray]], frame: str) -> tuple:
-    """Compose parent transforms up to ``palm``: (R, t) of ``frame`` in the palm frame."""
-    R, t = np.eye(3), np.zeros(3)
-    seen = set()
-    while frame != "palm":
-        assert frame not in seen, f"cycle at {frame}"
-        seen.add(frame)
-        assert frame in chain, f"frame {frame!r} has no transform path to palm"
-        parent, R_pc, t_pc = chain[frame]
-        R, t = R_pc @ R, R_pc @ t + t_pc
-        frame = parent
-    return R, t
-
-
-def _chain_of(message: dict[str, Any]) -> dict[str, tuple[str, np.ndarray, np.ndarray]]:
-    out = {}
-    for tf in message["transforms"]:
-        q = [tf["rotation"][k] for k in "xyzw"]
-        t = np.array([tf["translation"][k] for k in "xyz"])
-        out[tf["child_frame_id"]] = (tf["parent_frame_id"], matrix_from_quat_xyzw(np.array(q)), t)
-    return out
 
 
 @pytest.mark.parametrize("name", ["model_o", "t42"])
@@ -72,18 +47,18 @@ def test_each_finger_is_a_chain_palm_base_proximal_distal_fingertip(name: str) -
 def test_composed_chain_gives_the_link_poses_of_the_kinematics(name: str) -> None:
     hand = load_hand(name)
     config = np.random.default_rng(1).uniform(-0.2, 1.2, len(hand.joint_names))
-    chain = _chain_of(frame_transforms(5, hand, config))
+    chain = chain_of(frame_transforms(5, hand, config))
     proximal, distal = link_poses(hand, config[None])
     for i, f in enumerate(hand.fingers):
-        R, t = _to_palm(chain, f"{f.name}/base")
+        R, t = to_palm(chain, f"{f.name}/base")
         assert np.allclose(t, f.base_in_palm, atol=1e-12)
-        R, t = _to_palm(chain, f"{f.name}/proximal")
+        R, t = to_palm(chain, f"{f.name}/proximal")
         assert np.allclose(R, proximal.R[0, i], atol=1e-9)
         assert np.allclose(t, proximal.t[0, i], atol=1e-9)
-        R, t = _to_palm(chain, f"{f.name}/distal")
+        R, t = to_palm(chain, f"{f.name}/distal")
         assert np.allclose(R, distal.R[0, i], atol=1e-9)
         assert np.allclose(t, distal.t[0, i], atol=1e-9)
-        _, tip = _to_palm(chain, f"{f.name}/fingertip")
+        _, tip = to_palm(chain, f"{f.name}/fingertip")
         assert np.linalg.norm(tip - distal.t[0, i]) == pytest.approx(f.distal_length)
         # Joint angles are turns about the link y (the joint axis): base -> proximal.
         _, R_bp, t_bp = chain[f"{f.name}/proximal"]
@@ -113,26 +88,6 @@ def test_primitives_have_the_cad_link_sizes() -> None:
     assert "palm" not in {e["frame_id"] for e in hand_scene(0, hand, "estimate/")["entities"]}
 
 
-def _check_scene_frames_reach_palm(path: Path) -> int:
-    """Every frame a SceneUpdate entity is drawn in has a transform path to ``palm`` in the
-    transforms of the same file, at every time they are published; returns entities seen."""
-    log = read_log(path)
-    chains: dict[str, tuple[str, np.ndarray, np.ndarray]] = {}
-    for topic, info in log.channels.items():
-        if info.schema_name == "foxglove.FrameTransforms":
-            for m in log.messages[topic]:
-                chains.update(_chain_of(m.data))
-    seen = 0
-    for topic, info in log.channels.items():
-        if info.schema_name != "foxglove.SceneUpdate":
-            continue
-        for m in log.messages[topic]:
-            for entity in m.data["entities"]:
-                _to_palm(chains, entity["frame_id"])
-                seen += 1
-    return seen
-
-
 def test_a_simulated_session_draws_the_true_hand(tmp_path: Path) -> None:
     hand = load_hand("t42")
     rng = np.random.default_rng(3)
@@ -142,12 +97,12 @@ def test_a_simulated_session_draws_the_true_hand(tmp_path: Path) -> None:
     counts = write_simulated_session(path, session, hand, profile, {}, force=False)
     assert counts[TOPIC_HAND_SCENE] == 1
     assert counts["/hand/transforms"] == 4
-    assert _check_scene_frames_reach_palm(path) == 1 + 4 * len(hand.fingers)
+    assert check_scene_frames_reach_palm(path) == 1 + 4 * len(hand.fingers)
 
 
 @pytest.mark.parametrize("name", ["model_o_paper.mcap", "t42_paper.mcap", "model_o_estimate.mcap"])
 def test_every_scene_frame_of_the_sample_logs_reaches_palm(name: str) -> None:
-    assert _check_scene_frames_reach_palm(SAMPLES / name) > 0
+    assert check_scene_frames_reach_palm(SAMPLES / name) > 0
 
 
 def test_the_shipped_foxglove_layout_names_topics_the_tools_write() -> None:

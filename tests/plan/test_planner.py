@@ -10,6 +10,7 @@ from typing import Any
 
 import numpy as np
 import pytest
+from scene_frames import check_scene_frames_reach_palm
 
 from underhand_cli.errors import LogReadError, LogSchemaError, LogWriteError, UsageError
 from underhand_cli.logio.session import make_metadata
@@ -394,6 +395,9 @@ def test_plan_file_round_trip(model_o: MotionModel, start: PlanStart, tmp_path: 
     counts = write_plan(out, plan, make_metadata("test", start.hand, 1, None))
     assert counts["/plan/result"] == len(path)
     assert counts["/hand/actuation"] == plan.n_commands + 1
+    assert counts["/plan/transforms"] == plan.n_commands + 1
+    assert counts["/plan/scene"] == 1
+    assert check_scene_frames_reach_palm(out) > 0
     loaded = read_plan(out)
     np.testing.assert_allclose(loaded.motors, plan.motors, atol=1e-12)
     np.testing.assert_allclose(loaded.waypoints.positions, path.positions)

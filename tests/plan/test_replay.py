@@ -7,6 +7,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from scene_frames import check_scene_frames_reach_palm
 
 from underhand_cli.errors import UsageError
 from underhand_cli.logio.session import load_session, make_metadata
@@ -223,6 +224,9 @@ def test_replay_file_is_a_session(model_o: MotionModel, start: PlanStart, tmp_pa
     counts = write_replay(out, replay, make_metadata("test", start.hand, 5, "paper"))
     assert counts["/replay/result"] == len(path)
     assert counts["/hand/actuation"] == len(replay.steps)
+    assert counts["/hand/transforms"] == counts["/replay/transforms"] == len(replay.steps)
+    assert counts["/hand/scene"] == counts["/replay/scene"] == 1
+    assert check_scene_frames_reach_palm(out) > 0
     session = load_session(out)
     assert session.n_states == len(replay.steps)
     assert session.truth_config is not None
