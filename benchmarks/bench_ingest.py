@@ -195,14 +195,24 @@ def bench_speed(n_frames: int, repeats: int, photos: Path, markdown: bool) -> No
     )
 
 
+def _true_corners(truth: Pose, K: np.ndarray, size_m: float) -> np.ndarray:
+    """The rendered tag's corners p0..p3 in the C library's pixels, ``(4, 2)``."""
+    h = size_m / 2
+    obj = np.array([[-h, h, 0.0], [h, h, 0.0], [h, -h, 0.0], [-h, -h, 0.0]])
+    cam = obj @ truth.R.T + truth.t
+    uv = cam @ K.T
+    return uv[:, :2] / uv[:, 2:] + 0.5
+
+
 def bench_synthetic(n: int, markdown: bool) -> None:
     intrinsics = default_intrinsics()
+    K = np.asarray(intrinsics.K)
     rows = []
     for name, params in CONFIGS:
         rng = np.random.default_rng(5)
         detector = TagDetector(params)
         estimator = TagPoseEstimator(intrinsics, 0.025)
-        pos, rot, missed = [], [], 0
+        pos, rot, corner, missed = [], [], [], 0
         for _ in range(n):
             pom = Pose(
                 matrix_from_rotvec(rng.uniform(-0.3, 0.3, 3)) @ DEFAULT_T_PALM_CAMERA.R,
@@ -219,10 +229,14 @@ def bench_synthetic(n: int, markdown: bool) -> None:
                 continue
             pos.append(1000 * float(np.linalg.norm(pose.T_camera_tag.t - truth.t)))
             rot.append(float(geodesic_angle(pose.T_camera_tag.R, truth.R)))
+            error = np.linalg.norm(found[0].corners_px - _true_corners(truth, K, 0.025), axis=1)
+            corner.append(float(error.mean()))
         rows.append(
             [
                 name,
                 f"{n - missed}/{n}",
+                f"{np.median(corner):.3f}",
+                f"{np.percentile(corner, 95):.3f}",
                 f"{np.median(pos):.3f}",
                 f"{np.percentile(pos, 95):.3f}",
                 f"{np.median(rot):.4f}",
@@ -231,7 +245,16 @@ def bench_synthetic(n: int, markdown: bool) -> None:
         )
     _table(
         "Synthetic accuracy: 1280x720, f = 900 px, 25 mm tag at ~0.25 m, blur 0.7 px, noise 2",
-        ["detector", "found", "pos median mm", "pos p95 mm", "rot median rad", "rot p95 rad"],
+        [
+            "detector",
+            "found",
+            "corner err median px",
+            "corner err p95 px",
+            "pos median mm",
+            "pos p95 mm",
+            "rot median rad",
+            "rot p95 rad",
+        ],
         rows,
         markdown,
     )
