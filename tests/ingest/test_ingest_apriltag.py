@@ -354,3 +354,14 @@ def test_a_missing_binding_names_the_package_and_the_fallback(
     with pytest.raises(DetectionError, match=r"apriltag-python.*--detector opencv"):
         TagDetector()
     TagDetector(OPENCV)  # the fallback needs no binding
+
+
+@pytest.mark.parametrize("blur", [0.0, 0.8])
+def test_the_c_library_leaves_the_image_alone(blur: float) -> None:
+    """apriltag-python blurs the image it is given in place (blur > 0, no decimation)."""
+    image = _gray(PHOTOS / "duckietown" / "test_image.png")
+    before = image.copy()
+    detector = TagDetector(DetectorParams(blur=blur))
+    first = [d.tag_id for d in detector.detect(image)]
+    assert np.array_equal(image, before)
+    assert [d.tag_id for d in detector.detect(image)] == first
