@@ -252,7 +252,7 @@ def _build_base() -> None:
     )
     assert code == 0, err
     msgs, metadata = messages_of(Path("sim.mcap"))
-    msgs = [m for m in msgs if m[0] != "/hand/transforms"]  # keep the files small
+    msgs = [m for m in msgs if m[0] not in ("/hand/transforms", "/hand/scene")]  # small files
     write_mcap(Path("session.mcap"), msgs, metadata)
     Path("sim.mcap").unlink()
     code, _, err = invoke(["estimate", "session.mcap", *FAST, "-o", "estimate.mcap", "--json"])
