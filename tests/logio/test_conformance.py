@@ -22,12 +22,17 @@ import pytest
 from underhand_cli.logio import read_log, summarize
 from underhand_cli.logio.summary import _summary_from_index, _summary_from_scan
 
-SHARED = Path(__file__).resolve().parents[2].parent / "shared"
+ROOT = Path(__file__).resolve().parents[2]
+SHARED = ROOT.parent / "shared"
 CORPUS = SHARED / "data" / "mcap-conformance"
+#: The six corpus files kept in the repository for tests/cli/test_robustness.py.
+KEPT = ROOT / "tests" / "data" / "mcap-conformance"
 FILES = sorted(CORPUS.glob("*/*.mcap")) if CORPUS.is_dir() else []
 
 pytestmark = pytest.mark.skipif(
-    not FILES, reason=f"MCAP conformance corpus not found at {CORPUS} (shared/ is absent)"
+    not FILES,
+    reason=f"optional: the full MCAP conformance corpus (416 files) is not in the repository "
+    f"and was not found at {CORPUS}",
 )
 
 
@@ -85,6 +90,14 @@ def load_expected(mcap_path: Path) -> Expected:
 def test_corpus_is_complete() -> None:
     assert len(FILES) == 416
     assert all(path.with_suffix(".json").is_file() for path in FILES)
+
+
+def test_the_kept_files_are_unchanged_copies_of_the_corpus() -> None:
+    kept = sorted(KEPT.glob("*/*.mcap"))
+    assert len(kept) == 6
+    for path in kept:
+        rel = path.relative_to(KEPT)
+        assert path.read_bytes() == (CORPUS / rel).read_bytes(), rel
 
 
 @pytest.mark.parametrize("path", FILES, ids=[f"{p.parent.name}/{p.stem}" for p in FILES])
