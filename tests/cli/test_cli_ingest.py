@@ -114,9 +114,9 @@ def test_frames_sample_with_extrinsic_and_motors(tmp_path: Path) -> None:
     assert code == 0, stderr
     assert stdout == ""
     assert f"ingest frames: {FRAMES}" in stderr
-    assert re.search(r"frames read\s*│\s*12 │", stderr)
-    assert re.search(r"frames without a pose \(gaps\)\s*│\s*0 │", stderr)
-    assert re.search(r"median reprojection error \(px\)\s*│\s*0\.0\d\d │", stderr)
+    assert re.search(r"^frames read\s+12$", stderr, re.M)
+    assert re.search(r"^frames without a pose \(gaps\)\s+0$", stderr, re.M)
+    assert re.search(r"^median reprojection error \(px\)\s+0\.0\d\d$", stderr, re.M)
     assert f"wrote {out}: 37 messages" in stderr
     assert "warning" not in stderr
 
@@ -243,8 +243,8 @@ def test_poses_tum_sample_with_motors(tmp_path: Path) -> None:
     code, stdout, stderr = invoke(*args, "-o", out)
     assert code == 0, stderr
     assert stdout == ""
-    assert re.search(r"POM poses\s*│\s*12 │", stderr)
-    assert re.search(r"motor samples without a pose \(predict-only\)\s*│\s*0 │", stderr)
+    assert re.search(r"^POM poses\s+12$", stderr, re.M)
+    assert re.search(r"^motor samples without a pose \(predict-only\)\s+0$", stderr, re.M)
     assert f"wrote {out}: 24 messages" in stderr
     s = invoke_json(*args)
     assert (s["poses"], s["actuations"], s["gaps"], s["poses_unpaired"]) == (N, N, 0, 0)

@@ -15,11 +15,20 @@ from typing import Annotated, Any
 
 import numpy as np
 import typer
-from rich.table import Table
 
 from underhand_cli import __version__
 from underhand_cli.atomic import check_output_path
-from underhand_cli.cli.common import ForceOpt, JsonOpt, SeedOpt, _ctx, console, run, warn
+from underhand_cli.cli.common import (
+    ForceOpt,
+    JsonOpt,
+    SeedOpt,
+    Table,
+    Typer,
+    _ctx,
+    console,
+    run,
+    warn,
+)
 from underhand_cli.cli.ingest_cmd import register as register_ingest
 from underhand_cli.cli.plan_cmd import register as register_plan
 from underhand_cli.errors import LogWriteError, OutputPathError, UsageError
@@ -28,7 +37,7 @@ from underhand_cli.model import SHIPPED_HANDS, HandModel, load_hand, resolve_han
 
 __all__ = ["app", "main"]
 
-app = typer.Typer(
+app = Typer(
     name="underhand",
     help=(
         "Hand-object configuration estimation and in-hand manipulation planning for "
@@ -38,7 +47,7 @@ app = typer.Typer(
     add_completion=False,
     pretty_exceptions_enable=False,
 )
-hands_app = typer.Typer(help="Show the shipped or a custom hand description.", no_args_is_help=True)
+hands_app = Typer(help="Show the shipped or a custom hand description.", no_args_is_help=True)
 app.add_typer(hands_app, name="hands")
 register_ingest(app)
 register_plan(app)
@@ -270,14 +279,20 @@ def info(
                 f"messages; it breaks at byte {s.salvage.valid_bytes} ({s.salvage.reason})",
             )
         if not c.json:
-            table = Table(title=str(file))
-            for col in ("topic", "schema", "encoding", "messages", "first (s)", "last (s)"):
+            # One message encoding (the usual case) goes in the title: the column would
+            # push the table past 80 columns.
+            encodings = sorted({t["message_encoding"] for t in topics})
+            one = len(encodings) == 1
+            table = Table(title=f"{file} ({encodings[0]} messages)" if one else str(file))
+            for col in ("topic", "schema", *(() if one else ("encoding",))):
                 table.add_column(col)
+            for col in ("messages", "first (s)", "last (s)"):
+                table.add_column(col, justify="right")
             for t in topics:
                 table.add_row(
                     t["topic"],
                     t["schema"] or "-",
-                    t["message_encoding"],
+                    *(() if one else (t["message_encoding"],)),
                     str(t["messages"]),
                     "-" if t["first_ns"] is None else f"{t['first_ns'] / 1e9:.3f}",
                     "-" if t["last_ns"] is None else f"{t['last_ns'] / 1e9:.3f}",
@@ -301,7 +316,9 @@ def info(
 @app.command()
 def estimate(
     ctx: typer.Context,
-    log_file: Annotated[Path, typer.Argument(help="Session MCAP (motor commands + POM poses).")],
+    log_file: Annotated[
+        Path, typer.Argument(metavar="LOG", help="Session MCAP (motor commands + POM poses).")
+    ],
     output: Annotated[
         Path | None, typer.Option("-o", "--output", help="Output MCAP (default: none).")
     ] = None,
@@ -468,7 +485,7 @@ def _print_estimate(summary: dict[str, Any], hand: HandModel) -> None:
         )
     )
     table = Table(title="final configuration (rad)")
-    table.add_column("joint")
+    table.add_column("joint", no_wrap=True)  # proximal and distal rows must differ at 80 columns
     table.add_column("filter")
     table.add_column("spread")
     has_refined = summary["refined_config"] is not None

@@ -34,10 +34,19 @@ from rich.progress import (
     TextColumn,
     TimeElapsedColumn,
 )
-from rich.table import Table
 from rich.text import Text
 
-from underhand_cli.cli.common import Ctx, ForceOpt, JsonOpt, _ctx, console, run, warn
+from underhand_cli.cli.common import (
+    Ctx,
+    ForceOpt,
+    JsonOpt,
+    Table,
+    Typer,
+    _ctx,
+    console,
+    run,
+    warn,
+)
 from underhand_cli.errors import UsageError
 
 if TYPE_CHECKING:
@@ -45,7 +54,7 @@ if TYPE_CHECKING:
 
 __all__ = ["ingest_app", "register"]
 
-ingest_app = typer.Typer(
+ingest_app = Typer(
     help="Camera frames (AprilTag), pose logs and ROS 2 bags into the common log schema.",
     no_args_is_help=True,
 )

@@ -14,13 +14,13 @@ from typing import TYPE_CHECKING, Annotated, Any, cast
 
 import numpy as np
 import typer
-from rich.table import Table
 
 from underhand_cli.cli.common import (
     Ctx,
     ForceOpt,
     JsonOpt,
     SeedOpt,
+    Table,
     _command_line,
     console,
     run,
@@ -237,7 +237,9 @@ def register(app: typer.Typer) -> None:
         from_file: Annotated[
             Path | None,
             typer.Option(
-                "--from", help="Estimate MCAP (default: sample_logs/model_o_estimate.mcap)."
+                "--from",
+                help="Estimate MCAP (default: the shipped copy of "
+                "sample_logs/model_o_estimate.mcap).",
             ),
         ] = None,
         hand: Annotated[

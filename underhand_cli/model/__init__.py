@@ -9,12 +9,15 @@
   :mod:`~underhand_cli.model.grasps`: the simulated "real" hand, its joint stops and slack
   tendons, and its grasps.
 * :mod:`~underhand_cli.model.simulate`: simulated sessions, written in the common schema.
+* :mod:`~underhand_cli.model.jitcache`: where the compiled kernels are cached, and a hook
+  that tells when numba compiles.
 
 It may use :mod:`underhand_cli.logio` and the foundations, never estimate, plan or cli.
 """
 
 from underhand_cli.model.grasps import Grasp, GraspSpec, sample_grasps
 from underhand_cli.model.hand import SHIPPED_HANDS, Finger, HandModel, load_hand, resolve_hand
+from underhand_cli.model.jitcache import CompileStart, compile_notice
 from underhand_cli.model.motion import MotionModel
 from underhand_cli.model.sim import NoiseProfile, SimulatedHand, noise_profile
 from underhand_cli.model.simulate import (
@@ -32,6 +35,7 @@ from underhand_cli.model.types import MotionResult, SolverSettings
 __all__ = [
     "JOINT_STOP_TOLERANCE_RAD",
     "SHIPPED_HANDS",
+    "CompileStart",
     "Finger",
     "Grasp",
     "GraspSpec",
@@ -42,6 +46,7 @@ __all__ = [
     "SimulatedHand",
     "SimulatedSession",
     "SolverSettings",
+    "compile_notice",
     "frame_transforms",
     "load_hand",
     "noise_profile",

@@ -31,8 +31,11 @@ FloatArray = npt.NDArray[np.float64]
 #: File name of the shipped estimate ``plan`` uses without ``--from``.
 DEFAULT_ESTIMATE_NAME = "model_o_estimate.mcap"
 
-#: ``sample_logs/model_o_estimate.mcap`` of the repository (or installed package).
-DEFAULT_ESTIMATE = Path(__file__).resolve().parents[2] / "sample_logs" / DEFAULT_ESTIMATE_NAME
+#: The shipped estimate: package data (``underhand_cli/data/``), so that ``plan`` finds it in
+#: an installed package from any folder. It is a byte copy of the repository's
+#: ``sample_logs/model_o_estimate.mcap`` (the file the README names and regenerates);
+#: ``tests/cli/test_cli_plan.py`` checks that the two are identical.
+DEFAULT_ESTIMATE = Path(__file__).resolve().parents[1] / "data" / DEFAULT_ESTIMATE_NAME
 TOPIC_SUMMARY = "/estimate/summary"
 TOPIC_ACTUATION = "/hand/actuation"
 TOPIC_POM = "/pom/pose"
@@ -41,17 +44,13 @@ TOPIC_TRUTH_CONFIG = "/truth/config"
 
 
 def default_estimate() -> Path:
-    """The shipped estimate ``plan`` reads without ``--from``.
-
-    Looks in ``sample_logs/`` beside the package (a source checkout) first, then in the
-    current directory's ``sample_logs/``.
+    """The shipped estimate ``plan`` reads without ``--from`` (:data:`DEFAULT_ESTIMATE`).
 
     Raises:
-        UsageError: neither exists (name the file to pass with ``--from``).
+        UsageError: the package data is missing (name the file to pass with ``--from``).
     """
-    for candidate in (DEFAULT_ESTIMATE, Path.cwd() / "sample_logs" / DEFAULT_ESTIMATE_NAME):
-        if candidate.is_file():
-            return candidate
+    if DEFAULT_ESTIMATE.is_file():
+        return DEFAULT_ESTIMATE
     raise UsageError(
         f"no --from given and the shipped estimate {DEFAULT_ESTIMATE} is missing; "
         "pass --from ESTIMATE.mcap (made by `underhand estimate SESSION -o ESTIMATE.mcap`)"
