@@ -121,6 +121,17 @@ def _kernels(records: list[dict[str, Any]], top: int) -> None:
     rest = sum(s for _, (s, _) in ranked[top:])
     if rest:
         print(f"      {rest:6.2f} s  the other {len(ranked) - top} kernels")
+    for kernel, (_, count) in ranked[:top]:
+        if count > 1 and kernel.startswith("underhand_cli."):
+            print(f"    signatures of {kernel.rsplit('.', 1)[1]} (the arguments that differ):")
+            sigs = [r["args"] for r in records if r["kernel"] == kernel]
+            for sig in sigs:
+                differ = [
+                    f"#{k} {a}"
+                    for k, a in enumerate(sig)
+                    if any(k >= len(o) or o[k] != a for o in sigs)
+                ]
+                print(f"      {len(sig)} arguments; {', '.join(differ) or 'none'}")
 
 
 def main() -> None:

@@ -47,7 +47,8 @@ from underhand_cli.logio.schemas import schema_bytes
 
 ROOT = Path(__file__).resolve().parents[2]
 SAMPLES = ROOT / "sample_logs"
-#: Six files of the MCAP conformance suite, kept in the repository (their README.md: source, licence).
+#: Six files of the MCAP conformance suite, kept in the repository (README.md there: source,
+#: licence).
 CORPUS = ROOT / "tests" / "data" / "mcap-conformance"
 DOC = ROOT / "docs" / "robustness.md"
 

@@ -361,7 +361,9 @@ def register(app: typer.Typer) -> None:
     @app.command()
     def replay(
         ctx: typer.Context,
-        plan_file: Annotated[Path, typer.Argument(help="Plan MCAP (underhand plan -o).")],
+        plan_file: Annotated[
+            Path, typer.Argument(metavar="PLAN", help="Plan MCAP (underhand plan -o).")
+        ],
         noise: Annotated[
             str | None,
             typer.Option("--noise", help="none | paper | harsh (default: the session's, paper)."),
