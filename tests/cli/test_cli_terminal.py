@@ -313,7 +313,7 @@ def test_compiling_prints_one_line_on_stderr(
     lines = [line for line in err.splitlines() if "compiling" in line]
     assert len(lines) == 1, err
     assert lines[0].startswith("numba is compiling the motion-model kernels to machine code")
-    assert "not cached: the cache is off" in lines[0]  # cache=False kernels
+    assert "the disk cache is off, so every run compiles them" in lines[0]  # cache=False
 
     run(Ctx(), body)  # compiled already: silent
     assert capsys.readouterr().err == ""

@@ -137,10 +137,13 @@ def _emit_json(obj: dict[str, Any]) -> None:
 
 def _compiling(start: CompileStart) -> None:
     """The one line printed when numba compiles (a fresh install, or a new kernel)."""
-    where = f"cached in {start.cache_dir}" if start.cache_dir else "not cached: the cache is off"
+    where = (
+        f"a one-time cost: later runs load them from the cache in {start.cache_dir}"
+        if start.cache_dir
+        else "the disk cache is off, so every run compiles them"
+    )
     console.print(
-        "numba is compiling the motion-model kernels to machine code: once per install, "
-        f"later runs load them ({where})",
+        f"numba is compiling the motion-model kernels to machine code on their first use ({where})",
         soft_wrap=True,
         markup=False,
     )
