@@ -25,7 +25,7 @@ import shlex
 import sys
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
-from typing import Annotated, Any, NoReturn
+from typing import TYPE_CHECKING, Annotated, Any, NoReturn
 
 import rich.table
 import typer
@@ -219,8 +219,14 @@ def _usage_pieces(command: Any, ctx: Any) -> list[str]:
     return pieces
 
 
-class Command(typer.core.TyperCommand):
-    """A command whose help shows flags as flags and arguments by metavar."""
+if TYPE_CHECKING:
+    _TidyBase = typer.core.TyperCommand
+else:
+    _TidyBase = object
+
+
+class _TidyHelp(_TidyBase):
+    """Flags as flags, arguments by metavar (:func:`_tidy_params`), the help option too."""
 
     def __init__(self, *args: Any, **kwargs: Any) -> None:
         super().__init__(*args, **kwargs)
@@ -231,24 +237,18 @@ class Command(typer.core.TyperCommand):
         if option is not None:
             _tidy_params([option])
         return option
+
+
+class Command(_TidyHelp, typer.core.TyperCommand):
+    """A command whose help shows flags as flags and arguments by metavar."""
 
     def collect_usage_pieces(self, ctx: Any) -> list[str]:
         return _usage_pieces(self, ctx)
 
 
-class Group(typer.core.TyperGroup):
+class Group(_TidyHelp, typer.core.TyperGroup):
     """A command group like :class:`Command`; as the root, it prints usage errors as one
     ``error:`` line (exit 2, and the JSON error object with ``--json``)."""
-
-    def __init__(self, *args: Any, **kwargs: Any) -> None:
-        super().__init__(*args, **kwargs)
-        _tidy_params(self.params)
-
-    def get_help_option(self, ctx: Any) -> Any:
-        option = super().get_help_option(ctx)
-        if option is not None:
-            _tidy_params([option])
-        return option
 
     def main(  # type: ignore[override]
         self,
