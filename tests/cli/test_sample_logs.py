@@ -6,6 +6,9 @@ The sample logs are made by (README, "Examples"):
         -o sample_logs/model_o_paper.mcap
     underhand simulate --hand t42 --noise paper --seed 3 --steps 40 -o sample_logs/t42_paper.mcap
     underhand estimate sample_logs/model_o_paper.mcap -o sample_logs/model_o_estimate.mcap
+    cp sample_logs/model_o_estimate.mcap underhand_cli/data/   # plan's shipped default
+
+(``tests/cli/test_cli_terminal.py`` checks that the packaged copy is the same file.)
 """
 
 from __future__ import annotations
