@@ -34,7 +34,7 @@ DEFAULT_ESTIMATE_NAME = "model_o_estimate.mcap"
 #: The shipped estimate: package data (``underhand_cli/data/``), so that ``plan`` finds it in
 #: an installed package from any folder. It is a byte copy of the repository's
 #: ``sample_logs/model_o_estimate.mcap`` (the file the README names and regenerates);
-#: ``tests/cli/test_cli_plan.py`` checks that the two are identical.
+#: ``tests/cli/test_cli_terminal.py`` checks that the two are identical.
 DEFAULT_ESTIMATE = Path(__file__).resolve().parents[1] / "data" / DEFAULT_ESTIMATE_NAME
 TOPIC_SUMMARY = "/estimate/summary"
 TOPIC_ACTUATION = "/hand/actuation"
