@@ -271,7 +271,10 @@ def test_plan_without_from_runs_outside_the_repository(tmp_path: Path) -> None:
     )  # fmt: skip
     assert result.returncode == 0, result.stderr
     summary = json.loads(result.stdout)
-    assert Path(summary["input"]) == DEFAULT_ESTIMATE
+    # The package that runs: this checkout (editable install) or site-packages (CI's).
+    used = Path(summary["input"])
+    assert used.parts[-3:] == ("underhand_cli", "data", "model_o_estimate.mcap")
+    assert used.read_bytes() == DEFAULT_ESTIMATE.read_bytes()
     assert (tmp_path / "plan.mcap").is_file()
     assert not (tmp_path / "sample_logs").exists()
 
