@@ -12,6 +12,8 @@
 * :mod:`~underhand_cli.model.transforms`, :mod:`~underhand_cli.model.scene`: the links'
   kinematic chain of Foxglove transforms, and the primitives that draw them;
   :mod:`~underhand_cli.model.figure`: the ``hands show --plot`` figure.
+* :mod:`~underhand_cli.model.jitcache`: where the compiled kernels are cached, and a hook
+  that tells when numba compiles.
 
 It may use :mod:`underhand_cli.logio` and the foundations, never estimate, plan or cli.
 """
@@ -19,6 +21,7 @@ It may use :mod:`underhand_cli.logio` and the foundations, never estimate, plan 
 from underhand_cli.model.figure import open_pose, plot_hand
 from underhand_cli.model.grasps import Grasp, GraspSpec, sample_grasps
 from underhand_cli.model.hand import SHIPPED_HANDS, Finger, HandModel, load_hand, resolve_hand
+from underhand_cli.model.jitcache import CompileStart, compile_notice
 from underhand_cli.model.motion import MotionModel
 from underhand_cli.model.scene import (
     BELIEVED_COLOUR,
@@ -49,6 +52,7 @@ __all__ = [
     "SHIPPED_HANDS",
     "TOPIC_HAND_SCENE",
     "TRUE_COLOUR",
+    "CompileStart",
     "Finger",
     "Grasp",
     "GraspSpec",
@@ -59,6 +63,7 @@ __all__ = [
     "SimulatedHand",
     "SimulatedSession",
     "SolverSettings",
+    "compile_notice",
     "frame_transforms",
     "hand_records",
     "hand_scene",
