@@ -6,10 +6,7 @@ library returns: a rich table on stderr, or one JSON object on stdout with ``--j
 
 from __future__ import annotations
 
-import dataclasses
-import math
 import tempfile
-from contextlib import ExitStack
 from pathlib import Path
 from typing import Annotated, Any
 
@@ -19,12 +16,16 @@ from rich.table import Table
 
 from underhand_cli import __version__
 from underhand_cli.atomic import check_output_path
+from underhand_cli.batch import check_positive as _positive
+from underhand_cli.batch import check_seed as _seed
+from underhand_cli.cli.batch_cmd import register as register_batch
 from underhand_cli.cli.common import ForceOpt, JsonOpt, SeedOpt, _ctx, console, run, warn
+from underhand_cli.cli.gates import MaxJointErrorOpt, RequireConvergedOpt, with_gates
 from underhand_cli.cli.ingest_cmd import register as register_ingest
 from underhand_cli.cli.plan_cmd import register as register_plan
 from underhand_cli.errors import LogWriteError, OutputPathError, UsageError
 from underhand_cli.logio import summarize
-from underhand_cli.model import SHIPPED_HANDS, HandModel, load_hand, resolve_hand
+from underhand_cli.model import SHIPPED_HANDS, HandModel, load_hand
 
 __all__ = ["app", "main"]
 
@@ -42,6 +43,7 @@ hands_app = typer.Typer(help="Show the shipped or a custom hand description.", n
 app.add_typer(hands_app, name="hands")
 register_ingest(app)
 register_plan(app)
+register_batch(app)
 
 HandOpt = Annotated[
     str, typer.Option("--hand", help=f"Hand: {' | '.join(SHIPPED_HANDS)} | PATH.toml.")
@@ -183,6 +185,8 @@ def simulate(
             "failed_steps": session.failed_steps,
             "messages": counts,
             "initial_config": [round(float(v), 6) for v in session.truth_config[0]],
+            "rendered_frames": None,
+            "render_dir": None,
         }
         if not c.json:
             console.print(
@@ -338,6 +342,8 @@ def estimate(
     ] = 1.0,
     plot: Annotated[Path | None, typer.Option("--plot", help="Write a Fig. 8-style PNG.")] = None,
     strict: Annotated[bool, typer.Option("--strict", help="Refuse a truncated log.")] = False,
+    require_converged: RequireConvergedOpt = False,
+    max_joint_error: MaxJointErrorOpt = None,
     force: ForceOpt = False,
     json_mode: JsonOpt = False,
 ) -> None:
@@ -347,56 +353,21 @@ def estimate(
     def body() -> dict[str, Any]:
         from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
 
-        from underhand_cli.estimate import (
-            EstimateWriter,
-            EstimatorSettings,
-            estimate_summary,
-            plot_estimate,
-            run_estimator,
-        )
-        from underhand_cli.logio import make_metadata, read_log, session_from_log
-        from underhand_cli.model import MotionModel
+        from underhand_cli.batch import EstimateOptions, Gates, estimate_file
 
-        if particles < 1:
-            raise UsageError(f"--particles must be a positive count, found {particles}")
-        _seed(seed)
-        _positive("--pair-tolerance", pair_tolerance, at_most=MAX_PAIR_TOLERANCE_S)
-        for name, sigma in (
-            ("--sigma-position", sigma_position),
-            ("--sigma-rotation", sigma_rotation),
-        ):
-            if sigma is not None:
-                _positive(name, sigma)
-        for path in (output, plot):
-            if path is not None:
-                check_output_path(path, [log_file], force=force)
-        log = read_log(log_file, strict=strict)
-        if log.salvage is not None:  # before the session is checked: it may fail for this
-            s = log.salvage
-            warn(
-                c,
-                f"{log_file}: the file is not whole: recovered {s.messages_recovered} messages; "
-                f"it breaks at byte {s.valid_bytes} ({s.reason})",
-            )
-        session = session_from_log(log, pair_tolerance_ns=int(pair_tolerance * 1e9))
-        for repair in session.repairs:
-            warn(c, f"{log_file}: repaired: {repair}")
-        model_hand, hand_note = resolve_hand(hand, session.metadata, log_file)
-        if hand_note is not None:
-            warn(c, f"{log_file}: {hand_note}")
-        sp = sigma_position if sigma_position is not None else (session.sigma_position or 5e-4)
-        sr = sigma_rotation if sigma_rotation is not None else (session.sigma_rotation or 0.01)
-        settings = EstimatorSettings(
+        options = EstimateOptions(
+            hand=hand,
             particles=particles,
             tracking_particles=tracking_particles,
-            sigma_position=max(sp, 1e-5),
-            sigma_rotation=max(sr, 1e-4),
+            sigma_position=sigma_position,
+            sigma_rotation=sigma_rotation,
             refine=refine,
             estimate_stiffness=estimate_stiffness,
+            pair_tolerance=pair_tolerance,
+            strict=strict,
         )
-        settings.validate()
-        model = MotionModel(model_hand)
-        rng = np.random.default_rng(seed)
+        gates = Gates(require_converged=require_converged, max_joint_error=max_joint_error)
+        gates.validate("estimate")
         with Progress(
             TextColumn("[bold]estimate[/bold]"),
             BarColumn(),
@@ -406,52 +377,31 @@ def estimate(
             transient=True,
             disable=c.json or not console.is_terminal,  # piped: no stray blank line
         ) as progress:
-            task = progress.add_task("estimate", total=session.n_states - 1, info="")
+            task = progress.add_task("estimate", total=None, info="")
 
             def on_step(report: Any, total: int) -> None:
                 progress.update(
                     task,
+                    total=total,
                     completed=report.state,
                     info=f"it {report.iteration} spread {float(np.max(report.spread)):.3f} rad"
                     f" {'converged' if report.converged else ''}",
                 )
 
-            # The output is written as the filter runs (atomically: it appears only when the
-            # run succeeds), so the per-step particle contacts need not be kept in memory.
-            with ExitStack() as stack:
-                writer = None
-                if output is not None:
-                    meta = make_metadata(
-                        c.command,
-                        model_hand,
-                        seed,
-                        session.metadata.get("noise_profile"),
-                        input=str(log_file),
-                        estimator_settings=dataclasses.asdict(settings),
-                    )
-                    writer = stack.enter_context(
-                        EstimateWriter(output, log, session, model_hand, meta, force=force)
-                    )
-
-                def on_output_step(report: Any, total: int) -> None:
-                    on_step(report, total)
-                    if writer is not None:
-                        writer.step(report)
-
-                result = run_estimator(
-                    model, session, settings, rng, on_step=on_output_step, keep_contacts=False
-                )
-                summary = estimate_summary(result, session, model_hand, output)
-                if writer is not None:
-                    summary["messages"] = writer.finish(result)
-                if plot is not None:  # inside: a failed plot discards the output file too
-                    plot_estimate(plot, result, session, model_hand, force=force)
-                    summary["plot"] = str(plot)
-        for _, e in result.events:
-            warn(c, e)
+            summary, model_hand = estimate_file(
+                log_file,
+                options,
+                seed,
+                command=c.command,
+                warn=lambda line: warn(c, line),
+                output=output,
+                plot=plot,
+                force=force,
+                on_step=on_step,
+            )
         if not c.json:
             _print_estimate(summary, model_hand)
-        return summary
+        return with_gates(c, "estimate", summary, gates)
 
     run(c, body)
 
@@ -474,7 +424,7 @@ def _print_estimate(summary: dict[str, Any], hand: HandModel) -> None:
     has_refined = summary["refined_config"] is not None
     if has_refined:
         table.add_column("refined")
-    has_truth = "true_final_config" in summary
+    has_truth = summary["true_final_config"] is not None
     if has_truth:
         table.add_column("true")
         table.add_column("error (filter)")
@@ -500,24 +450,6 @@ def _print_estimate(summary: dict[str, Any], hand: HandModel) -> None:
     spi = summary["seconds_per_iteration"]
     if spi is not None:
         console.print(f"median time per filter iteration: {spi * 1e3:.1f} ms")
-
-
-#: Largest --pair-tolerance, s: any window longer than a session pairs the same way, and
-#: the window is added to int64 nanosecond times.
-MAX_PAIR_TOLERANCE_S = 1e6
-
-
-def _positive(name: str, value: float, *, at_most: float = math.inf) -> None:
-    """Refuse an option value that is not a finite positive number (up to ``at_most``)."""
-    if not (math.isfinite(value) and 0 < value <= at_most):
-        bound = "" if math.isinf(at_most) else f" up to {at_most:g}"
-        raise UsageError(f"{name} must be a finite positive number{bound}, found {value}")
-
-
-def _seed(seed: int) -> None:
-    """Refuse a seed numpy's generator does not take."""
-    if seed < 0:
-        raise UsageError(f"--seed must be a non-negative integer, found {seed}")
 
 
 def _check_render_folder(folder: Path, output: Path) -> None:

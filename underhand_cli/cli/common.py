@@ -7,6 +7,8 @@ A command body is a function that returns a summary dict. :func:`run` calls it a
 * turns an :class:`~underhand_cli.errors.UnderhandError` into one red ``error: ...`` line on
   stderr (and ``{"error": {...}}`` on stdout with ``--json``) and its exit code: 2 for bad
   usage or input, 1 for a failed run; ``--debug`` shows the traceback too;
+* exits with code 3 after the summary when a quality gate failed (a ``gates`` entry with
+  ``passed`` false), printing one ``error: gate ... failed: ...`` line per failed gate;
 * turns Ctrl-C into exit code 130 (outputs are written atomically, so nothing is left);
 * lets any other exception through, so a bug shows its traceback.
 """
@@ -24,6 +26,7 @@ import typer
 from rich.console import Console
 from rich.markup import escape
 
+from underhand_cli.batch import GATE_EXIT_CODE, failed_gates
 from underhand_cli.errors import UnderhandError
 
 __all__ = [
@@ -127,7 +130,11 @@ def run(ctx: Ctx, body: Callable[[], dict[str, Any]]) -> None:
         if ctx.json:
             _emit_json({"error": {"type": "KeyboardInterrupt", "message": "interrupted"}})
         raise typer.Exit(130) from None
-    if ctx.warnings:
-        summary.setdefault("warnings", list(ctx.warnings))
+    summary.setdefault("warnings", list(ctx.warnings))
     if ctx.json:
         _emit_json(summary)
+    failed = failed_gates(summary.get("gates") or [])
+    for line in failed:
+        console.print(f"[red]error:[/red] {escape(line)}", soft_wrap=True)
+    if failed:
+        raise typer.Exit(GATE_EXIT_CODE)

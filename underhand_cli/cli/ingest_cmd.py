@@ -358,6 +358,7 @@ def frames(
         )
         if summary["frames"] and not summary["detections"]:
             warn(c, f"{source}: the tag was found in none of the {summary['frames']} frames")
+        summary["messages"] = None  # with -o: the messages written per topic
         if output is not None:
             meta = _metadata(
                 c,
@@ -436,6 +437,7 @@ def poses(
         if motors is not None and motor_series is not None:
             repairs.append((motors, motor_series.repairs))
         _relay(c, summary, repairs)
+        summary["messages"] = None  # with -o: the messages written per topic
         if output is not None:
             meta = _metadata(
                 c,
@@ -515,6 +517,7 @@ def rosbag(
         if contents.motors is not None:
             bag_repairs += contents.motors.repairs
         _relay(c, summary, [(bag, bag_repairs)])
+        summary["messages"] = None  # with -o: the messages written per topic
         if output is not None:
             meta = _metadata(
                 c,

@@ -10,141 +10,19 @@ from __future__ import annotations
 
 import math
 from pathlib import Path
-from typing import TYPE_CHECKING, Annotated, Any, cast
+from typing import Annotated, Any
 
-import numpy as np
 import typer
 from rich.table import Table
 
-from underhand_cli.cli.common import (
-    Ctx,
-    ForceOpt,
-    JsonOpt,
-    SeedOpt,
-    _command_line,
-    console,
-    run,
-    warn,
-)
-from underhand_cli.errors import UsageError
-
-if TYPE_CHECKING:
-    from underhand_cli.plan import Plane
+from underhand_cli.cli.common import ForceOpt, JsonOpt, SeedOpt, _ctx, console, run, warn
+from underhand_cli.cli.gates import MaxPositionErrorOpt, MinReachedOpt, with_gates
 
 __all__ = ["register"]
 
 
 #: Rows of the per-waypoint table printed before it is abbreviated.
 _TABLE_ROWS = 60
-
-#: Largest --size, m: the hands reach a few centimetres; a larger value is a unit mistake.
-MAX_SIZE_M = 1.0
-#: Largest --random-se3: each waypoint is planned (a few ms), so more is a typo, and a count
-#: like 1e11 would otherwise end in a MemoryError while the path is drawn.
-MAX_RANDOM_WAYPOINTS = 100_000
-
-
-def _check_seed(seed: int) -> None:
-    if seed < 0:
-        raise UsageError(f"--seed must be a non-negative integer, found {seed}")
-
-
-def _ctx(ctx: typer.Context, json_mode: bool) -> Ctx:
-    """The command's :class:`Ctx`, with the command line rebuilt for the output metadata
-    (not ``sys.argv``, which is the test runner's under ``CliRunner``)."""
-    obj = ctx.find_root().obj
-    debug = bool(obj.get("debug")) if isinstance(obj, dict) else False
-    return Ctx(debug=debug, json=json_mode, command=_command_line(ctx))
-
-
-def _waypoints(
-    letter: str | None,
-    text: str | None,
-    waypoints_file: Path | None,
-    random_se3: int | None,
-    size: float | None,
-    spacing: float | None,
-    plane: str,
-    seed: int,
-) -> tuple[Any, str]:
-    """The path the options ask for, and a one-line description of it."""
-    from underhand_cli.plan import (
-        DEFAULT_SIZE_M,
-        DEFAULT_SPACING_M,
-        letter_path,
-        random_se3_path,
-        read_waypoints_csv,
-        text_path,
-    )
-
-    given = [
-        name
-        for name, value in (
-            ("--letter", letter),
-            ("--text", text),
-            ("--waypoints", waypoints_file),
-            ("--random-se3", random_se3),
-        )
-        if value is not None
-    ]
-    if len(given) != 1:
-        raise UsageError(
-            "give exactly one of --letter, --text, --waypoints, --random-se3"
-            + (f"; found {', '.join(given)}" if given else "")
-        )
-    size_m = DEFAULT_SIZE_M if size is None else size
-    if not (math.isfinite(size_m) and 0 < size_m <= MAX_SIZE_M):
-        raise UsageError(
-            f"--size must be a positive length in m, at most {MAX_SIZE_M:g}, found {size}"
-        )
-    spacing_m = DEFAULT_SPACING_M * size_m / DEFAULT_SIZE_M if spacing is None else spacing
-    if not (math.isfinite(spacing_m) and spacing_m > 0):
-        raise UsageError(f"--spacing must be a positive length in m, found {spacing}")
-    if plane not in ("xy", "xz", "yz"):
-        raise UsageError(f"--plane must be xy, xz or yz, found '{plane}'")
-    plane_ = cast("Plane", plane)
-    scale = f"{size_m * 1e3:g} mm high, waypoints {spacing_m * 1e3:g} mm apart, plane {plane}"
-    if letter is not None:
-        if len(letter) != 1:
-            raise UsageError(f"--letter takes one character, found '{letter}'; use --text")
-        return letter_path(letter, size_m=size_m, plane=plane_, spacing_m=spacing_m), (
-            f"letter {letter.upper()} ({scale})"
-        )
-    if text is not None:
-        return text_path(text, size_m=size_m, plane=plane_, spacing_m=spacing_m), (
-            f"text {text!r} ({scale})"
-        )
-    if waypoints_file is not None:
-        return read_waypoints_csv(waypoints_file), f"waypoints of {waypoints_file}"
-    assert random_se3 is not None
-    if random_se3 < 1:
-        raise UsageError(f"--random-se3 must be at least 1, found {random_se3}")
-    if random_se3 > MAX_RANDOM_WAYPOINTS:
-        raise UsageError(
-            f"--random-se3 must be at most {MAX_RANDOM_WAYPOINTS:,}, found {random_se3:,}"
-        )
-    rng = np.random.default_rng(seed)
-    return random_se3_path(random_se3, rng), (
-        f"{random_se3} random SE(3) waypoints (+-5 mm, +-0.2 rad roll and pitch, seed {seed})"
-    )
-
-
-def _check_input(c: Ctx, path: Path) -> None:
-    """Refuse an input MCAP that was cut short; warn of messages sorted into log-time order.
-
-    ``plan --from`` and ``replay`` read files underhand wrote whole (an estimate, a plan), so a
-    file cut short is damage, not a crashed recording to salvage as ``estimate`` does. The
-    planner then reads the file again (``read_log`` of the 590 kB sample estimate: 0.09 s).
-    """
-    from underhand_cli.logio import read_log
-
-    log = read_log(path, strict=True)
-    for topic, n in log.reordered.items():
-        warn(
-            c,
-            f"{path}: repaired: topic {topic}: {n} message(s) out of log-time order in the "
-            "file, sorted",
-        )
 
 
 def _fmt(value: float | None, digits: int = 3) -> str:
@@ -186,7 +64,7 @@ def _print_statistics(stats: dict[str, Any], what: str) -> None:
         f" iterations per waypoint; {stats['reached_waypoints']}/{stats['scored_waypoints']}"
         " scored waypoints reached"
     )
-    if "mean_orientation_error_rad" in stats:
+    if stats.get("mean_orientation_error_rad") is not None:
         line += f"; mean orientation error {stats['mean_orientation_error_rad']:.3f} rad"
     console.print(line)
     missed = stats["unreachable_waypoints"]
@@ -258,6 +136,8 @@ def register(app: typer.Typer) -> None:
             float, typer.Option("--tolerance", help="Success radius per waypoint, m.")
         ] = 2e-4,
         seed: SeedOpt = 0,
+        max_position_error: MaxPositionErrorOpt = None,
+        min_reached: MinReachedOpt = None,
         force: ForceOpt = False,
         json_mode: JsonOpt = False,
     ) -> None:
@@ -265,94 +145,49 @@ def register(app: typer.Typer) -> None:
         c = _ctx(ctx, json_mode)
 
         def body() -> dict[str, Any]:
-            from underhand_cli.atomic import check_output_path
-            from underhand_cli.logio import make_metadata
-            from underhand_cli.model import MotionModel
-            from underhand_cli.plan import (
-                PlannerSettings,
-                StepMethod,
-                default_estimate,
-                load_plan_start,
-                plan_path,
-                plot_plan,
-                write_plan,
-            )
+            from underhand_cli.batch import Gates, PlanOptions, plan_file
 
-            try:
-                step = StepMethod(method)
-            except ValueError:
-                raise UsageError(f"--method must be jt or dls, found '{method}'") from None
-            _check_seed(seed)
-            if not (math.isfinite(tolerance) and tolerance > 0):
-                raise UsageError(f"--tolerance must be a positive length in m, found {tolerance}")
-            if max_iterations < 1:
-                raise UsageError(f"--max-iterations must be at least 1, found {max_iterations}")
-            settings = PlannerSettings(
-                method=step, max_iterations=max_iterations, tolerance_m=tolerance
+            options = PlanOptions(
+                letter=letter,
+                text=text,
+                waypoints=waypoints_file,
+                random_se3=random_se3,
+                size=size,
+                spacing=spacing,
+                plane=plane,
+                hand=hand,
+                method=method,
+                max_iterations=max_iterations,
+                tolerance=tolerance,
             )
-            settings.validate()
-            path, description = _waypoints(
-                letter, text, waypoints_file, random_se3, size, spacing, plane, seed
+            gates = Gates(max_position_error=max_position_error, min_reached=min_reached)
+            gates.validate("plan")
+            summary, _ = plan_file(
+                from_file,
+                options,
+                seed,
+                command=c.command,
+                warn=lambda line: warn(c, line),
+                output=output,
+                plot=plot,
+                force=force,
             )
-            source = from_file if from_file is not None else default_estimate()
-            for out in (output, plot):
-                if out is not None:
-                    check_output_path(out, [source], force=force)
-            _check_input(c, source)
-            start = load_plan_start(source, hand=hand)
-            for note in start.notes:
-                warn(c, f"{source}: {note}")
-            model = MotionModel(start.hand)
-            result = plan_path(model, start, path, settings)
-            stats = result.statistics()
-            summary: dict[str, Any] = {
-                "input": str(source),
-                "output": None if output is None else str(output),
-                "hand": start.hand.name,
-                "path": description,
-                "kind": path.kind.value,
-                "method": step.value,
-                "waypoints": len(path),
-                "commands": result.n_commands,
-                **stats,
-                "failed_solves": result.failed_solves,
-                "events": list(result.events),
-                "settings": settings.to_dict(),
-                "waypoint_results": [r.to_dict() for r in result.results],
-            }
-            if output is not None:
-                noise = start.truth.noise_profile if start.truth is not None else None
-                meta = make_metadata(
-                    c.command,
-                    start.hand,
-                    seed,
-                    noise,
-                    input=str(source),
-                    path=description,
-                    planner_settings=settings.to_dict(),
-                    failed_solves=str(result.failed_solves),
-                )
-                summary["messages"] = write_plan(output, result, meta, force=force)
-            if plot is not None:
-                plot_plan(plot, result, force=force)
-                summary["plot"] = str(plot)
-            for event in result.events:
-                warn(c, event)
             if not c.json:
                 console.print(
-                    f"[bold]{source}[/bold]: {description}; hand {start.hand.name}, method "
-                    f"{step.value}; {len(path)} waypoints, {result.n_commands} commands"
+                    f"[bold]{summary['input']}[/bold]: {summary['path']}; hand "
+                    f"{summary['hand']}, method {summary['method']}; {summary['waypoints']} "
+                    f"waypoints, {summary['commands']} commands"
                 )
                 _print_results(
                     "plan (errors predicted on the model)",
                     summary["waypoint_results"],
-                    path.kind.value == "se3",
+                    summary["kind"] == "se3",
                     "predicted error",
                 )
-                _print_statistics(stats, "predicted")
+                _print_statistics(summary, "predicted")
                 if output is not None:
                     console.print(f"wrote [bold]{output}[/bold]")
-            return summary
+            return with_gates(c, "plan", summary, gates)
 
         run(c, body)
 
@@ -384,6 +219,8 @@ def register(app: typer.Typer) -> None:
             ),
         ] = False,
         seed: SeedOpt = 0,
+        max_position_error: MaxPositionErrorOpt = None,
+        min_reached: MinReachedOpt = None,
         force: ForceOpt = False,
         json_mode: JsonOpt = False,
     ) -> None:
@@ -391,69 +228,23 @@ def register(app: typer.Typer) -> None:
         c = _ctx(ctx, json_mode)
 
         def body() -> dict[str, Any]:
-            from underhand_cli.atomic import check_output_path
-            from underhand_cli.logio import make_metadata
-            from underhand_cli.model import noise_profile
-            from underhand_cli.plan import (
-                ReplaySettings,
-                plot_replay,
-                read_plan,
-                replay_plan,
-                write_replay,
-            )
+            from underhand_cli.batch import Gates, ReplayOptions, replay_file
 
-            _check_seed(seed)
-            if noise is not None:
-                noise_profile(noise)  # an unknown name fails before any work
-            for out in (output, plot):
-                if out is not None:
-                    check_output_path(out, [plan_file], force=force)
-            _check_input(c, plan_file)
-            loaded = read_plan(plan_file, hand=hand)
-            for note in loaded.start.notes:
-                warn(c, f"{plan_file}: {note}")
-            settings = ReplaySettings(closed_loop=closed_loop, pom_filter=not raw_perception)
-            rng = np.random.default_rng(seed)
-            result = replay_plan(loaded, settings, rng, noise=noise)
-            stats = result.statistics()
-            summary: dict[str, Any] = {
-                "input": str(plan_file),
-                "output": None if output is None else str(output),
-                "hand": loaded.start.hand.name,
-                "mode": result.mode,
-                "noise": result.noise.name,
-                "real_hand": result.origin,
-                "seed": seed,
-                "kind": loaded.waypoints.kind.value,
-                "waypoints": len(loaded.waypoints),
-                "commands": len(result.steps) - 1,
-                **stats,
-                "failed_steps": result.failed_steps,
-                "failed_solves": result.failed_solves,
-                "events": list(result.events),
-                "settings": settings.to_dict(),
-                "waypoint_results": [r.to_dict() for r in result.results],
-            }
-            if output is not None:
-                meta = make_metadata(
-                    c.command,
-                    loaded.start.hand,
-                    seed,
-                    result.noise.name,
-                    input=str(plan_file),
-                    replay_settings=settings.to_dict(),
-                    planner_settings=loaded.settings.to_dict(),
-                    real_hand=result.origin,
-                    failed_solves=str(result.failed_solves),
-                    failed_steps=str(result.failed_steps),
-                    statistics=stats,
-                )
-                summary["messages"] = write_replay(output, result, meta, force=force)
-            if plot is not None:
-                plot_replay(plot, result, force=force)
-                summary["plot"] = str(plot)
-            for event in result.events:
-                warn(c, event)
+            options = ReplayOptions(
+                noise=noise, closed_loop=closed_loop, hand=hand, raw_perception=raw_perception
+            )
+            gates = Gates(max_position_error=max_position_error, min_reached=min_reached)
+            gates.validate("replay")
+            summary, result = replay_file(
+                plan_file,
+                options,
+                seed,
+                command=c.command,
+                warn=lambda line: warn(c, line),
+                output=output,
+                plot=plot,
+                force=force,
+            )
             if not c.json:
                 console.print(
                     f"[bold]{plan_file}[/bold]: {result.mode.replace('_', ' ')} replay, noise "
@@ -464,12 +255,12 @@ def register(app: typer.Typer) -> None:
                 _print_results(
                     "replay (errors against the true POM)",
                     summary["waypoint_results"],
-                    loaded.waypoints.kind.value == "se3",
+                    summary["kind"] == "se3",
                     "error",
                 )
-                _print_statistics(stats, "achieved")
+                _print_statistics(summary, "achieved")
                 if output is not None:
                     console.print(f"wrote [bold]{output}[/bold]")
-            return summary
+            return with_gates(c, "replay", summary, gates)
 
         run(c, body)

@@ -63,12 +63,14 @@ RESULT_METADATA = "underhand.estimate"
 
 
 def _errors(result: EstimateResult, session: Session) -> dict[str, Any]:
-    """Per-joint errors against ground truth, when the log has it."""
+    """Per-joint errors against ground truth; each key None when the log has no truth (or
+    the figure does not apply), so the ``--json`` key set is fixed."""
+    out: dict[str, Any] = dict.fromkeys(_ERROR_KEYS)
     truth = session.truth_config
     if truth is None or not session.truth_observed[-1]:
-        return {}
+        return out
     final_truth = truth[-1]
-    out: dict[str, Any] = {
+    out |= {
         "true_final_config": final_truth.tolist(),
         "filter_joint_error_rad": np.abs(result.filter_config - final_truth).tolist(),
         "filter_max_joint_error_rad": float(np.max(np.abs(result.filter_config - final_truth))),
@@ -85,10 +87,24 @@ def _errors(result: EstimateResult, session: Session) -> dict[str, Any]:
             out["refined_max_joint_error_at_convergence_rad"] = float(
                 np.max(np.abs(result.refined_trajectory[k] - truth[k]))
             )
-    out["max_joint_error_rad"] = out.get(
-        "refined_max_joint_error_rad", out["filter_max_joint_error_rad"]
+    refined = out["refined_max_joint_error_rad"]
+    out["max_joint_error_rad"] = (
+        refined if refined is not None else out["filter_max_joint_error_rad"]
     )
     return out
+
+
+#: The summary's keys of errors against ground truth (None without truth).
+_ERROR_KEYS = (
+    "true_final_config",
+    "filter_joint_error_rad",
+    "filter_max_joint_error_rad",
+    "refined_joint_error_rad",
+    "refined_max_joint_error_rad",
+    "max_joint_error_at_convergence_rad",
+    "refined_max_joint_error_at_convergence_rad",
+    "max_joint_error_rad",
+)
 
 
 def estimate_summary(

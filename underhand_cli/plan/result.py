@@ -131,6 +131,7 @@ def path_statistics(results: Sequence[WaypointResult], kind: WaypointKind) -> di
         "max_iterations_per_waypoint": int(np.max(its)),
         "unreachable_waypoints": unreachable_entries(results),
     }
+    out["mean_orientation_error_rad"] = out["max_orientation_error_rad"] = None
     if kind is WaypointKind.SE3:
         ori = np.array([r.orientation_error_rad for r in scored])
         out["mean_orientation_error_rad"] = float(np.mean(ori))

@@ -1,0 +1,100 @@
+"""Write ``docs/json/<command>.schema.json``: the fixed key set of each command's ``--json``.
+
+Runs every invocation of ``tools/json_examples.py`` and infers a JSON Schema (draft
+2020-12) from the outputs: every key an object had is required, no other key is allowed,
+and a value's type is the union of the types seen (a key seen only as ``null`` takes any
+value). The error document of a failed command has its own schema, ``error.schema.json``.
+Re-run it when a command's keys change, and read the diff::
+
+    python tools/make_json_schemas.py
+"""
+
+from __future__ import annotations
+
+import json
+import sys
+import tempfile
+from pathlib import Path
+from typing import Any
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+sys.path.insert(0, str(ROOT / "tools"))
+
+from json_examples import examples, schema_name  # noqa: E402
+from typer.testing import CliRunner  # noqa: E402
+
+from underhand_cli.cli import app  # noqa: E402
+
+OUT = ROOT / "docs" / "json"
+_TYPES = {bool: "boolean", int: "integer", float: "number", str: "string", type(None): "null"}
+
+
+def _merge(values: list[Any]) -> dict[str, Any]:
+    """The schema of a list of sample values of one key."""
+    kinds = {_TYPES.get(type(v), "object" if isinstance(v, dict) else "array") for v in values}
+    if kinds == {"null"}:
+        return {}
+    if "integer" in kinds and "number" in kinds:
+        kinds.discard("integer")
+    out: dict[str, Any] = {"type": sorted(kinds) if len(kinds) > 1 else next(iter(kinds))}
+    dicts = [v for v in values if isinstance(v, dict)]
+    if dicts:
+        out |= _object(dicts)
+    lists = [v for v in values if isinstance(v, list)]
+    items = [x for v in lists for x in v]
+    if items:
+        out["items"] = _merge(items)
+    return out
+
+
+def _object(samples: list[dict[str, Any]]) -> dict[str, Any]:
+    keys: list[str] = []
+    for s in samples:
+        keys += [k for k in s if k not in keys]
+    common = [k for k in keys if all(k in s for s in samples)]
+    for k in keys:
+        if k not in common:
+            print(f"warning: key {k!r} is missing from some documents", file=sys.stderr)
+    return {
+        "properties": {k: _merge([s[k] for s in samples if k in s]) for k in keys},
+        "required": common,
+        "additionalProperties": False,
+    }
+
+
+def run_examples(tmp: Path) -> dict[str, list[dict[str, Any]]]:
+    """Each command's ``--json`` documents (errors under the key ``error``)."""
+    runner = CliRunner()
+    docs: dict[str, list[dict[str, Any]]] = {"error": []}
+    for command, invocations in examples(tmp).items():
+        docs[command] = []
+        for args in invocations:
+            result = runner.invoke(app, [*args, "--json"])
+            doc = json.loads(result.stdout.strip().splitlines()[-1])
+            docs["error" if "error" in doc and len(doc) == 1 else command].append(doc)
+    return docs
+
+
+def main() -> None:
+    with tempfile.TemporaryDirectory() as tmp:
+        docs = run_examples(Path(tmp))
+        runner = CliRunner()
+        bad = runner.invoke(app, ["info", str(Path(tmp) / "none.mcap"), "--json"])
+        docs["error"].append(json.loads(bad.stdout))
+    for command, samples in docs.items():
+        schema = {
+            "$schema": "https://json-schema.org/draft/2020-12/schema",
+            "title": f"underhand {command} --json"
+            if command != "error"
+            else "underhand: the --json document of a command that failed",
+            "type": "object",
+            **_object(samples),
+        }
+        path = OUT / f"{schema_name(command)}.schema.json"
+        path.write_text(json.dumps(schema, indent=1) + "\n")
+        print(f"wrote {path.relative_to(ROOT)} ({len(samples)} samples)")
+
+
+if __name__ == "__main__":
+    main()

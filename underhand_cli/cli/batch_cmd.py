@@ -1,0 +1,429 @@
+"""``underhand batch estimate|plan|replay``: one job per input, on local processes or Dask.
+
+The engine, the jobs and the reports are library code (:mod:`underhand_cli.batch`); this
+module has the options, the progress bar over jobs, the summary table and the exit code:
+0 when every job passed, 3 when a job completed but failed a gate, 1 when a job failed,
+2 for bad usage (before any job runs), 130 for Ctrl-C.
+"""
+
+from __future__ import annotations
+
+import time
+from pathlib import Path
+from typing import Annotated, Any
+
+import typer
+from rich.markup import escape
+from rich.table import Table
+
+from underhand_cli.cli.common import Ctx, ForceOpt, JsonOpt, SeedOpt, _ctx, console, run, warn
+from underhand_cli.cli.gates import (
+    MaxJointErrorOpt,
+    MaxPositionErrorOpt,
+    MinReachedOpt,
+    RequireConvergedOpt,
+)
+
+__all__ = ["register"]
+
+batch_app = typer.Typer(
+    help="Run estimate, plan or replay over many inputs (files, folders, globs): one job "
+    "each, on local processes (--jobs) or a Dask cluster (--scheduler).",
+    no_args_is_help=True,
+)
+
+InputsArg = Annotated[list[str], typer.Argument(help="Input files, folders or globs.")]
+OutDirOpt = Annotated[
+    Path, typer.Option("--out-dir", help="Folder of the outputs DIR/<stem>.<command>.mcap.")
+]
+JobsOpt = Annotated[
+    int, typer.Option("--jobs", help="Local worker processes (1: in this process).")
+]
+SchedulerOpt = Annotated[
+    str | None,
+    typer.Option(
+        "--scheduler", help="Dask: 'local' (a LocalCluster) or a scheduler address (dask extra)."
+    ),
+]
+WorkersOpt = Annotated[
+    int | None,
+    typer.Option("--workers", help="Workers of --scheduler local (default: --jobs or cores)."),
+]
+NumbaThreadsOpt = Annotated[
+    int, typer.Option("--numba-threads", help="numba threads per worker process.")
+]
+ResumeOpt = Annotated[
+    bool,
+    typer.Option(
+        "--resume",
+        help="Skip jobs whose output exists with the same key (input hash, settings, version).",
+    ),
+]
+CsvOpt = Annotated[Path | None, typer.Option("--csv", help="Write one CSV row per input.")]
+JunitOpt = Annotated[
+    Path | None, typer.Option("--junit", help="Write JUnit XML: one test case per input.")
+]
+
+
+def register(app: typer.Typer) -> None:
+    """Add the ``batch`` command group to ``app``."""
+    app.add_typer(batch_app, name="batch")
+
+
+def _fmt(value: Any, spec: str) -> str:
+    return "-" if value is None else format(value, spec)
+
+
+def _table(command: str, runs: list[dict[str, Any]]) -> None:
+    error_col = "joint error (rad)" if command == "estimate" else "max error (mm)"
+    table = Table(title=f"batch {command}: {len(runs)} inputs")
+    for col in ("input", "status", "iterations", error_col, "time (s)"):
+        table.add_column(col, justify="left" if col in ("input", "status") else "right")
+    colour = {"ok": "green", "gate_failed": "yellow", "failed": "red"}
+    for r in runs:
+        status = r["status"] + (" (resumed)" if r["resumed"] else "")
+        err = (
+            _fmt(r["max_joint_error_rad"], ".4f")
+            if command == "estimate"
+            else _fmt(r["max_position_error_mm"], ".3f")
+        )
+        its = r["iterations"]
+        table.add_row(
+            escape(Path(r["input"]).name),
+            f"[{colour[r['status']]}]{status}[/{colour[r['status']]}]",
+            _fmt(its, "d" if isinstance(its, int) else ".2f"),
+            err,
+            _fmt(r["seconds"], ".1f"),
+        )
+    console.print(table)
+
+
+def _drive(
+    c: Ctx,
+    command: str,
+    inputs: list[str],
+    out_dir: Path,
+    options: Any,
+    gates: Any,
+    seed: int,
+    engine: Any,
+    *,
+    resume: bool,
+    force: bool,
+    csv: Path | None,
+    junit: Path | None,
+) -> tuple[dict[str, Any], int]:
+    """Run the batch; its JSON document and exit code."""
+    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
+
+    from underhand_cli.atomic import check_output_path
+    from underhand_cli.batch import (
+        aggregate,
+        batch_exit_code,
+        plan_jobs,
+        run_batch,
+        write_csv,
+        write_junit,
+    )
+
+    engine.validate()
+    for report in (csv, junit):
+        if report is not None:
+            check_output_path(report, force=True)
+    jobs = plan_jobs(command, inputs, out_dir, options, gates, seed, force=force, resume=resume)
+    t0 = time.perf_counter()
+    records: dict[str, dict[str, Any]] = {}
+    try:
+        with Progress(
+            TextColumn(f"[bold]batch {command}[/bold]"),
+            BarColumn(),
+            MofNCompleteColumn(),
+            TextColumn("{task.fields[info]}"),
+            TimeElapsedColumn(),
+            console=console,
+            transient=True,
+            disable=c.json or not console.is_terminal,
+        ) as progress:
+            task = progress.add_task("jobs", total=len(jobs), info="")
+            for rec in run_batch(jobs, engine):
+                records[rec["input"]] = rec
+                progress.update(task, advance=1, info=f"{Path(rec['input']).name}: {rec['status']}")
+    except KeyboardInterrupt:
+        kept = sum(r["status"] != "failed" for r in records.values())
+        console.print(
+            f"[red]error:[/red] interrupted; {kept} finished output(s) kept, no partial output"
+        )
+        raise typer.Exit(130) from None
+    wall = time.perf_counter() - t0
+    runs = [records[str(j.input)] for j in jobs]
+    for r in runs:
+        for line in r["warnings"]:
+            warn(c, line)
+    if not c.json:
+        _table(command, runs)
+        for r in runs:
+            if r["error"] is not None:
+                console.print(f"[red]error:[/red] {escape(r['error'])}", soft_wrap=True)
+    if csv is not None:
+        write_csv(csv, runs)
+    if junit is not None:
+        write_junit(junit, f"underhand batch {command}", runs, wall)
+    agg = aggregate(runs)
+    if not c.json:
+        console.print(
+            f"{agg['ok']} ok, {agg['gate_failed']} failed a gate, {agg['failed']} failed"
+            f" ({agg['resumed']} resumed); {wall:.1f} s on {engine.name}"
+        )
+    doc = {
+        "command": command,
+        "engine": engine.name,
+        "jobs": engine.jobs,
+        "scheduler": engine.scheduler,
+        "out_dir": str(out_dir),
+        "seed": seed,
+        "settings": options.to_dict(),
+        "gate_limits": gates.to_dict(),
+        "wall_seconds": wall,
+        "csv": None if csv is None else str(csv),
+        "junit": None if junit is None else str(junit),
+        "runs": runs,
+        "aggregate": agg,
+    }
+    return doc, batch_exit_code(runs)
+
+
+def _finish(c: Ctx, drive: Any) -> None:
+    """Run ``drive`` (which returns the document and exit code) under :func:`run`."""
+    code = 0
+
+    def body() -> dict[str, Any]:
+        nonlocal code
+        doc, code = drive()
+        return dict(doc)
+
+    run(c, body)
+    if code:
+        raise typer.Exit(code)
+
+
+def _engine(jobs: int, scheduler: str | None, workers: int | None, threads: int) -> Any:
+    from underhand_cli.batch import EngineSpec
+
+    return EngineSpec(jobs=jobs, scheduler=scheduler, workers=workers, numba_threads=threads)
+
+
+@batch_app.command("estimate")
+def batch_estimate(
+    ctx: typer.Context,
+    inputs: InputsArg,
+    out_dir: OutDirOpt,
+    hand: Annotated[
+        str | None,
+        typer.Option("--hand", help="model_o | t42 | PATH.toml (default: each log's hand)."),
+    ] = None,
+    particles: Annotated[
+        int, typer.Option("--particles", help="Particles (paper: 10^4).")
+    ] = 10_000,
+    tracking_particles: Annotated[
+        int, typer.Option("--tracking-particles", help="Particles kept after convergence.")
+    ] = 100,
+    sigma_position: Annotated[
+        float | None,
+        typer.Option("--sigma-position", help="POM position noise, m (default: log, 0.0005)."),
+    ] = None,
+    sigma_rotation: Annotated[
+        float | None,
+        typer.Option("--sigma-rotation", help="POM rotation noise, rad (default: log, 0.01)."),
+    ] = None,
+    refine: Annotated[
+        bool, typer.Option("--refine/--no-refine", help="Batch least-squares refinement.")
+    ] = True,
+    estimate_stiffness: Annotated[
+        bool, typer.Option("--estimate-stiffness", help="Also estimate k_d/k_p (refinement).")
+    ] = False,
+    pair_tolerance: Annotated[
+        float, typer.Option("--pair-tolerance", help="Pose-to-actuation pairing window, s.")
+    ] = 1.0,
+    strict: Annotated[bool, typer.Option("--strict", help="Refuse a truncated log.")] = False,
+    require_converged: RequireConvergedOpt = False,
+    max_joint_error: MaxJointErrorOpt = None,
+    seed: SeedOpt = 0,
+    jobs: JobsOpt = 1,
+    scheduler: SchedulerOpt = None,
+    workers: WorkersOpt = None,
+    numba_threads: NumbaThreadsOpt = 1,
+    resume: ResumeOpt = False,
+    csv: CsvOpt = None,
+    junit: JunitOpt = None,
+    force: ForceOpt = False,
+    json_mode: JsonOpt = False,
+) -> None:
+    """Estimate every input session: DIR/<stem>.estimate.mcap each."""
+    from underhand_cli.batch import EstimateOptions, Gates
+
+    c = _ctx(ctx, json_mode)
+    options = EstimateOptions(
+        hand=hand,
+        particles=particles,
+        tracking_particles=tracking_particles,
+        sigma_position=sigma_position,
+        sigma_rotation=sigma_rotation,
+        refine=refine,
+        estimate_stiffness=estimate_stiffness,
+        pair_tolerance=pair_tolerance,
+        strict=strict,
+    )
+    gates = Gates(require_converged=require_converged, max_joint_error=max_joint_error)
+    _finish(
+        c,
+        lambda: _drive(
+            c,
+            "estimate",
+            inputs,
+            out_dir,
+            options,
+            gates,
+            seed,
+            _engine(jobs, scheduler, workers, numba_threads),
+            resume=resume,
+            force=force,
+            csv=csv,
+            junit=junit,
+        ),
+    )
+
+
+@batch_app.command("replay")
+def batch_replay(
+    ctx: typer.Context,
+    inputs: InputsArg,
+    out_dir: OutDirOpt,
+    noise: Annotated[
+        str | None,
+        typer.Option("--noise", help="none | paper | harsh (default: the session's, paper)."),
+    ] = None,
+    closed_loop: Annotated[
+        bool, typer.Option("--closed-loop", help="Run Algorithm 3 with perception and tracking.")
+    ] = False,
+    hand: Annotated[
+        str | None, typer.Option("--hand", help="model_o | t42 | PATH.toml (default: the plan's).")
+    ] = None,
+    raw_perception: Annotated[
+        bool,
+        typer.Option("--raw-perception", help="Closed loop: believe single camera frames."),
+    ] = False,
+    max_position_error: MaxPositionErrorOpt = None,
+    min_reached: MinReachedOpt = None,
+    seed: SeedOpt = 0,
+    jobs: JobsOpt = 1,
+    scheduler: SchedulerOpt = None,
+    workers: WorkersOpt = None,
+    numba_threads: NumbaThreadsOpt = 1,
+    resume: ResumeOpt = False,
+    csv: CsvOpt = None,
+    junit: JunitOpt = None,
+    force: ForceOpt = False,
+    json_mode: JsonOpt = False,
+) -> None:
+    """Replay every input plan on the simulated hand: DIR/<stem>.replay.mcap each."""
+    from underhand_cli.batch import Gates, ReplayOptions
+
+    c = _ctx(ctx, json_mode)
+    options = ReplayOptions(
+        noise=noise, closed_loop=closed_loop, hand=hand, raw_perception=raw_perception
+    )
+    gates = Gates(max_position_error=max_position_error, min_reached=min_reached)
+    _finish(
+        c,
+        lambda: _drive(
+            c,
+            "replay",
+            inputs,
+            out_dir,
+            options,
+            gates,
+            seed,
+            _engine(jobs, scheduler, workers, numba_threads),
+            resume=resume,
+            force=force,
+            csv=csv,
+            junit=junit,
+        ),
+    )
+
+
+@batch_app.command("plan")
+def batch_plan(
+    ctx: typer.Context,
+    inputs: InputsArg,
+    out_dir: OutDirOpt,
+    letter: Annotated[str | None, typer.Option("--letter", help="Write one character.")] = None,
+    text: Annotated[str | None, typer.Option("--text", help="Write text.")] = None,
+    waypoints_file: Annotated[
+        Path | None, typer.Option("--waypoints", help="Waypoint CSV.")
+    ] = None,
+    random_se3: Annotated[
+        int | None, typer.Option("--random-se3", help="N random SE(3) waypoints.")
+    ] = None,
+    size: Annotated[float | None, typer.Option("--size", help="Character height, m.")] = None,
+    spacing: Annotated[float | None, typer.Option("--spacing", help="Waypoint spacing, m.")] = None,
+    plane: Annotated[str, typer.Option("--plane", help="xy | xz | yz.")] = "xy",
+    hand: Annotated[
+        str | None,
+        typer.Option("--hand", help="model_o | t42 | PATH.toml (default: the estimate's)."),
+    ] = None,
+    method: Annotated[str, typer.Option("--method", help="dls (default) | jt.")] = "dls",
+    max_iterations: Annotated[
+        int, typer.Option("--max-iterations", help="maxIter per waypoint.")
+    ] = 10,
+    tolerance: Annotated[
+        float, typer.Option("--tolerance", help="Success radius per waypoint, m.")
+    ] = 2e-4,
+    max_position_error: MaxPositionErrorOpt = None,
+    min_reached: MinReachedOpt = None,
+    seed: SeedOpt = 0,
+    jobs: JobsOpt = 1,
+    scheduler: SchedulerOpt = None,
+    workers: WorkersOpt = None,
+    numba_threads: NumbaThreadsOpt = 1,
+    resume: ResumeOpt = False,
+    csv: CsvOpt = None,
+    junit: JunitOpt = None,
+    force: ForceOpt = False,
+    json_mode: JsonOpt = False,
+) -> None:
+    """Plan one path from every input estimate: DIR/<stem>.plan.mcap each."""
+    from underhand_cli.batch import Gates, PlanOptions
+
+    c = _ctx(ctx, json_mode)
+    options = PlanOptions(
+        letter=letter,
+        text=text,
+        waypoints=waypoints_file,
+        random_se3=random_se3,
+        size=size,
+        spacing=spacing,
+        plane=plane,
+        hand=hand,
+        method=method,
+        max_iterations=max_iterations,
+        tolerance=tolerance,
+    )
+    gates = Gates(max_position_error=max_position_error, min_reached=min_reached)
+    _finish(
+        c,
+        lambda: _drive(
+            c,
+            "plan",
+            inputs,
+            out_dir,
+            options,
+            gates,
+            seed,
+            _engine(jobs, scheduler, workers, numba_threads),
+            resume=resume,
+            force=force,
+            csv=csv,
+            junit=junit,
+        ),
+    )
