@@ -3,7 +3,7 @@
 Runs every invocation of ``tools/json_examples.py`` and infers a JSON Schema (draft
 2020-12) from the outputs: every key an object had is required, no other key is allowed,
 and a value's type is the union of the types seen (a key seen only as ``null`` takes any
-value). The error document of a failed command has its own schema, ``error.schema.json``.
+value; the keys of :data:`MAPS` are maps, topic to count or name to record). The error document of a failed command has its own schema, ``error.schema.json``.
 Re-run it when a command's keys change, and read the diff::
 
     python tools/make_json_schemas.py
@@ -27,10 +27,12 @@ from typer.testing import CliRunner  # noqa: E402
 from underhand_cli.cli import app  # noqa: E402
 
 OUT = ROOT / "docs" / "json"
+#: Keys whose value is a map (topic -> count, record name -> record), not a fixed key set.
+MAPS = {"messages", "metadata"}
 _TYPES = {bool: "boolean", int: "integer", float: "number", str: "string", type(None): "null"}
 
 
-def _merge(values: list[Any]) -> dict[str, Any]:
+def _merge(values: list[Any], key: str = "") -> dict[str, Any]:
     """The schema of a list of sample values of one key."""
     kinds = {_TYPES.get(type(v), "object" if isinstance(v, dict) else "array") for v in values}
     if kinds == {"null"}:
@@ -39,7 +41,9 @@ def _merge(values: list[Any]) -> dict[str, Any]:
         kinds.discard("integer")
     out: dict[str, Any] = {"type": sorted(kinds) if len(kinds) > 1 else next(iter(kinds))}
     dicts = [v for v in values if isinstance(v, dict)]
-    if dicts:
+    if dicts and key in MAPS:
+        out["additionalProperties"] = _merge([x for d in dicts for x in d.values()])
+    elif dicts:
         out |= _object(dicts)
     lists = [v for v in values if isinstance(v, list)]
     items = [x for v in lists for x in v]
@@ -57,7 +61,7 @@ def _object(samples: list[dict[str, Any]]) -> dict[str, Any]:
         if k not in common:
             print(f"warning: key {k!r} is missing from some documents", file=sys.stderr)
     return {
-        "properties": {k: _merge([s[k] for s in samples if k in s]) for k in keys},
+        "properties": {k: _merge([s[k] for s in samples if k in s], k) for k in keys},
         "required": common,
         "additionalProperties": False,
     }
