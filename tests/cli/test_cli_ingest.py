@@ -126,7 +126,7 @@ def test_frames_sample_with_extrinsic_and_motors(tmp_path: Path) -> None:
     assert (s["actuations"], s["motor_samples_without_pose"], s["poses_unpaired"]) == (N, 0, 0)
     assert s["tag_ids_seen"] == [0]
     assert s["time_range_ns"] == [1_250_000_000, 6_750_000_000]
-    assert "warnings" not in s
+    assert s["warnings"] == []
     assert s["messages"] == {
         "/camera/calibration": 1,
         "/tag/detections": N,

@@ -74,7 +74,7 @@ def test_plan_letter_json_and_outputs(app: typer.Typer, estimate: Path, tmp_path
     summary = json.loads(stdout)
     for key in REQUIRED:
         assert key in summary
-    assert "mean_orientation_error_rad" not in summary  # letters are translation only
+    assert summary["mean_orientation_error_rad"] is None  # letters are translation only
     assert isinstance(summary["unreachable_waypoints"], list)
     assert summary["waypoints"] == 19 == len(summary["waypoint_results"])
     assert summary["kind"] == "translation"
