@@ -51,6 +51,7 @@ from pathlib import Path
 
 import numpy as np
 
+from underhand_cli.batch import EngineSpec, map_ordered
 from underhand_cli.estimate.run import run_estimator
 from underhand_cli.estimate.settings import EstimatorSettings
 from underhand_cli.model.grasps import GraspSpec
@@ -349,6 +350,12 @@ def write_section(name: str, body: str) -> None:
     RESULTS.write_text(text)
 
 
+def _run_item(item: tuple) -> Run:  # type: ignore[type-arg]
+    """One trial of the driver loop, on a batch-engine worker."""
+    hand, obj, spec, seed, targs, fig = item
+    return run_one(hand, obj, spec, seed, targs, figure=fig)
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__)
     parser.add_argument("--grasps", type=int, default=5)
@@ -377,6 +384,9 @@ def main() -> None:
         metavar="NAME=VALUE",
         help="override an EstimatorSettings field (repeatable), e.g. --set stage_move=0.1",
     )
+    parser.add_argument("--jobs", type=int, default=1, help="local worker processes")
+    parser.add_argument("--scheduler", default=None, help="Dask: local | ADDRESS")
+    parser.add_argument("--workers", type=int, default=None, help="LocalCluster workers")
     args = parser.parse_args()
     import sys
 
@@ -386,8 +396,9 @@ def main() -> None:
         amplitudes.append(args.twiddle)
     results: dict[float, list[Run]] = {}
     section = args.section or f"table1-{args.noise}"
+    engine = EngineSpec(jobs=args.jobs, scheduler=args.scheduler, workers=args.workers)
     for tw in amplitudes:
-        runs: list[Run] = []
+        items = []
         targs = argparse.Namespace(**{**vars(args), "twiddle": tw})
         for hand in args.hands.split(","):
             for obj, spec in OBJECTS[hand].items():
@@ -396,10 +407,14 @@ def main() -> None:
                     # The first run of each hand at the headline amplitude is also drawn.
                     first = g == 0 and obj == next(iter(OBJECTS[hand])) and tw == args.twiddle
                     fig = figure_path(section, hand) if first and not args.no_write else None
-                    r = run_one(hand, obj, spec, seed, targs, figure=fig)
-                    runs.append(r)
-                    print(f"twiddle {tw:g}: {_run_line(r)}", flush=True)
-        results[tw] = runs
+                    items.append((hand, obj, spec, seed, targs, fig))
+        # The trials run on the batch engine (--jobs, --scheduler), in input order.
+        results[tw] = map_ordered(
+            _run_item,
+            items,
+            engine,
+            on_result=lambda _, r, tw=tw: print(f"twiddle {tw:g}: {_run_line(r)}", flush=True),
+        )
     body = table(results[args.twiddle], args, command)
     if not args.no_write:
         body += "\n\n" + "\n".join(

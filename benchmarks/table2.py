@@ -58,6 +58,7 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
+from underhand_cli.batch import EngineSpec, map_ordered
 from underhand_cli.errors import MotionModelError
 from underhand_cli.estimate.output import write_estimate
 from underhand_cli.estimate.run import run_estimator
@@ -256,6 +257,13 @@ def closest_reachable(sim: SimulatedHand, waypoints: Any, starts: int = 8) -> di
             half = 2 * step
         best = min(best, here)
     return {"position_mm": best[1] * 1e3, "orientation_rad": best[2]}
+
+
+def _trial(job: tuple) -> Trial:  # type: ignore[type-arg]
+    """One trial of the driver loop on a batch-engine worker, with the parent's STOPS."""
+    *call, stops = job
+    STOPS.update(stops)
+    return run_trial(*call)
 
 
 def run_trial(
@@ -884,6 +892,9 @@ def main(argv: list[str] | None = None) -> int:
         help="the estimation sessions' simulated hand has joint stops too",
     )
     parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--jobs", type=int, default=1, help="local worker processes")
+    parser.add_argument("--scheduler", default=None, help="Dask: local | ADDRESS")
+    parser.add_argument("--workers", type=int, default=None, help="LocalCluster workers")
     parser.add_argument("--results", type=Path, default=RESULTS)
     parser.add_argument("--figure", type=Path, default=FIGURE)
     parser.add_argument("--raw", type=Path, default=None, help="also dump per-trial JSON here")
@@ -898,12 +909,24 @@ def main(argv: list[str] | None = None) -> int:
     letter_trials: dict[str, list[Trial]] = {}
     with tempfile.TemporaryDirectory() as tmp:
         folder = Path(tmp)
+        # The trials run on the batch engine (--jobs, --scheduler), in input order.
+        engine = EngineSpec(jobs=args.jobs, scheduler=args.scheduler, workers=args.workers)
+        stops = dict(STOPS)  # the workers' copy of the module's switches
+        items = [
+            (L, letter_path(L, size_m=args.size, spacing_m=args.size / 5), k, True)
+            for L in "IJR"
+            for k in range(args.trials)
+        ]
+        items += [
+            ("SE3", random_se3_path(1, np.random.default_rng([args.seed, 3, k])), k, False)
+            for k in range(args.se3_trials)
+        ]
+        jobs = [(n, p, k, args.seed, args.particles, folder, sel, stops) for n, p, k, sel in items]
+        done = map_ordered(_trial, jobs, engine)
+        letter_trials = {L: [t for t in done if t.path == L] for L in "IJR"}
+        se3_trials = [t for t in done if t.path == "SE3"]
         for letter in "IJR":
-            path = letter_path(letter, size_m=args.size, spacing_m=args.size / 5)
-            letter_trials[letter] = []
-            for k in range(args.trials):
-                trial = run_trial(letter, path, k, args.seed, args.particles, folder, True)
-                letter_trials[letter].append(trial)
+            for k, trial in enumerate(letter_trials[letter]):
                 s = trial.replays[DEFAULT].statistics()
                 print(
                     f"{letter} trial {k}: {trial.tries} grasps tried, estimate max joint error "
@@ -912,12 +935,7 @@ def main(argv: list[str] | None = None) -> int:
                     f"{s['mean_position_error_mm']:.3f} mm ({time.perf_counter() - t0:.0f} s)",
                     flush=True,
                 )
-        se3_trials = []
-        for k in range(args.se3_trials):
-            rng = np.random.default_rng([args.seed, 3, k])
-            path = random_se3_path(1, rng)
-            trial = run_trial("SE3", path, k, args.seed, args.particles, folder, False)
-            se3_trials.append(trial)
+        for k, trial in enumerate(se3_trials):
             s = trial.replays[DEFAULT].statistics()
             print(
                 f"SE(3) trial {k}: {s['mean_position_error_mm']:.2f} mm, "

@@ -3,7 +3,8 @@
 Runs every invocation of ``tools/json_examples.py`` and infers a JSON Schema (draft
 2020-12) from the outputs: every key an object had is required, no other key is allowed,
 and a value's type is the union of the types seen (a key seen only as ``null`` takes any
-value; the keys of :data:`MAPS` are maps, topic to count or name to record). The error document of a failed command has its own schema, ``error.schema.json``.
+value; the keys of :data:`MAPS` are maps, topic to count or name to record). The error
+document of a failed command has its own schema, ``error.schema.json``.
 Re-run it when a command's keys change, and read the diff::
 
     python tools/make_json_schemas.py

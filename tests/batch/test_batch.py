@@ -84,7 +84,9 @@ def test_batch_matches_the_single_command(serial: tuple[Path, dict], tmp_path: P
     out, doc = serial
     assert [Path(r["input"]).name for r in doc["runs"]] == ["s1.mcap", "s2.mcap", "s3.mcap"]
     for r in doc["runs"]:
-        assert r["status"] == "ok" and r["exit_code"] == 0 and r["error"] is None
+        assert r["status"] == "ok"
+        assert r["exit_code"] == 0
+        assert r["error"] is None
         assert r["output"] == str(out / f"{Path(r['input']).stem}.estimate.mcap")
         single = tmp_path / f"{Path(r['input']).stem}.mcap"
         code, summary = invoke(
@@ -93,7 +95,8 @@ def test_batch_matches_the_single_command(serial: tuple[Path, dict], tmp_path: P
         assert code == 0
         assert payloads(single) == payloads(Path(r["output"]))
         assert summary["filter_config"] == r["summary"]["filter_config"]
-    assert doc["aggregate"]["jobs"] == 3 and doc["aggregate"]["ok"] == 3
+    assert doc["aggregate"]["jobs"] == 3
+    assert doc["aggregate"]["ok"] == 3
 
 
 def test_seed_comes_from_content_not_position(sessions: Path, tmp_path: Path) -> None:
@@ -121,7 +124,7 @@ def test_engines_give_the_serial_payloads(
 ) -> None:
     if engine[0] == "--scheduler":
         pytest.importorskip("distributed", reason="the dask extra is not installed")
-    out, doc = serial
+    _out, doc = serial
     code, par = run_batch(sessions, tmp_path / "out", "--seed", "5", *engine)
     assert code == 0, par
     assert par["engine"] == ("processes" if engine[0] == "--jobs" else "dask")
@@ -140,7 +143,8 @@ def test_a_bad_input_fails_alone_with_the_single_commands_error(
     bad.write_bytes(b"not an mcap")
     single = runner.invoke(app, ["estimate", str(bad)])
     line = single.stderr.strip().splitlines()[-1]
-    assert single.exit_code == 2 and line.startswith("error: ")
+    assert single.exit_code == 2
+    assert line.startswith("error: ")
     out = tmp_path / "out"
     out.mkdir()
     code, doc = invoke(
@@ -156,11 +160,14 @@ def test_a_bad_input_fails_alone_with_the_single_commands_error(
     )
     assert code == 1
     ok, failed = doc["runs"]
-    assert ok["status"] == "ok" and Path(ok["output"]).is_file()
-    assert failed["status"] == "failed" and failed["exit_code"] == 2
+    assert ok["status"] == "ok"
+    assert Path(ok["output"]).is_file()
+    assert failed["status"] == "failed"
+    assert failed["exit_code"] == 2
     assert f"error: {failed['error']}" == line
     assert not (out / "bad.estimate.mcap").exists()
-    assert doc["aggregate"]["failed"] == 1 and doc["aggregate"]["ok"] == 1
+    assert doc["aggregate"]["failed"] == 1
+    assert doc["aggregate"]["ok"] == 1
 
 
 def test_resume_skips_matching_keys_and_reruns_changed_settings(
@@ -194,7 +201,8 @@ def test_gates_fail_with_exit_3_and_name_the_gate(sessions: Path, tmp_path: Path
     assert result.exit_code == 3
     assert "error: gate --max-joint-error failed: max joint error" in result.stderr
     code, doc = invoke("estimate", str(sessions / "s1.mcap"), *FAST, "--max-joint-error", "9")
-    assert code == 0 and doc["gates"][0]["passed"] is True
+    assert code == 0
+    assert doc["gates"][0]["passed"] is True
     code, doc = run_batch(
         sessions,
         tmp_path / "out",
@@ -258,13 +266,14 @@ def test_junit_report_validates_against_the_junit_schema(sessions: Path, tmp_pat
     assert suite is not None
     assert (suite.get("tests"), suite.get("failures"), suite.get("errors")) == ("3", "2", "1")
     error = suite.find("testcase[3]/error")
-    assert error is not None and "not an MCAP file" in (error.get("message") or "")
+    assert error is not None
+    assert "not an MCAP file" in (error.get("message") or "")
 
 
 def test_inputs_errors(sessions: Path, tmp_path: Path) -> None:
     with pytest.raises(UsageError, match="matches no file"):
         expand_inputs([str(tmp_path / "*.mcap")])
-    with pytest.raises(UsageError, match="holds no .mcap file"):
+    with pytest.raises(UsageError, match=r"holds no \.mcap file"):
         expand_inputs([str(tmp_path)])
     with pytest.raises(UsageError, match="no such file or folder"):
         expand_inputs([str(tmp_path / "none.mcap")])
@@ -276,7 +285,8 @@ def test_inputs_errors(sessions: Path, tmp_path: Path) -> None:
         sessions.glob("*.mcap")
     )
     code, doc = invoke("batch", "estimate", str(sessions), "--out-dir", str(tmp_path / "no"))
-    assert code == 2 and "no such folder" in doc["error"]["message"]
+    assert code == 2
+    assert "no such folder" in doc["error"]["message"]
 
 
 # -- the engines on their own ---------------------------------------------------------------
@@ -317,8 +327,10 @@ def test_a_dead_worker_is_retried_once_then_reported(tmp_path: Path) -> None:
     for name, item in zip(fns, items, strict=True):
         with Engine(EngineSpec(jobs=2)) as engine:
             results[name] = next(iter(engine.map(fns[name], [item])))
-    assert results["once"].value == "ran" and results["once"].attempts == 2
-    assert results["always"].value is None and results["always"].attempts == 2
+    assert results["once"].value == "ran"
+    assert results["once"].attempts == 2
+    assert results["always"].value is None
+    assert results["always"].attempts == 2
     assert "died twice" in (results["always"].error or "")
 
 
@@ -334,11 +346,8 @@ def test_ctrl_c_keeps_finished_outputs_and_leaves_no_partial_one(
     """SIGINT to the batch while jobs run: exit 130, whole outputs only, no temporaries."""
     folder = tmp_path / "in"
     folder.mkdir()
-    for k in range(4):  # 4 inputs with distinct content: the same session, extra bytes
-        data = (sessions / "s1.mcap").read_bytes()
-        (folder / f"k{k}.mcap").write_bytes(data)
-    shutil.copy(sessions / "s2.mcap", folder / "k1.mcap")
-    shutil.copy(sessions / "s3.mcap", folder / "k2.mcap")
+    for k, name in enumerate(["s1", "s2", "s3", "s1"]):  # k0 and k3: same content, two jobs
+        shutil.copy(sessions / f"{name}.mcap", folder / f"k{k}.mcap")
     out = tmp_path / "out"
     out.mkdir()
     proc = subprocess.Popen(
@@ -359,12 +368,14 @@ def test_ctrl_c_keeps_finished_outputs_and_leaves_no_partial_one(
         start_new_session=True,
     )
     deadline = time.monotonic() + 300
-    while time.monotonic() < deadline and not list(out.glob(".*.tmp")):
-        time.sleep(0.05)
+    while time.monotonic() < deadline and not list(out.glob("*.estimate.mcap")):
+        time.sleep(0.02)  # the first job finished: the others are running or waiting
     os.killpg(proc.pid, signal.SIGINT)
     _, err = proc.communicate(timeout=120)
     assert proc.returncode == 130, err.decode()
     assert b"interrupted" in err
     assert not list(out.glob(".*.tmp"))
-    for mcap in out.glob("*.mcap"):
+    kept = list(out.glob("*.mcap"))
+    assert 1 <= len(kept) < 4
+    for mcap in kept:
         assert payloads(mcap)  # a whole file: readable to the end

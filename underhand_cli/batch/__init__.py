@@ -10,7 +10,14 @@ jobs (:mod:`~underhand_cli.batch.runner`) and the reports
 """
 
 from underhand_cli.batch.commands import estimate_file, plan_file, plan_waypoints, replay_file
-from underhand_cli.batch.engine import DASK_HINT, Done, Engine, EngineSpec, peak_rss_mib
+from underhand_cli.batch.engine import (
+    DASK_HINT,
+    Done,
+    Engine,
+    EngineSpec,
+    map_ordered,
+    peak_rss_mib,
+)
 from underhand_cli.batch.gates import GATE_EXIT_CODE, Gates, evaluate_gates, failed_gates
 from underhand_cli.batch.inputs import expand_inputs, file_sha256, job_key, job_seed, output_for
 from underhand_cli.batch.options import (
@@ -60,6 +67,7 @@ __all__ = [
     "file_sha256",
     "job_key",
     "job_seed",
+    "map_ordered",
     "output_for",
     "peak_rss_mib",
     "plan_file",

@@ -36,7 +36,7 @@ from typing import Any
 
 from underhand_cli.errors import UsageError
 
-__all__ = ["Done", "Engine", "EngineSpec", "peak_rss_mib"]
+__all__ = ["Done", "Engine", "EngineSpec", "map_ordered", "peak_rss_mib"]
 
 #: How to start Dask: the extra to install.
 DASK_HINT = "pip install 'underhand[dask]'"
@@ -315,3 +315,25 @@ class Engine:
             else:
                 yield _done(i, 1, out)
             f.release()
+
+
+def map_ordered(
+    fn: Callable[[Any], Any],
+    items: Sequence[Any],
+    spec: EngineSpec,
+    on_result: Callable[[int, Any], None] | None = None,
+) -> list[Any]:
+    """``[fn(x) for x in items]`` on the engine of ``spec`` (the benchmarks' trials).
+
+    ``on_result(index, value)`` is called as each finishes. Raises ``RuntimeError`` naming
+    the item if a call raised or its worker died twice.
+    """
+    out: list[Any] = [None] * len(items)
+    with Engine(spec) as engine:
+        for done in engine.map(fn, items):
+            if done.error is not None:
+                raise RuntimeError(f"item {done.index}: {done.error}")
+            out[done.index] = done.value
+            if on_result is not None:
+                on_result(done.index, done.value)
+    return out
