@@ -65,17 +65,20 @@ def cli(*args: str, env: dict[str, str] | None = None) -> tuple[float, dict[str,
 
 
 def simulate(folder: Path, n: int, steps: int, prefix: str) -> None:
+    """``n`` sessions ``underhand simulate --seed K --steps STEPS`` (in this process)."""
+    from typer.testing import CliRunner
+
+    from underhand_cli.cli import app
+
     folder.mkdir(parents=True, exist_ok=True)
+    runner = CliRunner()
     for k in range(n):
-        cli(
-            "simulate",
-            "--seed",
-            str(k),
-            "--steps",
-            str(steps),
-            "-o",
-            str(folder / f"{prefix}{k}.mcap"),
+        out = str(folder / f"{prefix}{k}.mcap")
+        result = runner.invoke(
+            app, ["simulate", "--seed", str(k), "--steps", str(steps), "-o", out]
         )
+        if result.exit_code != 0:
+            raise SystemExit(f"simulate failed: {result.stderr}")
 
 
 def batch(inputs: Path, out: Path, *extra: str) -> tuple[float, dict[str, Any]]:

@@ -157,8 +157,8 @@ def _drive(
     wall = time.perf_counter() - t0
     runs = [records[str(j.input)] for j in jobs]
     for r in runs:
-        for line in r["warnings"]:
-            warn(c, line)
+        for line in r["warnings"]:  # each names its input
+            warn(c, line if line.startswith(r["input"]) else f"{r['input']}: {line}")
     if not c.json:
         _table(command, runs)
         for r in runs:
