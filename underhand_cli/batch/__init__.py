@@ -29,6 +29,7 @@ from underhand_cli.batch.options import (
     ReplayOptions,
     check_positive,
     check_seed,
+    options_from,
 )
 from underhand_cli.batch.reports import (
     CSV_COLUMNS,
@@ -68,6 +69,7 @@ __all__ = [
     "job_key",
     "job_seed",
     "map_ordered",
+    "options_from",
     "output_for",
     "peak_rss_mib",
     "plan_file",

@@ -9,9 +9,10 @@ batch validates its options once before any job starts, and the record's
 from __future__ import annotations
 
 import math
-from dataclasses import asdict, dataclass
+from collections.abc import Mapping
+from dataclasses import asdict, dataclass, fields
 from pathlib import Path
-from typing import Any
+from typing import Any, TypeVar
 
 from underhand_cli.errors import UsageError
 
@@ -24,7 +25,10 @@ __all__ = [
     "ReplayOptions",
     "check_positive",
     "check_seed",
+    "options_from",
 ]
+
+T = TypeVar("T")
 
 #: Largest --pair-tolerance, s: any window longer than a session pairs the same way, and
 #: the window is added to int64 nanosecond times.
@@ -47,6 +51,14 @@ def check_seed(seed: int) -> None:
     """Refuse a seed numpy's generator does not take."""
     if seed < 0:
         raise UsageError(f"--seed must be a non-negative integer, found {seed}")
+
+
+def options_from(cls: type[T], params: Mapping[str, Any], **aliases: str) -> T:
+    """A record of ``cls`` from a command's parsed parameters: each field from the parameter
+    of its name (or ``aliases[field]``); a field the command has no parameter for keeps its
+    default."""
+    names = {f.name: aliases.get(f.name, f.name) for f in fields(cls)}  # type: ignore[arg-type]
+    return cls(**{field: params[name] for field, name in names.items() if name in params})
 
 
 def _flag(name: str, value: Any) -> list[str]:

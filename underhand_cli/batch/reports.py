@@ -19,30 +19,12 @@ from pathlib import Path
 from typing import Any
 
 from underhand_cli.atomic import atomic_path
+from underhand_cli.batch.runner import RUN_KEYS
 
 __all__ = ["CSV_COLUMNS", "aggregate", "batch_exit_code", "write_csv", "write_junit"]
 
 #: The CSV columns: the scalar keys of a run record.
-CSV_COLUMNS = (
-    "input",
-    "output",
-    "command",
-    "status",
-    "exit_code",
-    "error",
-    "resumed",
-    "seed",
-    "input_sha256",
-    "seconds",
-    "attempts",
-    "worker",
-    "peak_rss_mib",
-    "iterations",
-    "converged",
-    "max_joint_error_rad",
-    "max_position_error_mm",
-    "reached_fraction",
-)
+CSV_COLUMNS = tuple(k for k in RUN_KEYS if k not in ("key", "gates", "warnings", "summary"))
 
 _FIGURES = ("seconds", "iterations", "max_joint_error_rad", "max_position_error_mm")
 

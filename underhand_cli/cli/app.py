@@ -353,20 +353,10 @@ def estimate(
     def body() -> dict[str, Any]:
         from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
 
-        from underhand_cli.batch import EstimateOptions, Gates, estimate_file
+        from underhand_cli.batch import EstimateOptions, Gates, estimate_file, options_from
 
-        options = EstimateOptions(
-            hand=hand,
-            particles=particles,
-            tracking_particles=tracking_particles,
-            sigma_position=sigma_position,
-            sigma_rotation=sigma_rotation,
-            refine=refine,
-            estimate_stiffness=estimate_stiffness,
-            pair_tolerance=pair_tolerance,
-            strict=strict,
-        )
-        gates = Gates(require_converged=require_converged, max_joint_error=max_joint_error)
+        options = options_from(EstimateOptions, ctx.params)
+        gates = options_from(Gates, ctx.params)
         gates.validate("estimate")
         with Progress(
             TextColumn("[bold]estimate[/bold]"),

@@ -192,24 +192,36 @@ def _drive(
     return doc, batch_exit_code(runs)
 
 
-def _finish(c: Ctx, drive: Any) -> None:
-    """Run ``drive`` (which returns the document and exit code) under :func:`run`."""
+def _launch(ctx: typer.Context, command: str, options_cls: type, **aliases: str) -> None:
+    """Run ``batch COMMAND`` from its parsed parameters under :func:`run`, then exit with
+    the batch's code."""
+    from underhand_cli.batch import EngineSpec, Gates, options_from
+
+    p = ctx.params
+    c = _ctx(ctx, p["json_mode"])
     code = 0
 
     def body() -> dict[str, Any]:
         nonlocal code
-        doc, code = drive()
-        return dict(doc)
+        doc, code = _drive(
+            c,
+            command,
+            p["inputs"],
+            p["out_dir"],
+            options_from(options_cls, p, **aliases),
+            options_from(Gates, p),
+            p["seed"],
+            options_from(EngineSpec, p),
+            resume=p["resume"],
+            force=p["force"],
+            csv=p["csv"],
+            junit=p["junit"],
+        )
+        return doc
 
     run(c, body)
     if code:
         raise typer.Exit(code)
-
-
-def _engine(jobs: int, scheduler: str | None, workers: int | None, threads: int) -> Any:
-    from underhand_cli.batch import EngineSpec
-
-    return EngineSpec(jobs=jobs, scheduler=scheduler, workers=workers, numba_threads=threads)
 
 
 @batch_app.command("estimate")
@@ -259,38 +271,9 @@ def batch_estimate(
     json_mode: JsonOpt = False,
 ) -> None:
     """Estimate every input session: DIR/<stem>.estimate.mcap each."""
-    from underhand_cli.batch import EstimateOptions, Gates
+    from underhand_cli.batch import EstimateOptions
 
-    c = _ctx(ctx, json_mode)
-    options = EstimateOptions(
-        hand=hand,
-        particles=particles,
-        tracking_particles=tracking_particles,
-        sigma_position=sigma_position,
-        sigma_rotation=sigma_rotation,
-        refine=refine,
-        estimate_stiffness=estimate_stiffness,
-        pair_tolerance=pair_tolerance,
-        strict=strict,
-    )
-    gates = Gates(require_converged=require_converged, max_joint_error=max_joint_error)
-    _finish(
-        c,
-        lambda: _drive(
-            c,
-            "estimate",
-            inputs,
-            out_dir,
-            options,
-            gates,
-            seed,
-            _engine(jobs, scheduler, workers, numba_threads),
-            resume=resume,
-            force=force,
-            csv=csv,
-            junit=junit,
-        ),
-    )
+    _launch(ctx, "estimate", EstimateOptions)
 
 
 @batch_app.command("replay")
@@ -326,30 +309,9 @@ def batch_replay(
     json_mode: JsonOpt = False,
 ) -> None:
     """Replay every input plan on the simulated hand: DIR/<stem>.replay.mcap each."""
-    from underhand_cli.batch import Gates, ReplayOptions
+    from underhand_cli.batch import ReplayOptions
 
-    c = _ctx(ctx, json_mode)
-    options = ReplayOptions(
-        noise=noise, closed_loop=closed_loop, hand=hand, raw_perception=raw_perception
-    )
-    gates = Gates(max_position_error=max_position_error, min_reached=min_reached)
-    _finish(
-        c,
-        lambda: _drive(
-            c,
-            "replay",
-            inputs,
-            out_dir,
-            options,
-            gates,
-            seed,
-            _engine(jobs, scheduler, workers, numba_threads),
-            resume=resume,
-            force=force,
-            csv=csv,
-            junit=junit,
-        ),
-    )
+    _launch(ctx, "replay", ReplayOptions)
 
 
 @batch_app.command("plan")
@@ -393,37 +355,6 @@ def batch_plan(
     json_mode: JsonOpt = False,
 ) -> None:
     """Plan one path from every input estimate: DIR/<stem>.plan.mcap each."""
-    from underhand_cli.batch import Gates, PlanOptions
+    from underhand_cli.batch import PlanOptions
 
-    c = _ctx(ctx, json_mode)
-    options = PlanOptions(
-        letter=letter,
-        text=text,
-        waypoints=waypoints_file,
-        random_se3=random_se3,
-        size=size,
-        spacing=spacing,
-        plane=plane,
-        hand=hand,
-        method=method,
-        max_iterations=max_iterations,
-        tolerance=tolerance,
-    )
-    gates = Gates(max_position_error=max_position_error, min_reached=min_reached)
-    _finish(
-        c,
-        lambda: _drive(
-            c,
-            "plan",
-            inputs,
-            out_dir,
-            options,
-            gates,
-            seed,
-            _engine(jobs, scheduler, workers, numba_threads),
-            resume=resume,
-            force=force,
-            csv=csv,
-            junit=junit,
-        ),
-    )
+    _launch(ctx, "plan", PlanOptions, waypoints="waypoints_file")

@@ -145,22 +145,10 @@ def register(app: typer.Typer) -> None:
         c = _ctx(ctx, json_mode)
 
         def body() -> dict[str, Any]:
-            from underhand_cli.batch import Gates, PlanOptions, plan_file
+            from underhand_cli.batch import Gates, PlanOptions, options_from, plan_file
 
-            options = PlanOptions(
-                letter=letter,
-                text=text,
-                waypoints=waypoints_file,
-                random_se3=random_se3,
-                size=size,
-                spacing=spacing,
-                plane=plane,
-                hand=hand,
-                method=method,
-                max_iterations=max_iterations,
-                tolerance=tolerance,
-            )
-            gates = Gates(max_position_error=max_position_error, min_reached=min_reached)
+            options = options_from(PlanOptions, ctx.params, waypoints="waypoints_file")
+            gates = options_from(Gates, ctx.params)
             gates.validate("plan")
             summary, _ = plan_file(
                 from_file,
@@ -228,12 +216,10 @@ def register(app: typer.Typer) -> None:
         c = _ctx(ctx, json_mode)
 
         def body() -> dict[str, Any]:
-            from underhand_cli.batch import Gates, ReplayOptions, replay_file
+            from underhand_cli.batch import Gates, ReplayOptions, options_from, replay_file
 
-            options = ReplayOptions(
-                noise=noise, closed_loop=closed_loop, hand=hand, raw_perception=raw_perception
-            )
-            gates = Gates(max_position_error=max_position_error, min_reached=min_reached)
+            options = options_from(ReplayOptions, ctx.params)
+            gates = options_from(Gates, ctx.params)
             gates.validate("replay")
             summary, result = replay_file(
                 plan_file,
