@@ -26,7 +26,6 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import resource
 import shutil
 import statistics
 import subprocess
@@ -89,17 +88,16 @@ def batch(inputs: Path, out: Path, *extra: str) -> tuple[float, dict[str, Any]]:
 
 
 def single_rss(log: Path, particles: int) -> float:
-    """Peak RSS of one ``underhand estimate`` process, MiB."""
-    before = resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss
-    subprocess.run(
-        [UNDERHAND, "estimate", str(log), "--particles", str(particles), "--json"],
-        capture_output=True,
-        check=True,
+    """Peak RSS of one ``underhand estimate`` process, MiB (its only child's ru_maxrss,
+    read by a fresh Python process, so no earlier child counts)."""
+    code = (
+        "import resource, subprocess, sys\n"
+        "subprocess.run(sys.argv[1:], capture_output=True, check=True)\n"
+        "print(resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss)\n"
     )
-    after = resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss
-    if after <= before:
-        print("warning: ru_maxrss of children did not grow; the figure is a lower bound")
-    return after / 1024
+    args = [UNDERHAND, "estimate", str(log), "--particles", str(particles), "--json"]
+    out = subprocess.run([sys.executable, "-c", code, *args], capture_output=True, text=True)
+    return float(out.stdout.strip().splitlines()[-1]) / 1024
 
 
 def cluster_start() -> float:

@@ -366,6 +366,8 @@ def test_ctrl_c_keeps_finished_outputs_and_leaves_no_partial_one(
         stdout=subprocess.PIPE,
         stderr=subprocess.PIPE,
         start_new_session=True,
+        # A shell's background job ignores SIGINT, and a child inherits that: restore it.
+        preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL),
     )
     deadline = time.monotonic() + 300
     while time.monotonic() < deadline and not list(out.glob("*.estimate.mcap")):
