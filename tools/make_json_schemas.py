@@ -30,6 +30,9 @@ from underhand_cli.cli import app  # noqa: E402
 OUT = ROOT / "docs" / "json"
 #: Keys whose value is a map (topic -> count, record name -> record), not a fixed key set.
 MAPS = {"messages", "metadata"}
+#: Keys that are ``null`` by design when there is nothing to summarise (the aggregate's
+#: statistics over zero runs), whether or not the examples happen to show it.
+NULLABLE = {"median", "mean", "max"}
 _TYPES = {bool: "boolean", int: "integer", float: "number", str: "string", type(None): "null"}
 
 
@@ -38,6 +41,8 @@ def _merge(values: list[Any], key: str = "") -> dict[str, Any]:
     kinds = {_TYPES.get(type(v), "object" if isinstance(v, dict) else "array") for v in values}
     if kinds == {"null"}:
         return {}
+    if key in NULLABLE:
+        kinds.add("null")
     if "integer" in kinds and "number" in kinds:
         kinds.discard("integer")
     out: dict[str, Any] = {"type": sorted(kinds) if len(kinds) > 1 else next(iter(kinds))}

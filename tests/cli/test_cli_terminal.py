@@ -312,7 +312,7 @@ def test_compiling_prints_one_line_on_stderr(
 
     run(Ctx(json=True), body)
     out, err = capsys.readouterr()
-    assert json.loads(out) == {"ok": True}
+    assert json.loads(out) == {"ok": True, "warnings": []}  # fixed keys (issue 13)
     lines = [line for line in err.splitlines() if "compiling" in line]
     assert len(lines) == 1, err
     assert lines[0].startswith("numba is compiling the motion-model kernels to machine code")
