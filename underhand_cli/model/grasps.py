@@ -66,10 +66,19 @@ class Grasp:
     Attributes:
         config: ``(n_joints,) float64, rad``: the true joint configuration.
         pom_in_grasp: ``T_grasp_pom``, the fixed POM pose in the grasp frame.
+        motors: ``(n_fingers,) float64, rad``: the absolute motor positions that hold it
+            (a grasp closed on an object, :mod:`~underhand_cli.model.closing`); None: derived
+            from the equilibrium tension.
+        contacts: ``(n_contacts, 3) float64, m``: where the pads touch the object, in the
+            distal-link frames (closed grasps); None: the hand's own contact points.
+        object_name: The object closed on (``C``, ``cylinder:0.04``); empty for sampled grasps.
     """
 
     config: FloatArray
     pom_in_grasp: Pose
+    motors: FloatArray | None = None
+    contacts: FloatArray | None = None
+    object_name: str = ""
 
 
 def _grasp_ok(model: MotionModel, c: FloatArray, spec: GraspSpec) -> FloatArray:

@@ -79,7 +79,15 @@ class Finger:
         link_thickness: Link thickness, m (for drawing).
         contacts_local: ``(K, 3) float64, m``: contact points in the distal-link frame,
             ``(along, inward, lateral)``.
-        limits: ``(2, 2) float64, rad``: ``[[p_lo, p_hi], [d_lo, d_hi]]``.
+        limits: ``(2, 2) float64, rad``: ``[[p_lo, p_hi], [d_lo, d_hi]]``, the hard stops
+            (mechanical: the simulated physical hand never passes them).
+        rest: ``(2,) float64, rad``: the spring-neutral angles ``(p, d)`` (no spring torque
+            there; separate from the kinematic zero, where a link points along ``+z``).
+        pad_radius: Radius of the fingertip pad arc, m (the surface closing grasps touch).
+        pad_centre: ``(2,) float64, m``: ``(along, inward)`` of the pad arc centre in the
+            distal-link frame.
+        marker_local: ``(3,) float64, m``: the fingertip marker (on the back of the tip) in
+            the distal-link frame, ``(along, inward, lateral)``: ``/truth/fingertips``.
     """
 
     name: str
@@ -92,6 +100,12 @@ class Finger:
     link_thickness: float
     contacts_local: FloatArray
     limits: FloatArray
+    rest: FloatArray = dataclasses.field(default_factory=lambda: np.zeros(2))
+    pad_radius: float = 0.010475
+    pad_centre: FloatArray = dataclasses.field(default_factory=lambda: np.array([0.0375, 0.00147]))
+    marker_local: FloatArray = dataclasses.field(
+        default_factory=lambda: np.array([0.0375, -0.009, 0.0])
+    )
 
 
 @dataclass(frozen=True)
@@ -164,6 +178,21 @@ class HandModel:
         """``(n_joints, 2) float64, rad``: lower and upper limit of every joint."""
         return np.concatenate([f.limits for f in self.fingers], axis=0)
 
+    @property
+    def rest_angles(self) -> FloatArray:
+        """``(n_joints,) float64, rad``: the spring-neutral angle of every joint."""
+        return np.concatenate([f.rest for f in self.fingers])
+
+    @property
+    def marker_points(self) -> FloatArray:
+        """``(F, 3) float64, m``: each finger's fingertip marker in its distal-link frame."""
+        return np.stack([f.marker_local for f in self.fingers])
+
+    def with_contacts(self, contacts: FloatArray) -> HandModel:
+        """A copy whose contact points are ``contacts``, ``(n_contacts, 3) m``, in order."""
+        current = np.concatenate([f.contacts_local for f in self.fingers])
+        return self.with_contact_offsets(np.asarray(contacts, dtype=np.float64) - current)
+
     def with_parameters(self, **changes: Any) -> HandModel:
         """A copy with some scalar parameters changed (e.g. ``k_proximal=0.022``)."""
         return dataclasses.replace(self, **changes)
@@ -210,6 +239,10 @@ class HandModel:
                     "contacts_local_m": f.contacts_local.tolist(),
                     "proximal_limits_rad": f.limits[0].tolist(),
                     "distal_limits_rad": f.limits[1].tolist(),
+                    "rest_rad": f.rest.tolist(),
+                    "pad_radius_m": f.pad_radius,
+                    "pad_centre_m": f.pad_centre.tolist(),
+                    "marker_local_m": f.marker_local.tolist(),
                 }
                 for f in self.fingers
             ],
@@ -342,6 +375,26 @@ def _parse_finger(doc: _Doc, abduction: float) -> Finger:
     for key, (lo, hi) in zip(("proximal_limits", "distal_limits"), limits, strict=True):
         if not lo < hi:
             raise doc.fail(key, f"expected [lower, upper] with lower < upper, found {[lo, hi]}")
+    # Optional keys (older files): springs neutral at the kinematic zero, the CAD pad.
+    rest = np.zeros(2)
+    for i, key in enumerate(("proximal_rest", "distal_rest")):
+        if key in doc.table:
+            rest[i] = doc.number(key, at_most=MAX_JOINT_ANGLE_RAD, unit_hint=_RADIANS)
+    pad_radius = (
+        doc.number("pad_radius", positive=True, at_most=MAX_LENGTH_M, unit_hint=_METRES)
+        if "pad_radius" in doc.table
+        else 0.010475
+    )
+    pad_centre = (
+        doc.vector("pad_centre", 2, at_most=MAX_LENGTH_M, unit_hint=_METRES)
+        if "pad_centre" in doc.table
+        else np.array([lengths["distal_length"], 0.00147])
+    )
+    marker = (
+        doc.vector("marker", 3, at_most=MAX_LENGTH_M, unit_hint=_METRES)
+        if "marker" in doc.table
+        else np.array([lengths["distal_length"], -lengths["link_thickness"] / 2, 0.0])
+    )
     return Finger(
         name=name,
         base_in_palm=base,
@@ -353,6 +406,10 @@ def _parse_finger(doc: _Doc, abduction: float) -> Finger:
         link_thickness=lengths["link_thickness"],
         contacts_local=contacts,
         limits=limits,
+        rest=rest,
+        pad_radius=pad_radius,
+        pad_centre=pad_centre,
+        marker_local=marker,
     )
 
 
@@ -490,6 +547,16 @@ def hand_from_dict(data: Mapping[str, Any]) -> HandModel:
             link_thickness=num(f["link_thickness_m"]),
             contacts_local=np.array(f["contacts_local_m"], dtype=np.float64).reshape(-1, 3),
             limits=vec([f["proximal_limits_rad"], f["distal_limits_rad"]], (2, 2)),
+            rest=vec(f.get("rest_rad", [0.0, 0.0]), (2,)),
+            pad_radius=num(f.get("pad_radius_m", 0.010475)),
+            pad_centre=vec(f.get("pad_centre_m", [num(f["distal_length_m"]), 0.00147]), (2,)),
+            marker_local=vec(
+                f.get(
+                    "marker_local_m",
+                    [num(f["distal_length_m"]), -num(f["link_thickness_m"]) / 2, 0.0],
+                ),
+                (3,),
+            ),
         )
         for f in data["fingers"]
     )

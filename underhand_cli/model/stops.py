@@ -96,6 +96,7 @@ def _solve_active_set(
     stops: FloatArray,
     slack: BoolArray,
     settings: SolverSettings,
+    rest: FloatArray,
 ) -> tuple[FloatArray, FloatArray, FloatArray, bool, int]:
     """Newton-KKT for one active set: joints with a finite ``stops[j]`` held there, tendons
     with ``slack[i]`` carrying no load. Returns ``(c, lam, mu, converged, iterations)``
@@ -115,7 +116,7 @@ def _solve_active_set(
 
     def gradient(c: FloatArray) -> FloatArray:
         tension = arrays.k_tendon * _tendon_stretch(arrays, c, motors) * taut
-        return np.asarray(kdiag * c - tension[finger] * rvec, dtype=np.float64)
+        return np.asarray(kdiag * (c - rest) - tension[finger] * rvec, dtype=np.float64)
 
     c = c_start.copy()
     c[held] = stops[held]
@@ -160,9 +161,11 @@ def _equilibrium_with_stops(
     motors: FloatArray,
     distances: FloatArray,
     settings: SolverSettings,
+    rest: FloatArray,
 ) -> tuple[FloatArray, bool, int]:
     """The energy minimum with joint stops and one-sided tendons at fixed ``motors``:
-    a primal-dual active-set loop around :func:`_solve_active_set`."""
+    a primal-dual active-set loop around :func:`_solve_active_set` (springs neutral at
+    ``rest``, ``(n,) rad``)."""
     n = c_start.shape[0]
     F = n // 2
     lo, hi = limits[:, 0], limits[:, 1]
@@ -179,7 +182,7 @@ def _equilibrium_with_stops(
             return c_start, False, total  # the active set cycles
         seen.add(key)
         c_new, lam, mu, ok, its = _solve_active_set(
-            arrays, c, motors, distances, stops, slack, settings
+            arrays, c, motors, distances, stops, slack, settings, rest
         )
         total += its
         if not ok:
@@ -241,7 +244,8 @@ def solve_with_stops(
 ) -> StopSolve:
     """The equilibrium of a hand with joint stops after the motor step ``du``.
 
-    Minimises ``sum_i 1/2 k_p theta_p^2 + 1/2 k_d theta_d^2 + 1/2 k_t max(s_i, 0)^2`` subject
+    Minimises ``sum_i 1/2 k_p (theta_p - rest_p)^2 + 1/2 k_d (theta_d - rest_d)^2
+    + 1/2 k_t max(s_i, 0)^2`` (springs neutral at the hand's rest angles) subject
     to the rigid-grasp distances and the joint limits, at the absolute motor positions
     ``motors + du`` (tendon stretch ``s_i = r_m u_i - r_p theta_p - r_d theta_d``; a slack
     tendon, ``s_i <= 0``, carries no load). The limits are mechanical stops: exact
@@ -273,6 +277,7 @@ def solve_with_stops(
         distances = np.linalg.norm(q[arrays.pairs[:, 0]] - q[arrays.pairs[:, 1]], axis=-1)
     d = np.asarray(distances, dtype=np.float64)
     limits = model.hand.joint_limits
+    rest = model.hand.rest_angles
     big = float(np.max(np.abs(step))) if step.size else 0.0
     pieces = max(1, int(np.ceil(big / _STOP_SUBSTEP_RAD - 1e-12)))
     c, done, total = c0, 0.0, 0
@@ -281,7 +286,7 @@ def solve_with_stops(
         fractions = done + (1.0 - done) * np.arange(1, pieces + 1) / pieces
         for frac in fractions:
             c_new, ok, its = _equilibrium_with_stops(
-                arrays, limits, c, u0 + frac * step, d, model.settings
+                arrays, limits, c, u0 + frac * step, d, model.settings, rest
             )
             total += its
             # A sub-step that moves a joint far has crossed a fold (the equilibrium it
@@ -314,7 +319,7 @@ def _settle_with_stops(
     for k in range(1, pieces + 1):
         here = start + (limits - start) * (k / pieces)
         c_new, ok, its = _equilibrium_with_stops(
-            model.arrays, here, c, u, distances, model.settings
+            model.arrays, here, c, u, distances, model.settings, model.hand.rest_angles
         )
         total += its
         if not ok or float(np.max(np.abs(c_new - c))) > _STOP_MAX_JOINT_STEP_RAD:
