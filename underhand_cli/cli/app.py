@@ -22,6 +22,7 @@ from underhand_cli.atomic import check_output_path
 from underhand_cli.cli.common import ForceOpt, JsonOpt, SeedOpt, _ctx, console, run, warn
 from underhand_cli.cli.ingest_cmd import register as register_ingest
 from underhand_cli.cli.plan_cmd import register as register_plan
+from underhand_cli.cli.workspace_cmd import register as register_workspace
 from underhand_cli.errors import LogWriteError, OutputPathError, UsageError
 from underhand_cli.logio import summarize
 from underhand_cli.model import SHIPPED_HANDS, HandModel, load_hand, resolve_hand
@@ -42,6 +43,7 @@ hands_app = typer.Typer(help="Show the shipped or a custom hand description.", n
 app.add_typer(hands_app, name="hands")
 register_ingest(app)
 register_plan(app)
+register_workspace(app)
 
 HandOpt = Annotated[
     str, typer.Option("--hand", help=f"Hand: {' | '.join(SHIPPED_HANDS)} | PATH.toml.")

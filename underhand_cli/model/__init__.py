@@ -8,13 +8,23 @@
 * :mod:`~underhand_cli.model.sim`, :mod:`~underhand_cli.model.stops`,
   :mod:`~underhand_cli.model.grasps`: the simulated "real" hand, its joint stops and slack
   tendons, and its grasps.
+* :mod:`~underhand_cli.model.closing`: grasps made by closing the motors on an object.
+* :mod:`~underhand_cli.model.workspace`: the object's straight-line travel within a grasp.
 * :mod:`~underhand_cli.model.simulate`: simulated sessions, written in the common schema.
 
 It may use :mod:`underhand_cli.logio` and the foundations, never estimate, plan or cli.
 """
 
+from underhand_cli.model.closing import (
+    OBJECT_PRESETS,
+    SHAPES,
+    GraspObject,
+    close_grasps,
+    parse_object,
+)
 from underhand_cli.model.grasps import Grasp, GraspSpec, sample_grasps
 from underhand_cli.model.hand import SHIPPED_HANDS, Finger, HandModel, load_hand, resolve_hand
+from underhand_cli.model.kinematics import fingertip_markers
 from underhand_cli.model.motion import MotionModel
 from underhand_cli.model.sim import NoiseProfile, SimulatedHand, noise_profile
 from underhand_cli.model.simulate import (
@@ -28,23 +38,43 @@ from underhand_cli.model.simulate import (
 from underhand_cli.model.stops import JOINT_STOP_TOLERANCE_RAD, solve_with_stops
 from underhand_cli.model.transforms import frame_transforms
 from underhand_cli.model.types import MotionResult, SolverSettings
+from underhand_cli.model.workspace import (
+    AXES,
+    REASONS,
+    GraspWorkspace,
+    LineTravel,
+    letter_fits,
+    measure_workspace,
+)
 
 __all__ = [
+    "AXES",
     "JOINT_STOP_TOLERANCE_RAD",
+    "OBJECT_PRESETS",
+    "REASONS",
+    "SHAPES",
     "SHIPPED_HANDS",
     "Finger",
     "Grasp",
+    "GraspObject",
     "GraspSpec",
+    "GraspWorkspace",
     "HandModel",
+    "LineTravel",
     "MotionModel",
     "MotionResult",
     "NoiseProfile",
     "SimulatedHand",
     "SimulatedSession",
     "SolverSettings",
+    "close_grasps",
+    "fingertip_markers",
     "frame_transforms",
+    "letter_fits",
     "load_hand",
+    "measure_workspace",
     "noise_profile",
+    "parse_object",
     "real_hand_from_metadata",
     "real_hand_parameters",
     "resolve_hand",

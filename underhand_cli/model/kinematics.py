@@ -26,6 +26,7 @@ __all__ = [
     "HandArrays",
     "contact_normals",
     "contact_points",
+    "fingertip_markers",
     "grasp_frames",
     "hand_arrays",
     "link_poses",
@@ -144,6 +145,14 @@ def contact_points(arrays: HandArrays, c: FloatArray) -> FloatArray:
 def contact_centres(arrays: HandArrays, c: FloatArray) -> FloatArray:
     """Per-finger contact centres ``(N, F, 3) m``, the points the rigidity acts on."""
     return _points(arrays, c, arrays.centre_local, np.arange(len(arrays.lp), dtype=np.int64))
+
+
+def fingertip_markers(hand: HandModel, c: FloatArray) -> FloatArray:
+    """The fingertip markers ``(N, F, 3) m`` in the palm frame (``Finger.marker_local``, on
+    the back of each tip): the ground truth a side camera gives (``/truth/fingertips``)."""
+    arrays = hand_arrays(hand)
+    F = len(hand.fingers)
+    return _points(arrays, np.asarray(c, dtype=np.float64), hand.marker_points, np.arange(F))
 
 
 def contact_normals(hand: HandModel, c: FloatArray) -> FloatArray:

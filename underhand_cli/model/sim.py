@@ -14,20 +14,21 @@ paper     POM observed with sigma 0.5 mm and 0.01 rad (AprilTag level); actuatio
 harsh     twice every number of ``paper``.
 ========  ===========================================================================
 
-Joint stops
------------
+Joint stops (the physical hand, the default)
+--------------------------------------------
 The motion model (:mod:`underhand_cli.model.motion`) has no joint limits: its energy is quadratic
 in every joint and its tendons push as well as pull, so a commanded motion can take a joint
-past the mechanical stop of the real finger (``distal >= 0``, ``proximal >= -0.1`` rad on
-Model O). With ``joint_stops=True`` the simulated hand is mechanical: each joint limit is a
-stop (an exact constraint while the stop pushes), a tendon carries load only while
-stretched (a slack tendon cannot push), and a step is solved as the constrained energy
-minimum at the *absolute* motor positions (the tendon stretch
+past the mechanical stop of the real finger. The simulated hand is mechanical by default
+(``joint_stops=True``): each joint limit of the hand description is a hard stop (an exact
+constraint while the stop pushes), a tendon carries load only while stretched (a slack tendon
+cannot push), the springs are neutral at the description's rest angles, and a step is solved
+as the constrained energy minimum at the *absolute* motor positions (the tendon stretch
 ``s_i = r_m u_i - r_p theta_p - r_d theta_d``, motor zero = no tendon wound). A joint that
 meets its stop stays there (within :data:`JOINT_STOP_TOLERANCE_RAD`) while the rest of the
 hand and the object keep moving, as on the real hand; a step whose equilibrium vanishes on
-the way (a snap-through) is refused. See :func:`solve_with_stops`. Without stops (the
-default, which every existing caller gets) ``execute`` is the motion model's step.
+the way (a snap-through) is refused. See :func:`solve_with_stops`. Its grasps are closed on
+an object (:mod:`~underhand_cli.model.closing`). ``joint_stops=False`` (``--ideal``) is the
+estimator's own model: ``execute`` is the motion model's step and grasps are sampled.
 
 Every random number comes from the injected :class:`numpy.random.Generator`.
 """
@@ -41,6 +42,7 @@ import numpy as np
 import numpy.typing as npt
 
 from underhand_cli.errors import UsageError
+from underhand_cli.model.closing import GraspObject, close_on_object, parse_object
 from underhand_cli.model.grasps import Grasp, GraspSpec, sample_grasps
 from underhand_cli.model.hand import HandModel
 from underhand_cli.model.kinematics import (
@@ -48,10 +50,17 @@ from underhand_cli.model.kinematics import (
     hand_arrays,
 )
 from underhand_cli.model.motion import MotionModel
-from underhand_cli.model.stops import _settle_with_stops, _tendon_stretch, solve_with_stops
+from underhand_cli.model.stops import (
+    _settle_with_stops,
+    _tendon_stretch,
+    physical_tension,
+    solve_with_stops,
+)
 from underhand_cli.se3 import Pose, compose, matrix_from_rotvec
 
 __all__ = [
+    "DEFAULT_OBJECTS",
+    "SQUEEZE_TENSION_N",
     "NoiseProfile",
     "SimulatedHand",
     "noise_profile",
@@ -89,6 +98,16 @@ class NoiseProfile:
     contact_offset: float
 
 
+#: The tendon tension closed grasps are squeezed to, N. Not published: the Dynamixel drivers
+#: of OpenHand command positions, not forces. 3 N is about twice the tension that flexes a
+#: free finger from its rest angle to a fingertip grasp of a 35-50 mm object with the
+#: shipped springs, so every pad presses on the object.
+SQUEEZE_TENSION_N = 3.0
+
+#: The object each hand closes on when none is given: the T42 recording's 35 mm cylinder,
+#: and the paper's Model O cylinder (C, a plausible guess of its size).
+DEFAULT_OBJECTS = {"t42": "cylinder:0.035", "model_o": "C"}
+
 _PAPER = NoiseProfile("paper", 0.5e-3, 0.01, 0.01, 0.20, 1e-3)
 
 
@@ -122,11 +141,16 @@ class SimulatedHand:
             when omitted.
         backend: Motion-model backend.
         spec: What grasp to sample when ``grasp`` is omitted (an "object").
-        joint_stops: Give the hand mechanical joint stops (module docstring, "Joint
-            stops"): ``execute`` solves with :func:`solve_with_stops`, and the grasp is first
-            settled at its motors with the stops (a grasp past a limit is pushed back to
-            it). False (the default): ``execute`` is the motion model's step, which
-            ignores the joint limits.
+        joint_stops: The physical hand (the default): mechanical joint stops, one-sided
+            tendons and springs neutral at the rest angles (module docstring, "Joint
+            stops"); ``execute`` solves with :func:`solve_with_stops`, a grasp is closed on
+            ``obj`` (:mod:`~underhand_cli.model.closing`) unless given, and a given grasp
+            is first settled at its motors with the stops (one past a limit is pushed back
+            to it). False: the *ideal* hand (``--ideal``), the estimator's own motion model:
+            sampled grasps (``spec``), ``execute`` is the motion model's step, which ignores
+            the joint limits, lets a tendon push and has its springs neutral at 0.
+        obj: The object a physical hand closes on; default :data:`DEFAULT_OBJECTS`.
+        squeeze_tension: The tendon tension of a closed grasp, N.
 
     Attributes:
         real_hand: The hand with the profile's parameter errors applied.
@@ -143,7 +167,9 @@ class SimulatedHand:
         backend: str = "numba",
         spec: GraspSpec | None = None,
         *,
-        joint_stops: bool = False,
+        joint_stops: bool = True,
+        obj: GraspObject | None = None,
+        squeeze_tension: float = SQUEEZE_TENSION_N,
     ) -> None:
         self.nominal = nominal
         self.joint_stops = bool(joint_stops)
@@ -166,19 +192,34 @@ class SimulatedHand:
             k_tendon=nominal.k_tendon * scale[2],
         ).with_contact_offsets(offsets)
         self.model = MotionModel(self.real_hand, backend=backend)  # type: ignore[arg-type]
-        if grasp is None:
+        self.obj: GraspObject | None = None
+        if grasp is None and self.joint_stops:
+            self.obj = obj or parse_object(DEFAULT_OBJECTS.get(nominal.name, "C"))
+            grasp = close_on_object(self.model, self.obj, rng, squeeze_tension=squeeze_tension)
+        elif grasp is None:
             grasp = sample_grasps(self.model, 1, rng, spec)[0]
+        if grasp.contacts is not None:
+            # The pads touch the object where closing put them: the real contact points.
+            self.real_hand = self.real_hand.with_contacts(grasp.contacts)
+            self.model = MotionModel(self.real_hand, backend=backend)  # type: ignore[arg-type]
         self.grasp = grasp
         self.config = grasp.config.copy()
-        tension = self.model.equilibrium_tension(self.config[None])[0]
         hand = self.real_hand
-        # Motor zero: no tendon wound. u r_m = r_p theta_p + r_d theta_d + stretch.
-        tp, td = self.config[0::2], self.config[1::2]
-        self.motors = (
-            hand.proximal_pulley_radius * tp
-            + hand.distal_pulley_radius * td
-            + tension / hand.k_tendon
-        ) / hand.spool_radius
+        if grasp.motors is not None:
+            self.motors = np.asarray(grasp.motors, dtype=np.float64).copy()
+        else:
+            tension = (
+                physical_tension(self.model, self.config)
+                if self.joint_stops
+                else self.model.equilibrium_tension(self.config[None])[0]
+            )
+            # Motor zero: no tendon wound. u r_m = r_p theta_p + r_d theta_d + stretch.
+            tp, td = self.config[0::2], self.config[1::2]
+            self.motors = (
+                hand.proximal_pulley_radius * tp
+                + hand.distal_pulley_radius * td
+                + tension / hand.k_tendon
+            ) / hand.spool_radius
         self.failed_steps = 0
         q = contact_centres(self.model.arrays, self.config[None])[0]
         pairs = self.model.arrays.pairs

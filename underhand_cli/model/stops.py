@@ -21,6 +21,7 @@ from underhand_cli.model.types import SolverSettings
 
 __all__ = [
     "JOINT_STOP_TOLERANCE_RAD",
+    "physical_tension",
     "solve_with_stops",
 ]
 
@@ -301,6 +302,26 @@ def solve_with_stops(
         pieces *= 2
     tension = arrays.k_tendon * _tendon_stretch(arrays, c0, u0)
     return StopSolve(config=c0, ok=False, iterations=total, tension=tension)
+
+
+def physical_tension(model: MotionModel, config: FloatArray) -> FloatArray:
+    """``(F,) float64, N``: the tendon tensions that make ``config`` an equilibrium of the
+    physical hand (springs neutral at the rest angles; least squares with the rigid-grasp
+    forces, as the motion model's ``equilibrium_tension`` does with springs neutral at 0)."""
+    arrays = model.arrays
+    c = np.asarray(config, dtype=np.float64)
+    n = c.shape[0]
+    F = n // 2
+    q = contact_centres(arrays, c[None])[0]
+    d = np.linalg.norm(q[arrays.pairs[:, 0]] - q[arrays.pairs[:, 1]], axis=-1)
+    A = _constraint_terms(arrays, c[None], d[None, :]).A[0]  # (P, n)
+    spring = np.tile(arrays.stiffness, F) * (c - model.hand.rest_angles)
+    T = np.zeros((n, F))  # d(energy)/d(c) per unit tension: -r on the finger's joints
+    for i in range(F):
+        T[2 * i : 2 * i + 2, i] = -arrays.radii
+    M = np.hstack([T, A.T])
+    y = np.linalg.lstsq(M, -spring, rcond=None)[0]
+    return np.asarray(y[:F], dtype=np.float64)
 
 
 def _settle_with_stops(

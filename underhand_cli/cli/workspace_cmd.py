@@ -1,0 +1,137 @@
+"""``underhand workspace``: how far a grasp lets the object travel, before booking the hardware.
+
+A thin command over :func:`underhand_cli.model.measure_workspace`: close the hand on the
+object ``--grasps`` times, push the object along each palm axis in both directions on the
+physical simulated hand, and report the travel, what stopped each line, and which of the
+paper's letters fit.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Annotated, Any
+
+import numpy as np
+import typer
+from rich.table import Table
+
+from underhand_cli.atomic import check_output_path
+from underhand_cli.cli.common import ForceOpt, JsonOpt, SeedOpt, _ctx, console, run
+from underhand_cli.errors import UsageError
+
+__all__ = ["register"]
+
+#: The letters the paper wrote (Fig. 10) and their size: 30 mm cap height, 6 mm spacing.
+LETTERS = ("I", "J", "R")
+PAPER_LETTER_SIZE_M = 0.03
+#: Letter heights checked besides the paper's, m.
+LETTER_SIZES_M = (0.006, 0.012, 0.018, 0.024, 0.03)
+
+
+def register(app: typer.Typer) -> None:
+    """Add ``workspace`` to ``app``."""
+    app.command("workspace")(workspace)
+
+
+def workspace(
+    ctx: typer.Context,
+    object_text: Annotated[
+        str,
+        typer.Option(
+            "--object",
+            help="SHAPE:SIZE_M (cylinder:0.04, sphere, cuboid, prism) or a paper object "
+            "(C, SC, TTP, TP, DC, TC, MC, LC; sizes are guesses).",
+        ),
+    ],
+    hand: Annotated[str, typer.Option("--hand", help="model_o | t42 | PATH.toml.")] = "model_o",
+    grasps: Annotated[int, typer.Option("--grasps", help="Fresh grasps to measure.")] = 20,
+    seed: SeedOpt = 0,
+    step: Annotated[float, typer.Option("--step", help="Line step, m.")] = 0.001,
+    plot: Annotated[Path | None, typer.Option("--plot", help="Write a PNG figure.")] = None,
+    force: ForceOpt = False,
+    json_mode: JsonOpt = False,
+) -> None:
+    """Measure the object's straight-line travel within fresh grasps (physical hand)."""
+    c = _ctx(ctx, json_mode)
+
+    def body() -> dict[str, Any]:
+        from underhand_cli.model import letter_fits, load_hand, measure_workspace, parse_object
+        from underhand_cli.model.sim import SQUEEZE_TENSION_N
+        from underhand_cli.plan import letter_path
+
+        if grasps < 1 or grasps > 10_000:
+            raise UsageError(f"--grasps must be in 1..10,000, found {grasps}")
+        if seed < 0:
+            raise UsageError(f"--seed must be non-negative, found {seed}")
+        if not (0.0 < step <= 0.01):
+            raise UsageError(f"--step must be in (0, 0.01] m, found {step}")
+        if plot is not None:
+            check_output_path(plot, force=force)
+        obj = parse_object(object_text)
+        model = load_hand(hand)
+        rng = np.random.default_rng(seed)
+        _, spaces, summary = measure_workspace(
+            model, obj, grasps, rng, squeeze_tension=SQUEEZE_TENSION_N, step_m=step
+        )
+        # The letter plane: the palm xy plane (Model O, as in Fig. 10), or a planar hand's
+        # finger plane (the T42: xz).
+        plane_name = "xy" if model.n_fingers >= 3 else "xz"
+        plane = (0, 1) if plane_name == "xy" else (0, 2)
+        fits: dict[str, dict[str, int]] = {}
+        for size in LETTER_SIZES_M:
+            key = f"{size * 1e3:g}mm"
+            fits[key] = {}
+            for letter in (*LETTERS, "IJR"):
+                chars = LETTERS if letter == "IJR" else (letter,)
+                paths = [
+                    letter_path(ch, size_m=size, spacing_m=size / 5, plane=plane_name).positions
+                    for ch in chars
+                ]
+                fits[key][letter] = sum(
+                    all(letter_fits(ws, p, plane) for p in paths) for ws in spaces
+                )
+        summary["letter_plane"] = plane_name
+        summary["letters_fit"] = fits
+        summary["seed"] = seed
+        if not c.json:
+            table = Table(title=f"{model.name}, {obj.name}: {grasps} grasps (mm)")
+            for col in ("direction", "median", "p90", "max", "stopped by"):
+                table.add_column(col)
+            for key, t in summary["travel_mm"].items():
+                why = ", ".join(f"{r} {n}" for r, n in summary["stopped_by"][key].items())
+                table.add_row(key, f"{t['median']:.1f}", f"{t['p90']:.1f}", f"{t['max']:.1f}", why)
+            console.print(table)
+            span = summary["span_mm"]
+            console.print(
+                f"median span: x {span['x']:.1f} mm, y {span['y']:.1f} mm, z {span['z']:.1f} mm"
+            )
+            paper = fits[f"{PAPER_LETTER_SIZE_M * 1e3:g}mm"]
+            console.print(
+                f"letters fitting in the {plane_name} travel box, of "
+                f"{grasps} grasps: "
+                + "; ".join(
+                    f"{k} " + " ".join(f"{ch} {n}" for ch, n in v.items()) for k, v in fits.items()
+                )
+                + f" (the paper's 30 mm I+J+R: {paper['IJR']})"
+            )
+        if plot is not None:
+            from underhand_cli.model.workspace_figure import plot_workspace
+
+            letters = [
+                (
+                    f"{ch} ({PAPER_LETTER_SIZE_M * 1e3:g} mm)",
+                    letter_path(ch, plane=plane_name).positions,
+                )
+                for ch in LETTERS
+            ]
+            plot_workspace(
+                plot,
+                spaces,
+                f"{model.name}, {obj.name}: straight-line travel of {grasps} grasps",
+                letters,
+                force=force,
+            )
+            summary["plot"] = str(plot)
+        return summary
+
+    run(c, body)
