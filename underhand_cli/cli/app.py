@@ -7,6 +7,7 @@ library returns: a rich table on stderr, or one JSON object on stdout with ``--j
 from __future__ import annotations
 
 import dataclasses
+import json
 import math
 import tempfile
 from contextlib import ExitStack
@@ -149,10 +150,27 @@ def simulate(
             help="Also render each POM pose as a camera frame (tag36h11) into this folder.",
         ),
     ] = None,
+    object_text: Annotated[
+        str | None,
+        typer.Option(
+            "--object",
+            help="The object the hand closes on: SHAPE:SIZE_M (cylinder:0.04; sphere, cuboid, "
+            "prism) or a paper object (C, SC, TTP, TP, DC, TC, MC, LC; sizes are guesses). "
+            "Default: C (model_o), cylinder:0.035 (t42).",
+        ),
+    ] = None,
+    ideal: Annotated[
+        bool,
+        typer.Option(
+            "--ideal",
+            help="The ideal hand (the estimator's own model): no joint stops, tendons that "
+            "push, springs neutral at 0, sampled grasps. Default: the physical hand.",
+        ),
+    ] = False,
     force: ForceOpt = False,
     json_mode: JsonOpt = False,
 ) -> None:
-    """Simulate a session: a random grasp twiddled by random motor commands."""
+    """Simulate a session: a grasp closed on an object, twiddled by random motor commands."""
     c = _ctx(ctx, json_mode)
 
     def body() -> dict[str, Any]:
@@ -160,6 +178,7 @@ def simulate(
         from underhand_cli.model import (
             SimulatedHand,
             noise_profile,
+            parse_object,
             simulate_session,
             write_simulated_session,
         )
@@ -171,10 +190,16 @@ def simulate(
             _check_render_folder(render, output)
         profile = noise_profile(noise)
         nominal = load_hand(hand)
+        if ideal and object_text is not None:
+            raise UsageError("--object closes a physical hand on an object; --ideal has none")
+        obj = parse_object(object_text) if object_text is not None else None
         rng = np.random.default_rng(seed)
-        sim = SimulatedHand(nominal, profile, rng)
+        sim = SimulatedHand(nominal, profile, rng, joint_stops=not ideal, obj=obj)
         session = simulate_session(sim, steps, twiddle, rng)
-        meta = make_metadata(c.command, nominal, seed, profile.name, twiddle_rad=repr(twiddle))
+        extra = {"twiddle_rad": repr(twiddle), "simulated_hand": "ideal" if ideal else "physical"}
+        if sim.obj is not None:
+            extra["object"] = json.dumps(sim.obj.to_dict())
+        meta = make_metadata(c.command, nominal, seed, profile.name, **extra)
         counts = write_simulated_session(output, session, nominal, profile, meta, force=force)
         summary = {
             "output": str(output),
@@ -183,6 +208,8 @@ def simulate(
             "seed": seed,
             "steps": steps,
             "failed_steps": session.failed_steps,
+            "simulated_hand": "ideal" if ideal else "physical",
+            "object": None if sim.obj is None else sim.obj.to_dict(),
             "messages": counts,
             "initial_config": [round(float(v), 6) for v in session.truth_config[0]],
         }

@@ -129,6 +129,7 @@ def workspace(
                 spaces,
                 f"{model.name}, {obj.name}: straight-line travel of {grasps} grasps",
                 letters,
+                letter_plane=plane,
                 force=force,
             )
             summary["plot"] = str(plot)

@@ -46,6 +46,9 @@ FloatArray = npt.NDArray[np.float64]
 #: square cross-section (cuboid) or of the equilateral triangle (prism), m.
 SHAPES = ("cylinder", "sphere", "cuboid", "prism")
 
+#: Length of an extruded object (cylinder, cuboid, prism) along its axis, per unit size.
+LENGTH_PER_SIZE = 1.5
+
 #: Largest object size accepted, m.
 MAX_OBJECT_SIZE_M = 0.2
 
@@ -123,27 +126,36 @@ class _Placement:
 
 
 def _signed_distance(obj: GraspObject, place: _Placement, p: FloatArray) -> FloatArray:
-    """Signed distance ``(...)`` m of points ``(..., 3)`` from the object's surface."""
+    """Signed distance ``(...)`` m of points ``(..., 3)`` from the object's surface.
+
+    A sphere, or a cross-section (circle, square, equilateral triangle) extruded along the
+    object's axis over a length of :data:`LENGTH_PER_SIZE` times its size (a finite object,
+    so that a fingertip can grasp it above the proximal links)."""
     d = p - place.centre
     if obj.shape == "sphere":
         return np.asarray(np.linalg.norm(d, axis=-1) - obj.size / 2, dtype=np.float64)
-    radial = d - (d @ place.axis)[..., None] * place.axis
+    axial = d @ place.axis
+    radial = d - axial[..., None] * place.axis
     if obj.shape == "cylinder":
-        return np.asarray(np.linalg.norm(radial, axis=-1) - obj.size / 2, dtype=np.float64)
-    third = np.cross(place.axis, place.across)
-    if obj.shape == "cuboid":
+        section = np.linalg.norm(radial, axis=-1) - obj.size / 2
+    elif obj.shape == "cuboid":
+        third = np.cross(place.axis, place.across)
         a = np.abs(radial @ place.across) - obj.size / 2
         b = np.abs(radial @ third) - obj.size / 2
-        outside = np.hypot(np.maximum(a, 0.0), np.maximum(b, 0.0))
-        return np.asarray(outside + np.minimum(np.maximum(a, b), 0.0), dtype=np.float64)
-    # prism: equilateral triangle of side `size`, centred; face normals at 120 deg.
-    apothem = obj.size / (2 * math.sqrt(3))
-    faces = []
-    for k in range(3):
-        ang = 2 * math.pi * k / 3
-        n = math.cos(ang) * place.across + math.sin(ang) * third
-        faces.append(radial @ n - apothem)
-    return np.asarray(np.max(np.stack(faces), axis=0), dtype=np.float64)
+        section = np.hypot(np.maximum(a, 0.0), np.maximum(b, 0.0)) + np.minimum(
+            np.maximum(a, b), 0.0
+        )
+    else:  # prism: equilateral triangle of side `size`, face normals 120 deg apart
+        third = np.cross(place.axis, place.across)
+        apothem = obj.size / (2 * math.sqrt(3))
+        faces = [
+            radial @ (math.cos(a) * place.across + math.sin(a) * third) - apothem
+            for a in (0.0, 2 * math.pi / 3, 4 * math.pi / 3)
+        ]
+        section = np.max(np.stack(faces), axis=0)
+    along = np.abs(axial) - LENGTH_PER_SIZE * obj.size / 2
+    outside = np.hypot(np.maximum(section, 0.0), np.maximum(along, 0.0))
+    return np.asarray(outside + np.minimum(np.maximum(section, along), 0.0), dtype=np.float64)
 
 
 #: Samples of each finger's palm-side surface: (proximal line, distal line, pad arc).

@@ -17,7 +17,7 @@ import numpy.typing as npt
 
 from underhand_cli.errors import LogSchemaError, UsageError
 from underhand_cli.logio import LogWriter
-from underhand_cli.logio.messages import actuation, configuration, pose_in_frame
+from underhand_cli.logio.messages import actuation, configuration, pose_in_frame, poses_in_frame
 from underhand_cli.logio.session import (
     MAX_STEPS,
     SETTLE_NS,
@@ -31,11 +31,18 @@ from underhand_cli.logio.session import (
     Session,
 )
 from underhand_cli.model.hand import HandModel
+from underhand_cli.model.kinematics import fingertip_markers
 from underhand_cli.model.sim import NoiseProfile, SimulatedHand
 from underhand_cli.model.transforms import frame_transforms
 from underhand_cli.se3 import Pose
 
+#: The fingertip markers of a simulated session (``foxglove.PosesInFrame`` in frame
+#: ``palm``: one pose per finger, in the hand's finger order, at the marker on the back of the
+#: tip; orientation identity): the ground truth the paper's side cameras gave.
+TOPIC_TRUTH_FINGERTIPS = "/truth/fingertips"
+
 __all__ = [
+    "TOPIC_TRUTH_FINGERTIPS",
     "SimulatedSession",
     "real_hand_from_metadata",
     "real_hand_parameters",
@@ -214,6 +221,17 @@ def write_simulated_session(
                 "underhand.HandConfiguration",
                 t_obs,
                 configuration(t_obs, nominal.joint_names, session.truth_config[k]),
+            )
+            markers = fingertip_markers(session.hand, session.truth_config[k][None])[0]
+            put(
+                TOPIC_TRUTH_FINGERTIPS,
+                "foxglove.PosesInFrame",
+                t_obs,
+                poses_in_frame(
+                    t_obs,
+                    "palm",
+                    Pose(np.broadcast_to(np.eye(3), (len(markers), 3, 3)), markers),
+                ),
             )
             put(
                 TOPIC_TRANSFORMS,

@@ -21,11 +21,12 @@ def plot_workspace(
     title: str,
     letters: Sequence[tuple[str, FloatArray]] = (),
     *,
+    letter_plane: tuple[int, int] = (0, 1),
     force: bool = False,
 ) -> None:
     """A PNG of the palm xy and xz planes, mm: each grasp's lines from its start (grey), the
     median travel of each direction (red), and ``letters`` ``(name, (K, 3) m)`` drawn from the
-    start as the planner would write them (xy panel)."""
+    start as the planner would write them (in the panel of ``letter_plane``)."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -47,7 +48,7 @@ def plot_workspace(
                 end = np.zeros(2)
                 end[0 if k == i else 1] = sign * med
                 ax.plot([0, end[0]], [0, end[1]], "-", color="tab:red", lw=2.5)
-        if (i, j) == (0, 1):
+        if (i, j) == letter_plane:
             for name, pts in letters:
                 ax.plot(pts[:, i] * 1e3, pts[:, j] * 1e3, ".-", lw=1, ms=3, label=name)
             if letters:
