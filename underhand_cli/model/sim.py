@@ -99,10 +99,11 @@ class NoiseProfile:
 
 
 #: The tendon tension closed grasps are squeezed to, N. Not published: the Dynamixel drivers
-#: of OpenHand command positions, not forces. 3 N is about twice the tension that flexes a
-#: free finger from its rest angle to a fingertip grasp of a 35-50 mm object with the
-#: shipped springs, so every pad presses on the object.
-SQUEEZE_TENSION_N = 3.0
+#: of OpenHand command positions, not forces. 6 N is above the tension with which a free
+#: finger of the shipped hands (springs preloaded to the rest angle -1.5 rad) reaches a
+#: fingertip grasp of a 35-60 mm object (about 3.8 N), so every pad presses on the object;
+#: the spans of benchmarks/workspace.py change by at most a millimetre between 6 and 12 N.
+SQUEEZE_TENSION_N = 6.0
 
 #: The object each hand closes on when none is given: the T42 recording's 35 mm cylinder,
 #: and the paper's Model O cylinder (C, a plausible guess of its size).

@@ -89,6 +89,14 @@ def _held_rows(held: npt.NDArray[np.intp], n: int) -> FloatArray:
     return E
 
 
+def _pin_rows(arrays: HandArrays, pins: npt.NDArray[np.intp], n: int) -> FloatArray:
+    """``(Q, n)``: the gradients of ``s_i = 0`` (a tendon held at its length), i in ``pins``."""
+    G = np.zeros((len(pins), n))
+    for q, i in enumerate(pins):
+        G[q, 2 * i : 2 * i + 2] = -arrays.radii
+    return G
+
+
 def _solve_active_set(
     arrays: HandArrays,
     c_start: FloatArray,
@@ -98,21 +106,26 @@ def _solve_active_set(
     slack: BoolArray,
     settings: SolverSettings,
     rest: FloatArray,
+    pinned: BoolArray | None = None,
 ) -> tuple[FloatArray, FloatArray, FloatArray, bool, int]:
     """Newton-KKT for one active set: joints with a finite ``stops[j]`` held there, tendons
-    with ``slack[i]`` carrying no load. Returns ``(c, lam, mu, converged, iterations)``
-    (``mu``: the stop multipliers, one per held joint, in joint order)."""
+    with ``slack[i]`` carrying no load, tendons with ``pinned[i]`` held inextensible at zero
+    stretch. Returns ``(c, lam, mu, converged, iterations)`` (``mu``: the stop multipliers,
+    one per held joint in joint order, then the tension of each pinned tendon)."""
     n = c_start.shape[0]
     F, P = n // 2, len(arrays.pairs)
+    pinned = np.zeros(F, dtype=bool) if pinned is None else pinned
     held = np.flatnonzero(np.isfinite(stops))
-    S = len(held)
+    pins = np.flatnonzero(pinned)
+    S = len(held) + len(pins)
     r = arrays.radii
     kdiag = np.tile(arrays.stiffness, F)
     rvec = np.tile(r, F)
     finger = np.repeat(np.arange(F), 2)
-    taut = (~slack).astype(np.float64)
-    HE = _energy_hessian(arrays, slack)
-    E = _held_rows(held, n)
+    loose = slack | pinned
+    taut = (~loose).astype(np.float64)
+    HE = _energy_hessian(arrays, loose)
+    E = np.vstack([_held_rows(held, n), _pin_rows(arrays, pins, n)])
     d = distances[None, :]
 
     def gradient(c: FloatArray) -> FloatArray:
@@ -140,7 +153,9 @@ def _solve_active_set(
         K[:n, :n] = H
         K[:n, n:] = np.vstack([A, E]).T
         K[n:, :n] = np.vstack([A, E])
-        rhs = -np.concatenate([res1, h, np.zeros(S)])
+        rhs = -np.concatenate(
+            [res1, h, np.zeros(len(held)), _tendon_stretch(arrays, c, motors)[pins]]
+        )
         try:
             step = np.linalg.solve(K, rhs)
         except np.linalg.LinAlgError:
@@ -175,35 +190,55 @@ def _equilibrium_with_stops(
     at_lo, at_hi = c <= lo + _ACTIVE_EPS, c >= hi - _ACTIVE_EPS
     stops[at_lo], stops[at_hi] = lo[at_lo], hi[at_hi]
     slack = _tendon_stretch(arrays, c, motors) < -_ACTIVE_EPS
+    pinned = np.zeros(F, dtype=bool)
+    toggled = np.zeros(F, dtype=bool)
     seen: set[bytes] = set()
     total = 0
-    for _ in range(4 * n + 2 * F + 1):
-        key = np.concatenate([np.isfinite(stops), slack]).tobytes()
+    for _ in range(2 * (4 * n + 2 * F + 1)):
+        key = np.concatenate([np.isfinite(stops), slack, pinned]).tobytes()
         if key in seen:
-            return c_start, False, total  # the active set cycles
+            # The active set cycles: a tendon flips between slack (its minimum would stretch
+            # it) and taut (its minimum would compress it), so the minimum has it exactly at
+            # its length. Hold those tendons inextensible there (their tension is then the
+            # multiplier, an error of tension / k_t in stretch), once; a second cycle fails.
+            if np.any(pinned) or not np.any(toggled):
+                return c_start, False, total
+            pinned, slack = toggled.copy(), slack & ~toggled
+            seen.clear()
+            continue
         seen.add(key)
-        c_new, lam, mu, ok, its = _solve_active_set(
-            arrays, c, motors, distances, stops, slack, settings, rest
+        c_new, lam, mu_all, ok, its = _solve_active_set(
+            arrays, c, motors, distances, stops, slack, settings, rest, pinned
         )
         total += its
         if not ok:
             return c_start, False, total
         held = np.flatnonzero(np.isfinite(stops))
+        mu, nu = mu_all[: len(held)], mu_all[len(held) :]
         # A stop can only push: a lower stop a positive torque (mu <= 0), an upper one a
         # negative torque (mu >= 0); release the stops that would have to pull.
         pulls = np.where(stops[held] == lo[held], mu > 0.0, mu < 0.0)
         s = _tendon_stretch(arrays, c_new, motors)
         past_lo = ~np.isfinite(stops) & (c_new < lo - _ACTIVE_EPS)
         past_hi = ~np.isfinite(stops) & (c_new > hi + _ACTIVE_EPS)
-        goes_slack = ~slack & (s < -_ACTIVE_EPS)
+        goes_slack = ~slack & ~pinned & (s < -_ACTIVE_EPS)
         goes_taut = slack & (s > _ACTIVE_EPS)
-        if not (np.any(pulls) or np.any(past_lo | past_hi) or np.any(goes_slack | goes_taut)):
+        pushes = np.zeros(F, dtype=bool)
+        pushes[np.flatnonzero(pinned)] = nu < 0.0  # a held tendon may only pull
+        if not (
+            np.any(pulls)
+            or np.any(past_lo | past_hi)
+            or np.any(goes_slack | goes_taut)
+            or np.any(pushes)
+        ):
             # A true minimum: the reduced Hessian on the tangent space of every active
             # constraint (rigidity and the held joints) is positive definite.
             terms = _constraint_terms(arrays, c_new[None], distances[None, :])
             r = arrays.radii
-            H = _energy_hessian(arrays, slack) + np.einsum("p,pij->ij", lam, terms.Hc[0])
-            B = np.vstack([terms.A[0], _held_rows(held, n)])
+            H = _energy_hessian(arrays, slack | pinned) + np.einsum("p,pij->ij", lam, terms.Hc[0])
+            B = np.vstack(
+                [terms.A[0], _held_rows(held, n), _pin_rows(arrays, np.flatnonzero(pinned), n)]
+            )
             _, sv, Vt = np.linalg.svd(B)
             rank = int(np.sum(sv > 1e-9 * sv[0])) if len(sv) else 0
             Z = Vt[rank:].T
@@ -215,11 +250,14 @@ def _equilibrium_with_stops(
         # Change the single most violated element (comparable units: N m at the joint),
         # which cycles far less than changing every violated one at once.
         stiff = arrays.k_tendon * float(arrays.radii @ arrays.radii)
+        push_nu = np.zeros(F)
+        push_nu[np.flatnonzero(pinned)] = np.abs(nu)
         scores = np.concatenate(
             [
                 np.where(pulls, np.abs(mu), 0.0),
                 stiff * np.where(past_lo, lo - c_new, np.where(past_hi, c_new - hi, 0.0)),
                 arrays.k_tendon * arrays.radii[0] * np.abs(s) * (goes_slack | goes_taut),
+                arrays.radii[0] * push_nu * pushes,
             ]
         )
         k = int(np.argmax(scores))
@@ -228,9 +266,13 @@ def _equilibrium_with_stops(
         elif k < len(held) + n:
             j = k - len(held)
             stops[j] = lo[j] if past_lo[j] else hi[j]
-        else:
+        elif k < len(held) + n + F:
             i = k - len(held) - n
             slack[i] = not slack[i]
+            toggled[i] = True
+        else:
+            i = k - len(held) - n - F
+            pinned[i], slack[i] = False, True
         c = c_new
     return c_start, False, total
 
