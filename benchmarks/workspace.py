@@ -45,13 +45,7 @@ def write_section(name: str, body: str) -> None:
 
 def _variant(name: str, change: dict[str, Any]) -> HandModel:
     """The shipped hand ``name`` with TOML keys changed (``fingers.*`` on every finger)."""
-    import tomllib
-    from importlib import resources
-
-    doc = tomllib.loads(
-        resources.files("underhand_cli.model.hands").joinpath(f"{name}.toml").read_text()
-    )
-    doc = copy.deepcopy(doc)
+    doc = copy.deepcopy(dict(load_hand(name).document))
     for key, value in change.items():
         if key == "pivot_spacing":
             for f, sign in zip(doc["fingers"], (-1, 1), strict=True):
@@ -180,11 +174,11 @@ def main(argv: list[str] | None = None) -> int:
     lines += [
         "## Workspace of the physical simulated hand (issue 11)",
         "",
-        "`python benchmarks/workspace.py` (shipped hands and defaults; every grasp fresh: closed",
-        f"on its object, `model/closing.py`, squeeze {SQUEEZE_TENSION_N:g} N; lines of 1 mm steps on",
-        "the hand with stops and slack tendons, `model/workspace.py`; the T42's planar hand moves",
-        "the object only in its finger plane xz, so the recording's hand-frame y, along the",
-        "fingers, is this palm frame's z). Load average at the start "
+        "`python benchmarks/workspace.py` (shipped hands and defaults; every grasp fresh:",
+        f"closed on its object, `model/closing.py`, squeeze {SQUEEZE_TENSION_N:g} N; lines of 1 mm",
+        "steps on the hand with stops and slack tendons, `model/workspace.py`; the T42's",
+        "planar hand moves the object only in its finger plane xz, so the recording's",
+        "hand-frame y, along the fingers, is this palm frame's z). Load average at the start "
         f"{load[0]:.2f} / {load[1]:.2f} / {load[2]:.2f} (2 cores shared with other work); "
         f"{time.time() - t0:.0f} s.",
         "",

@@ -9,7 +9,7 @@ paper's letters fit.
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Annotated, Any
+from typing import Annotated, Any, Literal
 
 import numpy as np
 import typer
@@ -75,7 +75,7 @@ def workspace(
         )
         # The letter plane: the palm xy plane (Model O, as in Fig. 10), or a planar hand's
         # finger plane (the T42: xz).
-        plane_name = "xy" if model.n_fingers >= 3 else "xz"
+        plane_name: Literal["xy", "xz"] = "xy" if model.n_fingers >= 3 else "xz"
         plane = (0, 1) if plane_name == "xy" else (0, 2)
         fits: dict[str, dict[str, int]] = {}
         for size in LETTER_SIZES_M:

@@ -91,6 +91,28 @@ def _errors(result: EstimateResult, session: Session) -> dict[str, Any]:
     return out
 
 
+def fingertip_errors(hand: HandModel, config: np.ndarray, markers: np.ndarray) -> dict[str, Any]:
+    """The estimate against measured fingertip markers (``/truth/fingertips``, one state):
+    ``fingertip_error_mm`` (mean over fingers of the marker distance) and the joints the
+    markers determine by inverse kinematics, with the estimate's error against them."""
+    from underhand_cli.model.kinematics import fingertip_ik, fingertip_markers
+
+    if not np.all(np.isfinite(markers)) or markers.shape != (hand.n_fingers, 3):
+        return {}
+    predicted = fingertip_markers(hand, np.asarray(config, dtype=np.float64)[None])[0]
+    dist = np.linalg.norm(predicted - markers, axis=-1) * 1e3
+    ik, residual = fingertip_ik(hand, markers, np.asarray(config, dtype=np.float64))
+    out: dict[str, Any] = {
+        "fingertip_error_mm": float(np.mean(dist)),
+        "fingertip_errors_mm": [float(v) for v in dist],
+    }
+    if float(np.max(residual)) < 1e-6:  # every finger's marker determines its joints
+        err = np.abs(np.asarray(config) - ik)
+        out["ik_config"] = [float(v) for v in ik]
+        out["ik_max_joint_error_rad"] = float(np.max(err))
+    return out
+
+
 def estimate_summary(
     result: EstimateResult, session: Session, hand: HandModel, output: Path | None
 ) -> dict[str, Any]:
@@ -123,6 +145,8 @@ def estimate_summary(
         "salvaged": session.salvaged,
     }
     summary.update(_errors(result, session))
+    if session.truth_fingertips is not None:
+        summary.update(fingertip_errors(hand, final, session.truth_fingertips[-1]))
     return summary
 
 

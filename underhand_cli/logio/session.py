@@ -50,7 +50,7 @@ import numpy.typing as npt
 
 from underhand_cli import __version__
 from underhand_cli.errors import LogSchemaError
-from underhand_cli.logio.messages import parse_pose
+from underhand_cli.logio.messages import _number, parse_pose
 from underhand_cli.logio.reader import LogFile, Message, read_log, require_topic
 
 __all__ = [
@@ -158,6 +158,7 @@ class Session:
     sigma_rotation: float | None
     repairs: list[str] = field(default_factory=list)
     salvaged: str | None = None
+    truth_fingertips: FloatArray | None = None
 
     @property
     def n_states(self) -> int:
@@ -168,6 +169,47 @@ class Session:
     def n_observed(self) -> int:
         """Number of states with a POM observation."""
         return int(np.count_nonzero(self.observed))
+
+
+#: Fingertip markers, ground truth (``foxglove.PosesInFrame``, frame ``palm``: one pose per
+#: finger in the hand's finger order, the position is the marker; docs/schema.md).
+TOPIC_TRUTH_FINGERTIPS = "/truth/fingertips"
+
+
+def _fingertips(
+    log: LogFile, t_act: IntArray, tolerance_ns: int, repairs: list[str]
+) -> FloatArray | None:
+    """``(K+1, F, 3) m`` fingertip markers paired with the states (NaN rows where none), or
+    None when the log has no ``/truth/fingertips``."""
+    msgs = (
+        log.messages.get(TOPIC_TRUTH_FINGERTIPS) if TOPIC_TRUTH_FINGERTIPS in log.channels else None
+    )
+    if not msgs:
+        return None
+    tmsgs, tindex = _unique(log, TOPIC_TRUTH_FINGERTIPS, msgs, repairs)
+    tpair = _pair(t_act, _times(tmsgs), tolerance_ns)
+    rows: list[FloatArray | None] = []
+    for idx in tpair:
+        if idx < 0:
+            rows.append(None)
+            continue
+        where = f"topic {TOPIC_TRUTH_FINGERTIPS} message {tindex[idx]}"
+        poses = (tmsgs[idx].data or {}).get("poses")
+        if not isinstance(poses, list) or not poses:
+            raise LogSchemaError(f"{where}: field 'poses': expected a non-empty list", log.path)
+        pts = []
+        for pose in poses:
+            pos = pose.get("position") if isinstance(pose, dict) else None
+            if not isinstance(pos, dict):
+                raise LogSchemaError(f"{where}: field 'poses[].position': missing", log.path)
+            pts.append([_number(pos, k, where) for k in "xyz"])
+        rows.append(np.asarray(pts, dtype=np.float64))
+    width = max((len(r) for r in rows if r is not None), default=0)
+    out = np.full((len(rows), width, 3), np.nan)
+    for k, r in enumerate(rows):
+        if r is not None and len(r) == width:
+            out[k] = r
+    return out
 
 
 def _pair(t_state: IntArray, t_msg: IntArray, tolerance_ns: int) -> IntArray:
@@ -351,6 +393,7 @@ def session_from_log(log: LogFile, *, pair_tolerance_ns: int) -> Session:
             if r is not None and len(r) == width:
                 truth_config[k] = r
                 truth_observed[k] = True
+    truth_fingertips = _fingertips(log, t_act, pair_tolerance_ns, repairs)
     meta = dict(log.metadata.get("underhand", {}))
 
     def _float(key: str) -> float | None:
@@ -381,4 +424,5 @@ def session_from_log(log: LogFile, *, pair_tolerance_ns: int) -> Session:
         sigma_rotation=_float("sigma_rotation_rad"),
         repairs=repairs,
         salvaged=salvaged,
+        truth_fingertips=truth_fingertips,
     )

@@ -26,6 +26,7 @@ __all__ = [
     "HandArrays",
     "contact_normals",
     "contact_points",
+    "fingertip_ik",
     "fingertip_markers",
     "grasp_frames",
     "hand_arrays",
@@ -153,6 +154,43 @@ def fingertip_markers(hand: HandModel, c: FloatArray) -> FloatArray:
     arrays = hand_arrays(hand)
     F = len(hand.fingers)
     return _points(arrays, np.asarray(c, dtype=np.float64), hand.marker_points, np.arange(F))
+
+
+def fingertip_ik(
+    hand: HandModel, markers: FloatArray, c0: FloatArray, *, iterations: int = 50
+) -> tuple[FloatArray, FloatArray]:
+    """The joints the fingertip markers determine: per finger, the two joints that put its
+    marker at ``markers[f]`` (a planar two-link inverse kinematics, Gauss-Newton from
+    ``c0``, the branch nearest it).
+
+    Args:
+        markers: ``(F, 3) float64, m``: measured markers, palm frame.
+        c0: ``(n_joints,) float64, rad``: the starting guess (e.g. the estimate).
+
+    Returns:
+        ``(config, residual)``: ``(n_joints,) rad`` and ``(F,) m``, the distance left between
+        each finger's marker and its measurement (large: the markers do not determine it).
+    """
+    c = np.asarray(c0, dtype=np.float64).copy()
+    F = len(hand.fingers)
+    for _ in range(iterations):
+        p = fingertip_markers(hand, c[None])[0]
+        done = True
+        for f in range(F):
+            err = markers[f] - p[f]
+            if np.linalg.norm(err) < 1e-10:
+                continue
+            done = False
+            J = np.empty((3, 2))
+            for j in range(2):
+                dc = np.zeros_like(c)
+                dc[2 * f + j] = 1e-7
+                J[:, j] = (fingertip_markers(hand, (c + dc)[None])[0][f] - p[f]) / 1e-7
+            c[2 * f : 2 * f + 2] += np.linalg.lstsq(J, err, rcond=None)[0]
+        if done:
+            break
+    residual = np.linalg.norm(fingertip_markers(hand, c[None])[0] - markers, axis=-1)
+    return c, np.asarray(residual, dtype=np.float64)
 
 
 def contact_normals(hand: HandModel, c: FloatArray) -> FloatArray:

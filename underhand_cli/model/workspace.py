@@ -170,7 +170,7 @@ def line_travel(
                     J[:, i] = 0.0
                     continue
                 J[:, i] = (_pom_position(model, grasp, fd.config) - here)[ctrl] / _FD_RAD
-            step = np.linalg.lstsq(J, err, rcond=1e-6)[0]
+            step = np.asarray(np.linalg.lstsq(J, err, rcond=1e-6)[0], dtype=np.float64)
             big = float(np.max(np.abs(step)))
             if big > _MAX_DU_RAD:
                 step *= _MAX_DU_RAD / big
