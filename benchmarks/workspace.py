@@ -13,7 +13,6 @@ import argparse
 import copy
 import os
 import sys
-import time
 from pathlib import Path
 from typing import Any
 
@@ -155,7 +154,6 @@ def main(argv: list[str] | None = None) -> int:
     if args.prior:
         prior()
         return 0
-    t0 = time.time()
     load = os.getloadavg()
     lines = []
     t42 = spans(load_hand("t42"), ["cylinder:0.035"], args.grasps, 1)
@@ -179,8 +177,8 @@ def main(argv: list[str] | None = None) -> int:
         "steps on the hand with stops and slack tendons, `model/workspace.py`; the T42's",
         "planar hand moves the object only in its finger plane xz, so the recording's",
         "hand-frame y, along the fingers, is this palm frame's z). Load average at the start "
-        f"{load[0]:.2f} / {load[1]:.2f} / {load[2]:.2f} (2 cores shared with other work); "
-        f"{time.time() - t0:.0f} s.",
+        f"{load[0]:.2f} / {load[1]:.2f} / {load[2]:.2f} (2 cores shared with other work; no",
+        "figure here is a timing).",
         "",
         "| measure | goal | measured | |",
         "|---|---|---|---|",
@@ -212,32 +210,35 @@ def main(argv: list[str] | None = None) -> int:
         lines.append(f"* {label}: {why}")
     # The sweep: one geometry parameter at a time, within what the evidence allows.
     sweep = [
-        ("t42", {}, "shipped (pivots 60 mm, stop -0.6)"),
+        ("t42", {}, "shipped (pivots 60 mm, stop -0.6, rest -1.5)"),
+        ("t42", {"fingers.proximal_rest": -0.6}, "proximal rest at the stop (-0.6)"),
         ("t42", {"pivot_spacing": 0.0356}, "pivots 35.6 mm (URDF)"),
         ("t42", {"pivot_spacing": 0.049}, "pivots 49 mm (recording fit, low end)"),
         ("t42", {"pivot_spacing": 0.067}, "pivots 67 mm (recording fit, high end)"),
         (
             "t42",
-            {"fingers.proximal_limits": [-1.0, 3.0], "fingers.proximal_rest": -1.0},
-            "proximal stop and rest -1.0",
+            {"fingers.proximal_limits": [-1.0, 3.0]},
+            "proximal stop -1.0",
         ),
         (
             "t42",
-            {"fingers.proximal_limits": [-0.45, 3.0], "fingers.proximal_rest": -0.45},
-            "proximal stop and rest -0.45",
+            {"fingers.proximal_limits": [-0.45, 3.0]},
+            "proximal stop -0.45",
         ),
         ("t42", {"stiffness.proximal": 0.01, "stiffness.distal": 0.025}, "springs halved"),
-        ("model_o", {}, "shipped (stop -0.6)"),
+        ("model_o", {}, "shipped (stop -0.6, rest -1.5)"),
+        ("model_o", {"fingers.proximal_rest": -0.6}, "proximal rest at the stop (-0.6)"),
         (
             "model_o",
-            {"fingers.proximal_limits": [-0.1, 3.0], "fingers.proximal_rest": -0.1},
-            "proximal stop and rest -0.1 (xacro)",
+            {"fingers.proximal_limits": [-0.1, 3.0]},
+            "proximal stop -0.1 (xacro)",
         ),
         (
             "model_o",
-            {"fingers.proximal_limits": [-1.0, 3.0], "fingers.proximal_rest": -1.0},
-            "proximal stop and rest -1.0",
+            {"fingers.proximal_limits": [-1.0, 3.0]},
+            "proximal stop -1.0",
         ),
+        ("model_o", {"fingers.proximal_rest": -2.5}, "proximal rest -2.5"),
         ("model_o", {"stiffness.proximal": 0.01, "stiffness.distal": 0.025}, "springs halved"),
     ]
     lines += [

@@ -89,9 +89,12 @@ def test_simulate_writes_valid_messages(sim_log: Path) -> None:
         "/pom/pose": 13,
         "/truth/pom": 13,
         "/truth/config": 13,
+        "/truth/fingertips": 13,
         "/hand/transforms": 13,
     }
     assert {t: len(m) for t, m in log.messages.items()} == expected
+    assert meta["simulated_hand"] == "physical"
+    assert json.loads(meta["object"]) == {"name": "C", "shape": "cylinder", "size_m": 0.05}
     for topic, info in log.channels.items():
         validator = jsonschema.Draft202012Validator(json.loads(info.schema_data))
         for m in log.messages[topic]:
@@ -111,7 +114,53 @@ def test_simulate_bad_arguments(tmp_path: Path) -> None:
     code, _, stderr = invoke("simulate", "-o", str(tmp_path / "x.mcap"), "--steps", "0")
     assert code == 2
     assert "--steps must be at least 1" in stderr
+    code, _, stderr = invoke("simulate", "-o", str(tmp_path / "x.mcap"), "--object", "cube:1")
+    assert code == 2
+    assert "unknown shape 'cube'" in stderr
+    code, _, stderr = invoke("simulate", "-o", str(tmp_path / "x.mcap"), "--object", "C", "--ideal")
+    assert code == 2
+    assert "--ideal has none" in stderr
     assert not (tmp_path / "x.mcap").exists()
+
+
+def test_simulate_ideal_records_the_model(tmp_path: Path) -> None:
+    out = tmp_path / "ideal.mcap"
+    code, stdout, stderr = invoke(
+        "simulate", "--ideal", "--seed", "3", "--steps", "3", "-o", str(out), "--json"
+    )
+    assert code == 0, stderr
+    d = json.loads(stdout)
+    assert d["simulated_hand"] == "ideal"
+    assert d["object"] is None
+    assert read_log(out).metadata["underhand"]["simulated_hand"] == "ideal"
+
+
+def test_workspace_json_and_plot(tmp_path: Path) -> None:
+    png = tmp_path / "ws.png"
+    code, stdout, stderr = invoke(
+        "workspace", "--hand", "t42", "--object", "cylinder:0.035", "--grasps", "1",
+        "--plot", str(png), "--json",
+    )  # fmt: skip
+    assert code == 0, stderr
+    d = json.loads(stdout)
+    assert set(d["span_mm"]) == {"x", "y", "z"}
+    for key in ("x+", "x-", "y+", "y-", "z+", "z-"):
+        assert set(d["travel_mm"][key]) == {"median", "p90", "max"}
+        assert sum(d["stopped_by"][key].values()) == 1
+    assert d["span_mm"]["x"] == pytest.approx(
+        d["travel_mm"]["x+"]["median"] + d["travel_mm"]["x-"]["median"]
+    )
+    # The planar T42 cannot move the object out of its finger plane.
+    assert d["span_mm"]["y"] == 0.0
+    assert d["stopped_by"]["y+"] == {"out of plane": 1}
+    assert d["letter_plane"] == "xz"
+    assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    code, _, stderr = invoke("workspace", "--object", "cylinder:40")
+    assert code == 2
+    assert "sizes are in metres" in stderr
+    code, _, stderr = invoke("workspace", "--object", "C", "--grasps", "0")
+    assert code == 2
+    assert "--grasps must be in 1..10,000" in stderr
 
 
 def test_info_text_and_json(sim_log: Path) -> None:
@@ -121,7 +170,7 @@ def test_info_text_and_json(sim_log: Path) -> None:
     topics = {t["topic"]: t for t in d["topics"]}
     assert topics["/pom/pose"]["schema"] == "foxglove.PoseInFrame"
     assert topics["/pom/pose"]["messages"] == 13
-    assert d["messages"] == 65
+    assert d["messages"] == 78
     assert d["start_ns"] == 1_000_000_000
     assert d["metadata"]["underhand"]["seed"] == "7"
     code, _, stderr = invoke("info", str(sim_log))
@@ -150,8 +199,12 @@ def test_estimate_json_summary(sim_log: Path, tmp_path: Path) -> None:
         "final_config",
         "max_joint_error_rad",
         "seconds_per_iteration",
+        "fingertip_error_mm",
+        "ik_max_joint_error_rad",
     ):
         assert key in d
+    # The markers determine the joints: IK recovers the truth, so its error is the joint error.
+    assert d["ik_max_joint_error_rad"] == pytest.approx(d["max_joint_error_rad"], abs=1e-6)
     assert len(d["final_config"]) == 6
     assert d["steps"] == 12
     assert d["particles"] == 500

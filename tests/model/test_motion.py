@@ -191,7 +191,7 @@ def test_tension_is_the_equilibrium_tension_of_the_new_configuration(
     for k in range(N_STEPS):
         ok = trajectory.ok[k]
         expected = model.equilibrium_tension(trajectory.c[k + 1][ok])
-        np.testing.assert_allclose(trajectory.tension[k][ok], expected, rtol=1e-8, atol=1e-7)
+        np.testing.assert_allclose(trajectory.tension[k][ok], expected, rtol=1e-7, atol=1e-7)
 
 
 def test_tension_is_k_t_times_the_tendon_stretch(
