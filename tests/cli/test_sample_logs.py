@@ -22,10 +22,10 @@ SAMPLES = Path(__file__).resolve().parents[2] / "sample_logs"
 
 
 @pytest.mark.parametrize(
-    ("name", "hand", "seed", "joints"),
-    [("model_o_paper.mcap", "model_o", "7", 6), ("t42_paper.mcap", "t42", "3", 4)],
+    ("name", "hand", "seed", "joints", "failed"),
+    [("model_o_paper.mcap", "model_o", "7", 6, "0"), ("t42_paper.mcap", "t42", "3", 4, "1")],
 )
-def test_simulated_sample(name: str, hand: str, seed: str, joints: int) -> None:
+def test_simulated_sample(name: str, hand: str, seed: str, joints: int, failed: str) -> None:
     summary = summarize(SAMPLES / name)
     counts = {t.topic: t.message_count for t in summary.topics.values()}
     assert counts == {
@@ -33,6 +33,7 @@ def test_simulated_sample(name: str, hand: str, seed: str, joints: int) -> None:
         "/pom/pose": 41,
         "/truth/pom": 41,
         "/truth/config": 41,
+        "/truth/fingertips": 41,
         "/hand/transforms": 41,
     }
     assert summary.start_time_ns == 1_000_000_000
@@ -41,13 +42,17 @@ def test_simulated_sample(name: str, hand: str, seed: str, joints: int) -> None:
     assert meta["hand_name"] == hand
     assert meta["seed"] == seed
     assert meta["noise_profile"] == "paper"
-    assert meta["failed_steps"] == "0"
+    # The physical hand refuses a twiddle that snaps through (the T42 sample has one).
+    assert meta["failed_steps"] == failed
+    assert meta["simulated_hand"] == "physical"
     session = load_session(SAMPLES / name)
     assert session.n_states == 41
     assert session.n_observed == 41
     assert session.truth_config is not None
     assert session.truth_config.shape == (41, joints)
     assert session.repairs == []
+    assert session.truth_fingertips is not None
+    assert session.truth_fingertips.shape == (41, joints // 2, 3)
 
 
 def test_estimate_sample() -> None:
@@ -63,10 +68,12 @@ def test_estimate_sample() -> None:
     assert settings["particles"] == 10_000
     assert log.metadata["input.underhand"]["seed"] == "7"
     # Golden figures of the run that wrote the sample (the README's command, seed 0).
+    # On the physical hand's sample (closed grasp, preloaded springs, stops) the estimator's
+    # stop rule is not met within the 40 steps, though the refined estimate is within 0.05 rad.
     assert log.metadata["underhand.estimate"] == {
-        "failed_solves": "993",
-        "converged": "true",
-        "iterations_to_converge": "28",
+        "failed_solves": "347",
+        "converged": "false",
+        "iterations_to_converge": "null",
     }
     summary = log.messages["/estimate/summary"][0].data
     assert summary is not None
