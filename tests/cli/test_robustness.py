@@ -901,7 +901,7 @@ def _topic_cases() -> Iterator[Case]:
     yield case(
         "missing-topic-pose/estimate", T, missing, ESTIMATE, edited(drop_topic("/pom/pose")), 2,
         r"^error: session.mcap: topic /pom/pose has no messages \(topics in the file: "
-        r"/hand/actuation, /truth/pom, /truth/config\)$",
+        r"/hand/actuation, /truth/pom, /truth/config, /truth/fingertips\)$",
     )  # fmt: skip
     yield case(
         "missing-topic-actuation/estimate", T, missing, ESTIMATE,
