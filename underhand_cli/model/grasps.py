@@ -148,6 +148,7 @@ def sample_grasps(
         settled = model.settle(c)
         c = settled.c[settled.ok]
         c = c[_grasp_ok(model, c, spec)]
+        c = c[np.all((c >= lo) & (c <= hi), axis=1)]  # settling may leave the box
         if len(c) == 0:
             continue
         tension = model.equilibrium_tension(c)
