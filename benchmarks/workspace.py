@@ -172,7 +172,8 @@ def main(argv: list[str] | None = None) -> int:
     lines += [
         "## Workspace of the physical simulated hand (issue 11)",
         "",
-        "`python benchmarks/workspace.py` (shipped hands and defaults; every grasp fresh:",
+        f"`python benchmarks/workspace.py {' '.join(sys.argv[1:])}`".replace(" `", "`")
+        + " (shipped hands and defaults; every grasp fresh:",
         f"closed on its object, `model/closing.py`, squeeze {SQUEEZE_TENSION_N:g} N; lines of 1 mm",
         "steps on the hand with stops and slack tendons, `model/workspace.py`; the T42's",
         "planar hand moves the object only in its finger plane xz, so the recording's",
