@@ -9,6 +9,7 @@ from underhand_cli.errors import UsageError
 from underhand_cli.estimate.output import fingertip_errors
 from underhand_cli.model import closing
 from underhand_cli.model.closing import OBJECT_PRESETS, close_on_object, parse_object
+from underhand_cli.model.grasps import Grasp
 from underhand_cli.model.hand import HandModel, load_hand
 from underhand_cli.model.kinematics import fingertip_ik, fingertip_markers, link_poses
 from underhand_cli.model.motion import MotionModel
@@ -78,14 +79,19 @@ def test_cylinder_surface_distance_is_the_radius() -> None:
     np.testing.assert_allclose(closing._signed_distance(obj, place, p), [0.0, 0.03, -0.02])
 
 
-def test_closed_grasp_holds_with_the_squeeze_tension() -> None:
-    hand = load_hand("t42")
-    grasp = close_on_object(
+def _t42_grasp(hand: HandModel) -> Grasp:
+    """A T42 grasp closed on a 35 mm cylinder (seed 0, 6 N)."""
+    return close_on_object(
         MotionModel(hand, backend="numpy"),
         parse_object("cylinder:0.035"),
         np.random.default_rng(0),
         squeeze_tension=6.0,
     )
+
+
+def test_closed_grasp_holds_with_the_squeeze_tension() -> None:
+    hand = load_hand("t42")
+    grasp = _t42_grasp(hand)
     sim = SimulatedHand(hand, noise_profile("none"), np.random.default_rng(0), grasp=grasp)
     tension = sim.tension()
     assert np.all(tension > 0.3)  # every pad presses on the object
@@ -146,12 +152,7 @@ def test_fingertip_error_is_zero_for_an_exact_estimate_and_grows_with_its_error(
 
 def test_a_line_the_planar_hand_cannot_steer_has_no_travel() -> None:
     hand = load_hand("t42")
-    grasp = close_on_object(
-        MotionModel(hand, backend="numpy"),
-        parse_object("cylinder:0.035"),
-        np.random.default_rng(0),
-        squeeze_tension=6.0,
-    )
+    grasp = _t42_grasp(hand)
     model = MotionModel(hand.with_contacts(grasp.contacts), backend="numpy")
     assert grasp.motors is not None
     out = line_travel(model, grasp, grasp.config, grasp.motors, "y", 1)
