@@ -108,6 +108,35 @@ _ERROR_KEYS = (
     "refined_max_joint_error_at_convergence_rad",
     "max_joint_error_rad",
 )
+#: The summary's keys of errors against fingertip markers (None without ``/truth/fingertips``,
+#: ``ik_*`` None where the markers do not determine the joints).
+_FINGERTIP_KEYS = (
+    "fingertip_error_mm",
+    "fingertip_errors_mm",
+    "ik_config",
+    "ik_max_joint_error_rad",
+)
+
+
+def fingertip_errors(hand: HandModel, config: np.ndarray, markers: np.ndarray) -> dict[str, Any]:
+    """The estimate against measured fingertip markers (``/truth/fingertips``, one state):
+    ``fingertip_error_mm`` (mean over fingers of the marker distance) and the joints the
+    markers determine by inverse kinematics, with the estimate's error against them."""
+    from underhand_cli.model.kinematics import fingertip_ik, fingertip_markers
+
+    out: dict[str, Any] = dict.fromkeys(_FINGERTIP_KEYS)
+    if not np.all(np.isfinite(markers)) or markers.shape != (hand.n_fingers, 3):
+        return out
+    predicted = fingertip_markers(hand, np.asarray(config, dtype=np.float64)[None])[0]
+    dist = np.linalg.norm(predicted - markers, axis=-1) * 1e3
+    ik, residual = fingertip_ik(hand, markers, np.asarray(config, dtype=np.float64))
+    out["fingertip_error_mm"] = float(np.mean(dist))
+    out["fingertip_errors_mm"] = [float(v) for v in dist]
+    if float(np.max(residual)) < 1e-6:  # every finger's marker determines its joints
+        err = np.abs(np.asarray(config) - ik)
+        out["ik_config"] = [float(v) for v in ik]
+        out["ik_max_joint_error_rad"] = float(np.max(err))
+    return out
 
 
 def estimate_summary(
@@ -142,6 +171,9 @@ def estimate_summary(
         "salvaged": session.salvaged,
     }
     summary.update(_errors(result, session))
+    summary.update(dict.fromkeys(_FINGERTIP_KEYS))
+    if session.truth_fingertips is not None:
+        summary.update(fingertip_errors(hand, final, session.truth_fingertips[-1]))
     return summary
 
 

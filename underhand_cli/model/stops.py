@@ -21,6 +21,7 @@ from underhand_cli.model.types import SolverSettings
 
 __all__ = [
     "JOINT_STOP_TOLERANCE_RAD",
+    "physical_tension",
     "solve_with_stops",
 ]
 
@@ -88,6 +89,14 @@ def _held_rows(held: npt.NDArray[np.intp], n: int) -> FloatArray:
     return E
 
 
+def _pin_rows(arrays: HandArrays, pins: npt.NDArray[np.intp], n: int) -> FloatArray:
+    """``(Q, n)``: the gradients of ``s_i = 0`` (a tendon held at its length), i in ``pins``."""
+    G = np.zeros((len(pins), n))
+    for q, i in enumerate(pins):
+        G[q, 2 * i : 2 * i + 2] = -arrays.radii
+    return G
+
+
 def _solve_active_set(
     arrays: HandArrays,
     c_start: FloatArray,
@@ -96,26 +105,32 @@ def _solve_active_set(
     stops: FloatArray,
     slack: BoolArray,
     settings: SolverSettings,
+    rest: FloatArray,
+    pinned: BoolArray | None = None,
 ) -> tuple[FloatArray, FloatArray, FloatArray, bool, int]:
     """Newton-KKT for one active set: joints with a finite ``stops[j]`` held there, tendons
-    with ``slack[i]`` carrying no load. Returns ``(c, lam, mu, converged, iterations)``
-    (``mu``: the stop multipliers, one per held joint, in joint order)."""
+    with ``slack[i]`` carrying no load, tendons with ``pinned[i]`` held inextensible at zero
+    stretch. Returns ``(c, lam, mu, converged, iterations)`` (``mu``: the stop multipliers,
+    one per held joint in joint order, then the tension of each pinned tendon)."""
     n = c_start.shape[0]
     F, P = n // 2, len(arrays.pairs)
+    pinned = np.zeros(F, dtype=bool) if pinned is None else pinned
     held = np.flatnonzero(np.isfinite(stops))
-    S = len(held)
+    pins = np.flatnonzero(pinned)
+    S = len(held) + len(pins)
     r = arrays.radii
     kdiag = np.tile(arrays.stiffness, F)
     rvec = np.tile(r, F)
     finger = np.repeat(np.arange(F), 2)
-    taut = (~slack).astype(np.float64)
-    HE = _energy_hessian(arrays, slack)
-    E = _held_rows(held, n)
+    loose = slack | pinned
+    taut = (~loose).astype(np.float64)
+    HE = _energy_hessian(arrays, loose)
+    E = np.vstack([_held_rows(held, n), _pin_rows(arrays, pins, n)])
     d = distances[None, :]
 
     def gradient(c: FloatArray) -> FloatArray:
         tension = arrays.k_tendon * _tendon_stretch(arrays, c, motors) * taut
-        return np.asarray(kdiag * c - tension[finger] * rvec, dtype=np.float64)
+        return np.asarray(kdiag * (c - rest) - tension[finger] * rvec, dtype=np.float64)
 
     c = c_start.copy()
     c[held] = stops[held]
@@ -138,7 +153,9 @@ def _solve_active_set(
         K[:n, :n] = H
         K[:n, n:] = np.vstack([A, E]).T
         K[n:, :n] = np.vstack([A, E])
-        rhs = -np.concatenate([res1, h, np.zeros(S)])
+        rhs = -np.concatenate(
+            [res1, h, np.zeros(len(held)), _tendon_stretch(arrays, c, motors)[pins]]
+        )
         try:
             step = np.linalg.solve(K, rhs)
         except np.linalg.LinAlgError:
@@ -160,9 +177,11 @@ def _equilibrium_with_stops(
     motors: FloatArray,
     distances: FloatArray,
     settings: SolverSettings,
+    rest: FloatArray,
 ) -> tuple[FloatArray, bool, int]:
     """The energy minimum with joint stops and one-sided tendons at fixed ``motors``:
-    a primal-dual active-set loop around :func:`_solve_active_set`."""
+    a primal-dual active-set loop around :func:`_solve_active_set` (springs neutral at
+    ``rest``, ``(n,) rad``)."""
     n = c_start.shape[0]
     F = n // 2
     lo, hi = limits[:, 0], limits[:, 1]
@@ -171,35 +190,55 @@ def _equilibrium_with_stops(
     at_lo, at_hi = c <= lo + _ACTIVE_EPS, c >= hi - _ACTIVE_EPS
     stops[at_lo], stops[at_hi] = lo[at_lo], hi[at_hi]
     slack = _tendon_stretch(arrays, c, motors) < -_ACTIVE_EPS
+    pinned = np.zeros(F, dtype=bool)
+    toggled = np.zeros(F, dtype=bool)
     seen: set[bytes] = set()
     total = 0
-    for _ in range(4 * n + 2 * F + 1):
-        key = np.concatenate([np.isfinite(stops), slack]).tobytes()
+    for _ in range(2 * (4 * n + 2 * F + 1)):
+        key = np.concatenate([np.isfinite(stops), slack, pinned]).tobytes()
         if key in seen:
-            return c_start, False, total  # the active set cycles
+            # The active set cycles: a tendon flips between slack (its minimum would stretch
+            # it) and taut (its minimum would compress it), so the minimum has it exactly at
+            # its length. Hold those tendons inextensible there (their tension is then the
+            # multiplier, an error of tension / k_t in stretch), once; a second cycle fails.
+            if np.any(pinned) or not np.any(toggled):
+                return c_start, False, total
+            pinned, slack = toggled.copy(), slack & ~toggled
+            seen.clear()
+            continue
         seen.add(key)
-        c_new, lam, mu, ok, its = _solve_active_set(
-            arrays, c, motors, distances, stops, slack, settings
+        c_new, lam, mu_all, ok, its = _solve_active_set(
+            arrays, c, motors, distances, stops, slack, settings, rest, pinned
         )
         total += its
         if not ok:
             return c_start, False, total
         held = np.flatnonzero(np.isfinite(stops))
+        mu, nu = mu_all[: len(held)], mu_all[len(held) :]
         # A stop can only push: a lower stop a positive torque (mu <= 0), an upper one a
         # negative torque (mu >= 0); release the stops that would have to pull.
         pulls = np.where(stops[held] == lo[held], mu > 0.0, mu < 0.0)
         s = _tendon_stretch(arrays, c_new, motors)
         past_lo = ~np.isfinite(stops) & (c_new < lo - _ACTIVE_EPS)
         past_hi = ~np.isfinite(stops) & (c_new > hi + _ACTIVE_EPS)
-        goes_slack = ~slack & (s < -_ACTIVE_EPS)
+        goes_slack = ~slack & ~pinned & (s < -_ACTIVE_EPS)
         goes_taut = slack & (s > _ACTIVE_EPS)
-        if not (np.any(pulls) or np.any(past_lo | past_hi) or np.any(goes_slack | goes_taut)):
+        pushes = np.zeros(F, dtype=bool)
+        pushes[np.flatnonzero(pinned)] = nu < 0.0  # a held tendon may only pull
+        if not (
+            np.any(pulls)
+            or np.any(past_lo | past_hi)
+            or np.any(goes_slack | goes_taut)
+            or np.any(pushes)
+        ):
             # A true minimum: the reduced Hessian on the tangent space of every active
             # constraint (rigidity and the held joints) is positive definite.
             terms = _constraint_terms(arrays, c_new[None], distances[None, :])
             r = arrays.radii
-            H = _energy_hessian(arrays, slack) + np.einsum("p,pij->ij", lam, terms.Hc[0])
-            B = np.vstack([terms.A[0], _held_rows(held, n)])
+            H = _energy_hessian(arrays, slack | pinned) + np.einsum("p,pij->ij", lam, terms.Hc[0])
+            B = np.vstack(
+                [terms.A[0], _held_rows(held, n), _pin_rows(arrays, np.flatnonzero(pinned), n)]
+            )
             _, sv, Vt = np.linalg.svd(B)
             rank = int(np.sum(sv > 1e-9 * sv[0])) if len(sv) else 0
             Z = Vt[rank:].T
@@ -211,11 +250,14 @@ def _equilibrium_with_stops(
         # Change the single most violated element (comparable units: N m at the joint),
         # which cycles far less than changing every violated one at once.
         stiff = arrays.k_tendon * float(arrays.radii @ arrays.radii)
+        push_nu = np.zeros(F)
+        push_nu[np.flatnonzero(pinned)] = np.abs(nu)
         scores = np.concatenate(
             [
                 np.where(pulls, np.abs(mu), 0.0),
                 stiff * np.where(past_lo, lo - c_new, np.where(past_hi, c_new - hi, 0.0)),
                 arrays.k_tendon * arrays.radii[0] * np.abs(s) * (goes_slack | goes_taut),
+                arrays.radii[0] * push_nu * pushes,
             ]
         )
         k = int(np.argmax(scores))
@@ -224,9 +266,13 @@ def _equilibrium_with_stops(
         elif k < len(held) + n:
             j = k - len(held)
             stops[j] = lo[j] if past_lo[j] else hi[j]
-        else:
+        elif k < len(held) + n + F:
             i = k - len(held) - n
             slack[i] = not slack[i]
+            toggled[i] = True
+        else:
+            i = k - len(held) - n - F
+            pinned[i], slack[i] = False, True
         c = c_new
     return c_start, False, total
 
@@ -241,7 +287,8 @@ def solve_with_stops(
 ) -> StopSolve:
     """The equilibrium of a hand with joint stops after the motor step ``du``.
 
-    Minimises ``sum_i 1/2 k_p theta_p^2 + 1/2 k_d theta_d^2 + 1/2 k_t max(s_i, 0)^2`` subject
+    Minimises ``sum_i 1/2 k_p (theta_p - rest_p)^2 + 1/2 k_d (theta_d - rest_d)^2
+    + 1/2 k_t max(s_i, 0)^2`` (springs neutral at the hand's rest angles) subject
     to the rigid-grasp distances and the joint limits, at the absolute motor positions
     ``motors + du`` (tendon stretch ``s_i = r_m u_i - r_p theta_p - r_d theta_d``; a slack
     tendon, ``s_i <= 0``, carries no load). The limits are mechanical stops: exact
@@ -273,6 +320,7 @@ def solve_with_stops(
         distances = np.linalg.norm(q[arrays.pairs[:, 0]] - q[arrays.pairs[:, 1]], axis=-1)
     d = np.asarray(distances, dtype=np.float64)
     limits = model.hand.joint_limits
+    rest = model.hand.rest_angles
     big = float(np.max(np.abs(step))) if step.size else 0.0
     pieces = max(1, int(np.ceil(big / _STOP_SUBSTEP_RAD - 1e-12)))
     c, done, total = c0, 0.0, 0
@@ -281,7 +329,7 @@ def solve_with_stops(
         fractions = done + (1.0 - done) * np.arange(1, pieces + 1) / pieces
         for frac in fractions:
             c_new, ok, its = _equilibrium_with_stops(
-                arrays, limits, c, u0 + frac * step, d, model.settings
+                arrays, limits, c, u0 + frac * step, d, model.settings, rest
             )
             total += its
             # A sub-step that moves a joint far has crossed a fold (the equilibrium it
@@ -296,6 +344,26 @@ def solve_with_stops(
         pieces *= 2
     tension = arrays.k_tendon * _tendon_stretch(arrays, c0, u0)
     return StopSolve(config=c0, ok=False, iterations=total, tension=tension)
+
+
+def physical_tension(model: MotionModel, config: FloatArray) -> FloatArray:
+    """``(F,) float64, N``: the tendon tensions that make ``config`` an equilibrium of the
+    physical hand (springs neutral at the rest angles; least squares with the rigid-grasp
+    forces, as the motion model's ``equilibrium_tension`` does with springs neutral at 0)."""
+    arrays = model.arrays
+    c = np.asarray(config, dtype=np.float64)
+    n = c.shape[0]
+    F = n // 2
+    q = contact_centres(arrays, c[None])[0]
+    d = np.linalg.norm(q[arrays.pairs[:, 0]] - q[arrays.pairs[:, 1]], axis=-1)
+    A = _constraint_terms(arrays, c[None], d[None, :]).A[0]  # (P, n)
+    spring = np.tile(arrays.stiffness, F) * (c - model.hand.rest_angles)
+    T = np.zeros((n, F))  # d(energy)/d(c) per unit tension: -r on the finger's joints
+    for i in range(F):
+        T[2 * i : 2 * i + 2, i] = -arrays.radii
+    M = np.hstack([T, A.T])
+    y = np.linalg.lstsq(M, -spring, rcond=None)[0]
+    return np.asarray(y[:F], dtype=np.float64)
 
 
 def _settle_with_stops(
@@ -314,7 +382,7 @@ def _settle_with_stops(
     for k in range(1, pieces + 1):
         here = start + (limits - start) * (k / pieces)
         c_new, ok, its = _equilibrium_with_stops(
-            model.arrays, here, c, u, distances, model.settings
+            model.arrays, here, c, u, distances, model.settings, model.hand.rest_angles
         )
         total += its
         if not ok or float(np.max(np.abs(c_new - c))) > _STOP_MAX_JOINT_STEP_RAD:
