@@ -172,6 +172,7 @@ class ParticleFilter(Iterator[StepReport]):
             if not np.all(self.prior_low < self.prior_high):
                 raise UsageError("every prior lower bound must be below its upper bound")
         self.c = self._sample_prior(settings.particles)
+        self.s = self._free_stretch(len(self.c))
         self.lw = np.zeros(len(self.c))
         if session.observed[0]:
             self._set_anchor(0, self._obs(0))
@@ -197,6 +198,7 @@ class ParticleFilter(Iterator[StepReport]):
         self.converged_at = 0
         self.converged_state = 0
         self.c = np.array(particles, dtype=np.float64)
+        self.s = self._free_stretch(len(self.c))
         self.lw = np.zeros(len(self.c))
         self._set_anchor(0, obs)
         return self
@@ -228,6 +230,19 @@ class ParticleFilter(Iterator[StepReport]):
         self.anchor_state = -1
 
     # -- helpers ---------------------------------------------------------------------
+
+    def _free_stretch(self, N: int) -> FloatArray:
+        """``(N, F)`` NaN: every finger's tendon stretch follows from its configuration (the
+        equilibrium stretch, :meth:`MotionModel.step`)."""
+        return np.full((N, self.model.hand.n_fingers), np.nan)
+
+    def _kept_stretch(self, c: FloatArray, s: FloatArray) -> FloatArray:
+        """The stretch to carry for hypotheses ``c`` whose ancestors had stretch ``s``: a
+        finger with a joint on its stop keeps it (the stop's reaction, not the
+        configuration, balances the tendon there), every other finger NaN (derived)."""
+        lo, hi = self.limits[:, 0], self.limits[:, 1]
+        held = ((c < lo) | (c > hi)).reshape(len(c), -1, 2).any(axis=2)
+        return np.where(held, s, np.nan)
 
     def _sample_prior(self, N: int) -> FloatArray:
         c = self.rng.uniform(self.prior_low, self.prior_high, size=(N, self.n))
@@ -280,23 +295,32 @@ class ParticleFilter(Iterator[StepReport]):
         chi2 = np.where(ok & np.isfinite(chi2), chi2, np.inf)
         return -0.5 * chi2, chi2
 
-    def _roughened(self, c: FloatArray, move: float | None = None) -> FloatArray:
-        """Roughening of resampled hypotheses (module docstring, step 5).
+    def _roughened(
+        self, c: FloatArray, stretch: FloatArray, move: float | None = None
+    ) -> tuple[FloatArray, FloatArray]:
+        """Roughening of resampled hypotheses (module docstring, step 5); returns the
+        roughened configurations and the stretch they carry.
 
         With ``move``, the std is ``move * std_j`` instead (the move between tempering
-        stages, which must keep the cloud from collapsing onto a few ancestors).
+        stages, which must keep the cloud from collapsing onto a few ancestors). A joint
+        on its stop stays there and its finger keeps its ancestor's stretch
+        (:meth:`_kept_stretch`); every other finger's stretch is re-derived from the
+        roughened configuration.
         """
         s = self.settings
         N = len(c)
         std = np.std(c, axis=0)
         factor = s.roughening * N ** (-1.0 / self.n) if move is None else move
         scale = np.maximum(factor * std, s.roughening_floor)
-        out = c + self.rng.normal(0.0, 1.0, size=c.shape) * scale
-        out = np.clip(out, self.limits[:, 0], self.limits[:, 1])
+        lo, hi = self.limits[:, 0], self.limits[:, 1]
+        on_stop = (c < lo) | (c > hi)  # pressed into the stop (penalty: just past it)
+        out = c + self.rng.normal(0.0, 1.0, size=c.shape) * scale * ~on_stop
+        out = np.where(on_stop, c, np.clip(out, lo, hi))
+        kept = self._kept_stretch(c, stretch)
         if self._project:
             settled = self.model.settle(out)
             out = np.where(settled.ok[:, None], settled.c, c)
-        return np.asarray(out, dtype=np.float64)
+        return np.asarray(out, dtype=np.float64), kept
 
     def _summary(self, W: FloatArray) -> tuple[FloatArray, FloatArray, FloatArray]:
         if not np.any(W > 0):
@@ -323,7 +347,13 @@ class ParticleFilter(Iterator[StepReport]):
         return self.k >= self.session.n_states - 1
 
     def _assimilate(
-        self, k: int, du: FloatArray, c_prev: FloatArray, obs: Pose, ll: FloatArray
+        self,
+        k: int,
+        du: FloatArray,
+        c_prev: FloatArray,
+        s_prev: FloatArray,
+        obs: Pose,
+        ll: FloatArray,
     ) -> tuple[float, int, int]:
         """Tempered assimilation of observation ``k``, in stages (annealed SMC).
 
@@ -348,12 +378,13 @@ class ParticleFilter(Iterator[StepReport]):
                 return min(beta, 1.0), stages, extra_failed
             idx = systematic(normalise(self.lw), self.rng, len(self.lw))
             ancestors = c_prev[idx]
-            c_prev = self._roughened(ancestors, s.stage_move)
+            c_prev, s_prev = self._roughened(ancestors, s_prev[idx], s.stage_move)
             self.lw = np.zeros(len(idx))
             self._carry(idx, ancestors, c_prev)
-            result = self.model.step(c_prev, du)
+            result = self.model.step(c_prev, du, s_prev)
             extra_failed += result.failed
             self.c = result.c
+            self.s = self.model.stretch(result)
             self.lw = np.where(result.ok, self.lw, -np.inf)
             ll, _ = self._log_likelihood(obs, result.ok)
 
@@ -372,9 +403,10 @@ class ParticleFilter(Iterator[StepReport]):
         """
         s = self.settings
         k = self.k + 1
-        c_prev = self.c
-        result = self.model.step(c_prev, du)
+        c_prev, s_prev = self.c, self.s
+        result = self.model.step(c_prev, du, s_prev)
         self.c = result.c
+        self.s = self.model.stretch(result)
         failed = result.failed
         self.lw = np.where(result.ok, self.lw, -np.inf)
         events: list[str] = []
@@ -397,6 +429,7 @@ class ParticleFilter(Iterator[StepReport]):
                 if self.rejected_in_row >= s.respread_after or not np.any(np.isfinite(self.lw)):
                     events.append(f"state {k}: degenerate weights ({why}); particles re-spread")
                     self.c = self._sample_prior(len(self.c))
+                    self.s = self._free_stretch(len(self.c))
                     self.lw = np.zeros(len(self.c))
                     self._set_anchor(k, obs)
                     self.rejected_in_row = 0
@@ -405,7 +438,7 @@ class ParticleFilter(Iterator[StepReport]):
                     events.append(f"state {k}: observation rejected ({why}); predict-only")
             else:
                 self.rejected_in_row = 0
-                beta, stages, extra = self._assimilate(k, du, c_prev, obs, ll)
+                beta, stages, extra = self._assimilate(k, du, c_prev, s_prev, obs, ll)
                 failed += extra
                 self.iteration += 1
                 used = True
@@ -414,6 +447,7 @@ class ParticleFilter(Iterator[StepReport]):
         if not np.any(W > 0):  # every particle failed: re-spread (never NaN)
             events.append(f"state {k}: every particle failed; particles re-spread")
             self.c = self._sample_prior(len(self.c))
+            self.s = self._free_stretch(len(self.c))
             self.lw = np.zeros(len(self.c))
             W = normalise(self.lw)
             if obs is not None:
@@ -433,7 +467,7 @@ class ParticleFilter(Iterator[StepReport]):
                 idx = systematic(W, self.rng, len(self.c))
                 resampled = True
             if resampled:
-                self.c = self._roughened(self.c[idx])
+                self.c, self.s = self._roughened(self.c[idx], self.s[idx])
                 self.lw = np.zeros(len(self.c))
             assert obs is not None
             self._set_anchor(k, obs)  # anchored afresh: nothing to carry through resampling

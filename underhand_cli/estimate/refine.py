@@ -79,11 +79,15 @@ def rollout_backward(
     settled = model.settle(c_final)
     traj[:, -1] = settled.c
     ok = settled.ok.copy()
+    stretch = model.stretch(settled)  # carried: a joint held by its stop needs it
     for k in range(K1 - 1, 0, -1):
         result = model.step(
-            traj[:, k], np.broadcast_to(motors[k - 1] - motors[k], (B, motors.shape[1]))
+            traj[:, k],
+            np.broadcast_to(motors[k - 1] - motors[k], (B, motors.shape[1])),
+            stretch,
         )
         traj[:, k - 1] = result.c
+        stretch = model.stretch(result)
         ok &= result.ok
     return traj, ok
 
@@ -103,11 +107,15 @@ def rollout_forward(
     settled = model.settle(c_initial)
     traj[:, 0] = settled.c
     ok = settled.ok.copy()
+    stretch = model.stretch(settled)  # carried: a joint held by its stop needs it
     for k in range(1, K1):
         result = model.step(
-            traj[:, k - 1], np.broadcast_to(motors[k] - motors[k - 1], (B, motors.shape[1]))
+            traj[:, k - 1],
+            np.broadcast_to(motors[k] - motors[k - 1], (B, motors.shape[1])),
+            stretch,
         )
         traj[:, k] = result.c
+        stretch = model.stretch(result)
         ok &= result.ok
     return traj, ok
 

@@ -166,14 +166,49 @@ def _equilibrium(  # type: ignore[no-untyped-def]
 
 
 @numba.njit(**_JIT_INLINE)
-def _solve_one(c0, du, geom, par, ipar, ws1, ws2):  # type: ignore[no-untyped-def]
+def _kink_limit(c, c0, dc, s0, du, frac, jlo, jhi, par, fac):  # type: ignore[no-untyped-def]
+    """The step fraction, at most ``fac``, at which the Newton step ``dc`` first reaches a
+    kink of the energy: a tendon changing between taut and slack, a joint meeting or
+    leaving its stop. The energy is piecewise quadratic there; a full Newton step across
+    such a kink uses the curvature of the wrong side and can cycle between the two."""
+    r0 = par[0]
+    r1 = par[1]
+    rm = par[5]
+    k_stop = par[10]
+    one_sided = par[11]
+    F = len(s0)
+    if one_sided > 0.0:
+        for f in range(F):
+            s = s0[f] + rm * du[f] * frac
+            s -= r0 * (c[2 * f] - c0[2 * f]) + r1 * (c[2 * f + 1] - c0[2 * f + 1])
+            ds = -(r0 * dc[2 * f] + r1 * dc[2 * f + 1])
+            after = s + fac * ds
+            if (s > 0.0 and after < 0.0) or (s < 0.0 and after > 0.0):
+                fac = -s / ds
+    if k_stop > 0.0:
+        for j in range(2 * F):
+            x = c[j]
+            step = fac * dc[j]
+            for b in (jlo[j], jhi[j]):
+                if (x > b and x + step < b) or (x < b and x + step > b):
+                    fac = (b - x) / dc[j]
+                    step = fac * dc[j]
+    return fac
+
+
+@numba.njit(**_JIT_INLINE)
+def _solve_one(c0, du, s_in, geom, par, ipar, ws1, ws2):  # type: ignore[no-untyped-def]
     """Solve one hypothesis. Returns (ok, iterations); result in c, tensions in tens.
 
     The arguments are bundled in tuples (few arguments, so that the call can be inlined):
-    geometry, float settings, int settings and the scratch arrays."""
-    qc, flex, lp, cx, cy, pf, pg = geom
-    r0, r1, kp, kd, kt, rm, tol_h, tol_g, max_step, jump_check = par
-    max_iter, substeps = ipar
+    geometry, float settings, int settings and the scratch arrays. ``s_in`` (F,): the
+    tendon stretch at c0, used instead of the equilibrium stretch when ``ipar[2]`` is 1.
+    ``k_stop`` > 0 turns the joint stops on (a one-sided penalty
+    ``1/2 k_stop max(0, lo - theta, theta - hi)^2`` per joint); ``one_sided`` 1.0 makes the
+    tendons one-sided (tension ``k_t max(s, 0)``)."""
+    qc, flex, lp, cx, cy, pf, pg, jlo, jhi = geom
+    r0, r1, kp, kd, kt, rm, tol_h, tol_g, max_step, jump_check, k_stop, one_sided = par
+    max_iter, substeps, use_s = ipar
     c, lam, lam0, s0, tens, d, q, J, kin, gram, ab, h, As, he = ws1
     H, L, Dv, B, S, t, K, R, rhs, E, e, G, gv = ws2
     F = len(lp)
@@ -200,13 +235,16 @@ def _solve_one(c0, du, geom, par, ipar, ws1, ws2):  # type: ignore[no-untyped-de
     # Equilibrium at c0 (the state at c0 is reused by the first Newton iteration).
     if not _equilibrium(c0, lp, pf, pg, As, r0, r1, kp, kd, kt, lam0, s0, E, e, G, gv):
         return False, 0
+    if use_s == 1:
+        for f in range(F):
+            if s_in[f] == s_in[f]:  # NaN: keep the equilibrium stretch of this finger
+                s0[f] = s_in[f]
     for f in range(F):
         tens[f] = kt * s0[f]
-    # Constant energy Hessian, the same 2x2 block for every finger.
-    he[0] = kt * r0 * r0 + kp
-    he[1] = kt * r0 * r1
-    he[2] = kt * r1 * r1 + kd
-    hscale = max(abs(he[0]), abs(he[2]))
+    # Scale of the energy Hessian (the taut finger's 2x2 block) for the minimum test; the
+    # blocks themselves (he, one per finger) follow the iterate: a slack tendon and a joint
+    # off its stop add nothing.
+    hscale = max(abs(kt * r0 * r0 + kp), abs(kt * r1 * r1 + kd))
     total = 0
     for attempt in range(2):
         nsub = 1 if attempt == 0 else substeps
@@ -231,8 +269,27 @@ def _solve_one(c0, du, geom, par, ipar, ws1, ws2):  # type: ignore[no-untyped-de
                 for f in range(F):
                     s = s0[f] + rm * du[f] * frac
                     s -= r0 * (c[2 * f] - c0[2 * f]) + r1 * (c[2 * f + 1] - c0[2 * f + 1])
-                    rhs[2 * f] = kp * c[2 * f] - kt * s * r0
-                    rhs[2 * f + 1] = kd * c[2 * f + 1] - kt * s * r1
+                    taut = 1.0
+                    if one_sided > 0.0 and s <= 0.0:
+                        taut = 0.0
+                    ts = kt * s * taut
+                    rhs[2 * f] = kp * c[2 * f] - ts * r0
+                    rhs[2 * f + 1] = kd * c[2 * f + 1] - ts * r1
+                    he[3 * f] = kt * taut * r0 * r0 + kp
+                    he[3 * f + 1] = kt * taut * r0 * r1
+                    he[3 * f + 2] = kt * taut * r1 * r1 + kd
+                    if k_stop > 0.0:
+                        for a in range(2):
+                            j = 2 * f + a
+                            x = c[j]
+                            pen = 0.0
+                            if x < jlo[j]:
+                                pen = x - jlo[j]
+                            elif x > jhi[j]:
+                                pen = x - jhi[j]
+                            if pen != 0.0:
+                                rhs[j] += k_stop * pen
+                                he[3 * f + 2 * a] += k_stop
                 for k in range(P):
                     f = pf[k]
                     g = pg[k]
@@ -256,6 +313,7 @@ def _solve_one(c0, du, geom, par, ipar, ws1, ws2):  # type: ignore[no-untyped-de
                 for i in range(n):
                     big = max(big, abs(rhs[i]))
                 fac = 1.0 if big <= max_step else max_step / big
+                fac = _kink_limit(c, c0, rhs, s0, du, frac, jlo, jhi, par, fac)
                 for i in range(n):
                     c[i] += fac * rhs[i]
                 for k in range(P):
@@ -275,7 +333,7 @@ def _solve_one(c0, du, geom, par, ipar, ws1, ws2):  # type: ignore[no-untyped-de
                 for f in range(F):
                     s = s0[f] + rm * du[f]
                     s -= r0 * (c[2 * f] - c0[2 * f]) + r1 * (c[2 * f + 1] - c0[2 * f + 1])
-                    tens[f] = kt * s
+                    tens[f] = kt * s  # signed: negative is a slack tendon's (unloaded) slack
                 return True, total
     for i in range(n):
         c[i] = c0[i]
@@ -288,8 +346,8 @@ def _scratch_size(F, P):  # type: ignore[no-untyped-def]
     n = 2 * F
     m = n + P
     nu = F + P
-    state = 2 * n + 3 * F + 2 * P  # c0, c; du, s0, tens; lam, lam0
-    terms = 2 * P + 16 * F + 8 * P + 3  # d; q, J, kin, gram; ab, h, As; he
+    state = 2 * n + 4 * F + 2 * P  # c0, c; du, s_in, s0, tens; lam, lam0
+    terms = 2 * P + 16 * F + 8 * P + 3 * F  # d; q, J, kin, gram; ab, h, As; he
     linalg = 3 * n * n + 2 * n + n * (P + 1) + P * P + max(n, P) + m * m + m  # H, L, R .. rhs
     equil = max(F * P, n * nu) + max(F, nu) + max(P * P, nu * nu) + max(n, nu)  # E, e, G, gv
     return state + terms + linalg + equil
@@ -304,7 +362,7 @@ def _scratch_stride(F, P):  # type: ignore[no-untyped-def]
 
 @numba.njit(**_JIT)
 def _solve_range(  # type: ignore[no-untyped-def]
-    c0s, dus, geom, par, ipar, out_c, out_ok, out_it, out_t, start, stop, buf, off
+    c0s, dus, s_ins, geom, par, ipar, out_c, out_ok, out_it, out_t, start, stop, buf, off
 ):
     """Solve hypotheses start..stop-1, with scratch arrays carved out of buf[off:]. One call
     per chunk; the per-hypothesis solve is inlined and its arrays carry no meminfo, so no
@@ -319,6 +377,7 @@ def _solve_range(  # type: ignore[no-untyped-def]
     nu = F + P
     c0, off = _view(buf, off, n)
     du, off = _view(buf, off, F)
+    s_in, off = _view(buf, off, F)
     c, off = _view(buf, off, n)
     lam, off = _view(buf, off, P)
     lam0, off = _view(buf, off, P)
@@ -332,7 +391,7 @@ def _solve_range(  # type: ignore[no-untyped-def]
     ab, off = _view(buf, off, 3 * P)
     h, off = _view(buf, off, P)
     As, off = _view(buf, off, 4 * P)
-    he, off = _view(buf, off, 3)
+    he, off = _view(buf, off, 3 * F)
     H, off = _view(buf, off, n * n)
     L, off = _view(buf, off, n * n)
     Dv, off = _view(buf, off, 2 * n)
@@ -355,7 +414,8 @@ def _solve_range(  # type: ignore[no-untyped-def]
             c0[i] = c0s[p, i]
         for f in range(F):
             du[f] = dus[p, f]
-        ok, it = _solve_one(c0, du, geom, par, ipar, ws1, ws2)
+            s_in[f] = s_ins[p, f]
+        ok, it = _solve_one(c0, du, s_in, geom, par, ipar, ws1, ws2)
         out_ok[p] = ok
         out_it[p] = it
         for i in range(n):
@@ -384,7 +444,26 @@ def _claim(typingctx, counter):  # type: ignore[no-untyped-def]
 
 @numba.njit(parallel=True, **_JIT)
 def _solve_batch(  # type: ignore[no-untyped-def]
-    c0s, dus, qc, flex, lp, cx, cy, pf, pg, par, ipar, out_c, out_ok, out_it, out_t, buf, counter
+    c0s,
+    dus,
+    s_ins,
+    qc,
+    flex,
+    lp,
+    cx,
+    cy,
+    pf,
+    pg,
+    jlo,
+    jhi,
+    par,
+    ipar,
+    out_c,
+    out_ok,
+    out_it,
+    out_t,
+    buf,
+    counter,
 ):
     """One prange iteration per thread; each claims chunks of hypotheses from a shared
     counter until none are left (dynamic load balance: a thread slowed down by another
@@ -401,9 +480,22 @@ def _solve_batch(  # type: ignore[no-untyped-def]
                 break
             start = chunk * N // n_chunks
             stop = (chunk + 1) * N // n_chunks
-            geom = (qc, flex, lp, cx, cy, pf, pg)
+            geom = (qc, flex, lp, cx, cy, pf, pg, jlo, jhi)
             _solve_range(
-                c0s, dus, geom, par, ipar, out_c, out_ok, out_it, out_t, start, stop, buf, w * W
+                c0s,
+                dus,
+                s_ins,
+                geom,
+                par,
+                ipar,
+                out_c,
+                out_ok,
+                out_it,
+                out_t,
+                start,
+                stop,
+                buf,
+                w * W,
             )
 
 
@@ -412,7 +504,12 @@ def _floats(x: npt.ArrayLike) -> tuple[float, ...]:
 
 
 def solve_numba(
-    arrays: HandArrays, c0: FloatArray, du: FloatArray, settings: SolverSettings
+    arrays: HandArrays,
+    c0: FloatArray,
+    du: FloatArray,
+    settings: SolverSettings,
+    limits: FloatArray,
+    stretch: FloatArray | None = None,
 ) -> MotionResult:
     """Numba implementation of G; same contract as :func:`underhand_cli.model.motion.solve_numpy`.
 
@@ -441,8 +538,14 @@ def solve_numba(
         float(settings.tol_stationarity),
         float(settings.max_step),
         float(settings.jump_check),
+        float(settings.stop_stiffness) if settings.joint_stops else 0.0,
+        1.0 if settings.one_sided_tendons else 0.0,
     )
-    ipar = (int(settings.max_iterations), int(settings.substeps))
+    use_s = stretch is not None
+    s_in = (
+        np.ascontiguousarray(stretch, dtype=np.float64) if use_s else np.zeros((N, F))
+    )
+    ipar = (int(settings.max_iterations), int(settings.substeps), 1 if use_s else 0)
     geom = (
         _floats(arrays.bases + arrays.centre_local[:, 2, None] * arrays.axes),  # (F*3,)
         _floats(arrays.flex),  # (F*3,)
@@ -451,14 +554,16 @@ def solve_numba(
         _floats(arrays.centre_local[:, 1]),
         tuple(int(i) for i in arrays.pairs[:, 0]),
         tuple(int(i) for i in arrays.pairs[:, 1]),
+        _floats(limits[:, 0]),
+        _floats(limits[:, 1]),
     )
     buf = np.empty(n_workers * _scratch_stride(F, len(arrays.pairs)))  # per-thread scratch
     out = (out_c, out_ok, out_it, out_t)
     if n_workers == 1:
         # One thread's worth of work (or one thread): no parallel region, whose launch and
         # closing barrier cost milliseconds when another process holds the other core.
-        _solve_range(c0, du, geom, par, ipar, *out, 0, N, buf, 0)
+        _solve_range(c0, du, s_in, geom, par, ipar, *out, 0, N, buf, 0)
     else:
         counter = np.zeros(1, dtype=np.int64)  # chunks claimed so far
-        _solve_batch(c0, du, *geom, par, ipar, *out, buf, counter)
+        _solve_batch(c0, du, s_in, *geom, par, ipar, *out, buf, counter)
     return MotionResult(c=out_c, ok=out_ok, iterations=out_it, tension=out_t)

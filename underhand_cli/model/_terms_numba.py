@@ -96,9 +96,9 @@ def _hessian(lp, pf, pg, d, lam, he, J, kin, gram, ab, H):  # type: ignore[no-un
         H[i] = 0.0
     for f in range(F):
         i = 2 * f
-        H[i * n + i] = he[0]
-        H[(i + 1) * n + i] = he[1]
-        H[(i + 1) * n + i + 1] = he[2]
+        H[i * n + i] = he[3 * f]
+        H[(i + 1) * n + i] = he[3 * f + 1]
+        H[(i + 1) * n + i + 1] = he[3 * f + 2]
     for k in range(P):
         f = pf[k]
         g = pg[k]

@@ -143,10 +143,85 @@ def _equilibrium_numpy(arrays: HandArrays, c: FloatArray) -> tuple[FloatArray, F
     return y[:, :F], y[:, F:]
 
 
+def _energy_terms(
+    arrays: HandArrays,
+    c: FloatArray,
+    s: FloatArray,
+    limits: FloatArray,
+    settings: SolverSettings,
+) -> tuple[FloatArray, FloatArray]:
+    """Gradient ``(N, n)`` and Hessian ``(N, n, n)`` of the spring, tendon and stop energy at
+    ``c`` with tendon stretch ``s`` ``(N, F) m`` (one-sided tendons: a slack one adds
+    nothing; stops: ``k_stop`` times the overshoot past a limit)."""
+    N, n = c.shape
+    F = n // 2
+    r = arrays.radii
+    taut = np.ones_like(s)
+    if settings.one_sided_tendons:
+        taut = (s > 0.0).astype(np.float64)
+    kdiag = np.tile(arrays.stiffness, F)
+    grad = kdiag * c - arrays.k_tendon * ((s * taut)[:, :, None] * r).reshape(N, n)
+    blocks = np.diag(arrays.stiffness)[None, None] + arrays.k_tendon * (
+        taut[:, :, None, None] * np.outer(r, r)
+    )  # (N, F, 2, 2)
+    H = np.zeros((N, n, n))
+    for f in range(F):
+        H[:, 2 * f : 2 * f + 2, 2 * f : 2 * f + 2] = blocks[:, f]
+    if settings.joint_stops:
+        over = np.where(
+            c < limits[:, 0], c - limits[:, 0], np.where(c > limits[:, 1], c - limits[:, 1], 0.0)
+        )
+        grad = grad + settings.stop_stiffness * over
+        idx = np.arange(n)
+        H[:, idx, idx] += settings.stop_stiffness * (over != 0.0)
+    return grad, H
+
+
+def _kink_limit(
+    arrays: HandArrays,
+    c: FloatArray,
+    s: FloatArray,
+    dc: FloatArray,
+    fac: FloatArray,
+    limits: FloatArray,
+    settings: SolverSettings,
+) -> FloatArray:
+    """``(N,)``: the step fraction, at most ``fac``, at which the Newton step ``dc`` first
+    reaches a kink of the energy (a tendon turning slack or taut, a joint meeting or
+    leaving its stop), the numba kernel's ``_kink_limit`` in the same order."""
+    N, n = c.shape
+    fac = fac.copy()
+    with np.errstate(all="ignore"):
+        if settings.one_sided_tendons:
+            ds = -(dc.reshape(N, -1, 2) @ arrays.radii)  # (N, F)
+            for f in range(s.shape[1]):
+                after = s[:, f] + fac * ds[:, f]
+                cross = ((s[:, f] > 0) & (after < 0)) | ((s[:, f] < 0) & (after > 0))
+                fac = np.where(cross, -s[:, f] / ds[:, f], fac)
+        if settings.joint_stops:
+            for j in range(n):
+                for b in limits[j]:
+                    x, step = c[:, j], fac * dc[:, j]
+                    cross = ((x > b) & (x + step < b)) | ((x < b) & (x + step > b))
+                    fac = np.where(cross, (b - x) / dc[:, j], fac)
+    return fac
+
+
 def solve_numpy(
-    arrays: HandArrays, c0: FloatArray, du: FloatArray, settings: SolverSettings
+    arrays: HandArrays,
+    c0: FloatArray,
+    du: FloatArray,
+    settings: SolverSettings,
+    limits: FloatArray | None = None,
+    stretch: FloatArray | None = None,
 ) -> MotionResult:
-    """Batched numpy reference of G (no sub-step retry, used by tests)."""
+    """Batched numpy reference of G (no sub-step retry, used by tests).
+
+    ``limits`` ``(n, 2) rad``: the joint stops (required when ``settings.joint_stops``);
+    ``stretch`` ``(N, F) m``: the tendon stretch at ``c0`` (default: the equilibrium one).
+    """
+    if limits is None:
+        limits = np.tile([[-np.inf, np.inf]], (c0.shape[1], 1))
     N, n = c0.shape
     F, P = len(arrays.lp), len(arrays.pairs)
     d = _pair_distances(arrays, c0)
@@ -159,7 +234,14 @@ def solve_numpy(
             )
         # Solve the good rows with placeholders (a good row) in the degenerate ones.
         c_safe = np.where(degenerate[:, None], c0[np.flatnonzero(~degenerate)[0]], c0)
-        inner = solve_numpy(arrays, np.ascontiguousarray(c_safe), du, settings)
+        s_safe = None
+        if stretch is not None:
+            s_safe = np.where(
+                degenerate[:, None], stretch[np.flatnonzero(~degenerate)[0]], stretch
+            )
+        inner = solve_numpy(
+            arrays, np.ascontiguousarray(c_safe), du, settings, limits, s_safe
+        )
         ok = inner.ok & ~degenerate
         return MotionResult(
             c=np.where(ok[:, None], inner.c, c0),
@@ -169,7 +251,9 @@ def solve_numpy(
         )
     tension0, lam = _equilibrium_numpy(arrays, c0)
     s0 = tension0 / arrays.k_tendon
-    kdiag = np.tile(arrays.stiffness, F)
+    if stretch is not None:
+        given = np.asarray(stretch, dtype=np.float64)
+        s0 = np.where(np.isnan(given), s0, given)
     r = arrays.radii
     HE = np.zeros((n, n))
     for f in range(F):
@@ -183,7 +267,7 @@ def solve_numpy(
         terms = _constraint_terms(arrays, c, d)
         dth = (c - c0).reshape(N, F, 2)
         s = s0 + arrays.spool_radius * du - dth @ r
-        grad = kdiag * c - arrays.k_tendon * (s[:, :, None] * r).reshape(N, n)
+        grad, HEc = _energy_terms(arrays, c, s, limits, settings)
         res1 = grad + np.einsum("npi,np->ni", terms.A, lam)
         conv = (np.max(np.abs(terms.h), axis=1) < settings.tol_rigidity) & (
             np.max(np.abs(res1), axis=1) < settings.tol_stationarity
@@ -191,7 +275,7 @@ def solve_numpy(
         done |= conv
         if np.all(done):
             break
-        H = HE + np.einsum("np,npij->nij", lam, terms.Hc)
+        H = HEc + np.einsum("np,npij->nij", lam, terms.Hc)
         K = np.zeros((N, n + P, n + P))
         K[:, :n, :n] = H
         K[:, :n, n:] = np.swapaxes(terms.A, 1, 2)
@@ -205,13 +289,18 @@ def solve_numpy(
         dc = step[:, :n]
         big = np.max(np.abs(dc), axis=1, keepdims=True)
         factor = np.where(big > settings.max_step, settings.max_step / np.maximum(big, 1e-300), 1)
+        factor = _kink_limit(arrays, c, s, dc, factor[:, 0], limits, settings)[:, None]
         active = ~done[:, None]
         c = np.where(active, c + factor * dc, c)
         lam = np.where(active, lam + factor * step[:, n:], lam)
         iterations += ~done
     ok = done & np.all(np.isfinite(c), axis=1)
-    terms = _constraint_terms(arrays, np.where(ok[:, None], c, c0), d)
-    H = HE + np.einsum("np,npij->nij", lam, terms.Hc)
+    c_end = np.where(ok[:, None], c, c0)
+    terms = _constraint_terms(arrays, c_end, d)
+    s_end = s0 + arrays.spool_radius * du - (c_end - c0).reshape(N, F, 2) @ r
+    H = _energy_terms(arrays, c_end, s_end, limits, settings)[1] + np.einsum(
+        "np,npij->nij", lam, terms.Hc
+    )
     _, _, Vt = np.linalg.svd(terms.A)
     Z = np.swapaxes(Vt[:, P:, :], 1, 2)  # (N, n, n-P)
     reduced = np.swapaxes(Z, 1, 2) @ H @ Z
@@ -267,19 +356,37 @@ class MotionModel:
             raise MotionModelError("configurations and motor steps must be finite")
         return c, du
 
-    def step(self, c: FloatArray, du: FloatArray) -> MotionResult:
+    def step(
+        self, c: FloatArray, du: FloatArray, stretch: FloatArray | None = None
+    ) -> MotionResult:
         """``G(c, du)``: configurations after the motor step ``du``.
 
         Args:
             c: ``(N, n_joints) float64, rad``: configurations before the step.
             du: ``(N, n_fingers)`` or ``(n_fingers,) float64, rad``: motor position change.
+            stretch: ``(N, n_fingers) float64, m``: the signed tendon stretch at ``c`` (the
+                previous step's ``tension / k_t``); None: the stretch that makes ``c`` an
+                equilibrium without stops (exact for a configuration off its stops with
+                taut tendons; a joint held by its stop needs the carried stretch). A NaN
+                entry takes that finger's equilibrium stretch.
         """
         c, du = self._check(c, du)
+        if stretch is not None:
+            stretch = np.ascontiguousarray(
+                np.broadcast_to(np.asarray(stretch, dtype=np.float64), du.shape)
+            )
+            if np.any(np.isinf(stretch)):
+                raise MotionModelError("tendon stretches must be finite or NaN")
+        limits = self.hand.joint_limits
         if self.backend == "numpy":
-            return solve_numpy(self.arrays, c, du, self.settings)
+            return solve_numpy(self.arrays, c, du, self.settings, limits, stretch)
         from underhand_cli.model._motion_numba import solve_numba
 
-        return solve_numba(self.arrays, c, du, self.settings)
+        return solve_numba(self.arrays, c, du, self.settings, limits, stretch)
+
+    def stretch(self, result: MotionResult) -> FloatArray:
+        """``(N, F) m``: the signed tendon stretch at a step's result (to carry to the next)."""
+        return np.asarray(result.tension / self.arrays.k_tendon, dtype=np.float64)
 
     def settle(self, c: FloatArray) -> MotionResult:
         """``G(c, 0)``: the nearest equilibrium keeping the contact distances of ``c``.
@@ -311,7 +418,9 @@ class MotionModel:
         g_new = self.grasp_frames(c_new)
         return compose(compose(g_new, invert(g_prev)), pom_prev)
 
-    def motion(self, c: FloatArray, du: FloatArray, pom_prev: Pose) -> tuple[MotionResult, Pose]:
+    def motion(
+        self, c: FloatArray, du: FloatArray, pom_prev: Pose, stretch: FloatArray | None = None
+    ) -> tuple[MotionResult, Pose]:
         """The full motion model ``L(c, du, f)`` of eq. (9): new configurations and POM."""
-        result = self.step(c, du)
+        result = self.step(c, du, stretch)
         return result, self.predict_pom(c, result.c, pom_prev)

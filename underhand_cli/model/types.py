@@ -30,6 +30,13 @@ class SolverSettings:
         jump_check: A direct solve that moves some joint by more than this (rad) is
             confirmed by following the path in ``substeps`` sub-steps, whose result is used
             (guards against a Newton iteration landing on another branch).
+        joint_stops: The joint limits are mechanical stops: a one-sided penalty
+            ``1/2 k_stop max(0, lo - theta, theta - hi)^2`` per joint
+            (``docs/motion-model.md``, "Joint stops and slack tendons").
+        stop_stiffness: ``k_stop``, N m/rad: 1e5, about 15,000 times the stiffness a taut
+            tendon gives a joint (``k_t r^2`` = 6.4 N m/rad on Model O), so a stop pressed
+            with 1 N m yields 0.01 mrad.
+        one_sided_tendons: A tendon pulls only: its tension is ``k_t max(s, 0)``.
     """
 
     max_iterations: int = 30
@@ -38,6 +45,9 @@ class SolverSettings:
     max_step: float = 0.25
     substeps: int = 4
     jump_check: float = 0.3
+    joint_stops: bool = True
+    stop_stiffness: float = 1e5
+    one_sided_tendons: bool = True
 
 
 @dataclass(frozen=True)
@@ -49,7 +59,10 @@ class MotionResult:
             False).
         ok: ``(N,) bool``: converged to a constrained energy minimum.
         iterations: ``(N,) int64``: Newton iterations used (sub-steps summed).
-        tension: ``(N, F) float64, N``: tendon tensions ``k_t s`` at the new configuration.
+        tension: ``(N, F) float64, N``: ``k_t s`` at the new configuration, ``s`` the signed
+            tendon stretch (m); negative: the tendon is slack by ``-tension / k_t`` m and,
+            with one-sided tendons, carries no load. ``tension / k_t`` is the stretch to pass
+            as ``stretch`` to the next step.
     """
 
     c: FloatArray
