@@ -21,6 +21,7 @@ from underhand_cli.model.types import SolverSettings
 
 __all__ = [
     "JOINT_STOP_TOLERANCE_RAD",
+    "physical_tension",
     "solve_with_stops",
 ]
 
@@ -96,6 +97,7 @@ def _solve_active_set(
     stops: FloatArray,
     slack: BoolArray,
     settings: SolverSettings,
+    rest: FloatArray,
 ) -> tuple[FloatArray, FloatArray, FloatArray, bool, int]:
     """Newton-KKT for one active set: joints with a finite ``stops[j]`` held there, tendons
     with ``slack[i]`` carrying no load. Returns ``(c, lam, mu, converged, iterations)``
@@ -115,7 +117,7 @@ def _solve_active_set(
 
     def gradient(c: FloatArray) -> FloatArray:
         tension = arrays.k_tendon * _tendon_stretch(arrays, c, motors) * taut
-        return np.asarray(kdiag * c - tension[finger] * rvec, dtype=np.float64)
+        return np.asarray(kdiag * (c - rest) - tension[finger] * rvec, dtype=np.float64)
 
     c = c_start.copy()
     c[held] = stops[held]
@@ -160,9 +162,11 @@ def _equilibrium_with_stops(
     motors: FloatArray,
     distances: FloatArray,
     settings: SolverSettings,
+    rest: FloatArray,
 ) -> tuple[FloatArray, bool, int]:
     """The energy minimum with joint stops and one-sided tendons at fixed ``motors``:
-    a primal-dual active-set loop around :func:`_solve_active_set`."""
+    a primal-dual active-set loop around :func:`_solve_active_set` (springs neutral at
+    ``rest``, ``(n,) rad``)."""
     n = c_start.shape[0]
     F = n // 2
     lo, hi = limits[:, 0], limits[:, 1]
@@ -179,7 +183,7 @@ def _equilibrium_with_stops(
             return c_start, False, total  # the active set cycles
         seen.add(key)
         c_new, lam, mu, ok, its = _solve_active_set(
-            arrays, c, motors, distances, stops, slack, settings
+            arrays, c, motors, distances, stops, slack, settings, rest
         )
         total += its
         if not ok:
@@ -241,7 +245,8 @@ def solve_with_stops(
 ) -> StopSolve:
     """The equilibrium of a hand with joint stops after the motor step ``du``.
 
-    Minimises ``sum_i 1/2 k_p theta_p^2 + 1/2 k_d theta_d^2 + 1/2 k_t max(s_i, 0)^2`` subject
+    Minimises ``sum_i 1/2 k_p (theta_p - rest_p)^2 + 1/2 k_d (theta_d - rest_d)^2
+    + 1/2 k_t max(s_i, 0)^2`` (springs neutral at the hand's rest angles) subject
     to the rigid-grasp distances and the joint limits, at the absolute motor positions
     ``motors + du`` (tendon stretch ``s_i = r_m u_i - r_p theta_p - r_d theta_d``; a slack
     tendon, ``s_i <= 0``, carries no load). The limits are mechanical stops: exact
@@ -273,6 +278,7 @@ def solve_with_stops(
         distances = np.linalg.norm(q[arrays.pairs[:, 0]] - q[arrays.pairs[:, 1]], axis=-1)
     d = np.asarray(distances, dtype=np.float64)
     limits = model.hand.joint_limits
+    rest = model.hand.rest_angles
     big = float(np.max(np.abs(step))) if step.size else 0.0
     pieces = max(1, int(np.ceil(big / _STOP_SUBSTEP_RAD - 1e-12)))
     c, done, total = c0, 0.0, 0
@@ -281,7 +287,7 @@ def solve_with_stops(
         fractions = done + (1.0 - done) * np.arange(1, pieces + 1) / pieces
         for frac in fractions:
             c_new, ok, its = _equilibrium_with_stops(
-                arrays, limits, c, u0 + frac * step, d, model.settings
+                arrays, limits, c, u0 + frac * step, d, model.settings, rest
             )
             total += its
             # A sub-step that moves a joint far has crossed a fold (the equilibrium it
@@ -296,6 +302,26 @@ def solve_with_stops(
         pieces *= 2
     tension = arrays.k_tendon * _tendon_stretch(arrays, c0, u0)
     return StopSolve(config=c0, ok=False, iterations=total, tension=tension)
+
+
+def physical_tension(model: MotionModel, config: FloatArray) -> FloatArray:
+    """``(F,) float64, N``: the tendon tensions that make ``config`` an equilibrium of the
+    physical hand (springs neutral at the rest angles; least squares with the rigid-grasp
+    forces, as the motion model's ``equilibrium_tension`` does with springs neutral at 0)."""
+    arrays = model.arrays
+    c = np.asarray(config, dtype=np.float64)
+    n = c.shape[0]
+    F = n // 2
+    q = contact_centres(arrays, c[None])[0]
+    d = np.linalg.norm(q[arrays.pairs[:, 0]] - q[arrays.pairs[:, 1]], axis=-1)
+    A = _constraint_terms(arrays, c[None], d[None, :]).A[0]  # (P, n)
+    spring = np.tile(arrays.stiffness, F) * (c - model.hand.rest_angles)
+    T = np.zeros((n, F))  # d(energy)/d(c) per unit tension: -r on the finger's joints
+    for i in range(F):
+        T[2 * i : 2 * i + 2, i] = -arrays.radii
+    M = np.hstack([T, A.T])
+    y = np.linalg.lstsq(M, -spring, rcond=None)[0]
+    return np.asarray(y[:F], dtype=np.float64)
 
 
 def _settle_with_stops(
@@ -314,7 +340,7 @@ def _settle_with_stops(
     for k in range(1, pieces + 1):
         here = start + (limits - start) * (k / pieces)
         c_new, ok, its = _equilibrium_with_stops(
-            model.arrays, here, c, u, distances, model.settings
+            model.arrays, here, c, u, distances, model.settings, model.hand.rest_angles
         )
         total += its
         if not ok or float(np.max(np.abs(c_new - c))) > _STOP_MAX_JOINT_STEP_RAD:
