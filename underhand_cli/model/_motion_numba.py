@@ -68,7 +68,8 @@ def _equilibrium(  # type: ignore[no-untyped-def]
     c0, lp, pf, pg, As, r0, r1, kp, kd, kt, lam0, s0, E, e, G, gv
 ):
     """Tendon stretch s0 (F,) and multipliers lam0 (P,) that make c0 stationary:
-    ``dE/dc + A^T lam = 0`` with ``dE/dc = K c - k_t s r`` per finger, least squares.
+    ``dE/dc + A^T lam = 0`` with ``dE/dc = K c - k_t s r`` per finger, least squares
+    (``c0`` here: the deflection from the rest angles; the kinematics are in ``As``).
 
     The tension of finger f enters only that finger's two equations, along the radius
     vector r; eliminating it leaves, per finger, the balance perpendicular to r,
@@ -165,6 +166,13 @@ def _equilibrium(  # type: ignore[no-untyped-def]
     return True
 
 
+# A Newton step that crosses a kink stops just past it (by this factor of the distance), on
+# the kink's other side, where the next iteration uses that side's curvature; an iterate
+# within _KINK_AT (m of stretch, rad of joint) of a kink is not limited (no Zeno steps).
+_KINK_PAST = 1.0 + 1e-6
+_KINK_AT = 1e-14
+
+
 @numba.njit(**_JIT_INLINE)
 def _kink_limit(c, c0, dc, s0, du, frac, jlo, jhi, par, fac):  # type: ignore[no-untyped-def]
     """The step fraction, at most ``fac``, at which the Newton step ``dc`` first reaches a
@@ -183,15 +191,16 @@ def _kink_limit(c, c0, dc, s0, du, frac, jlo, jhi, par, fac):  # type: ignore[no
             s -= r0 * (c[2 * f] - c0[2 * f]) + r1 * (c[2 * f + 1] - c0[2 * f + 1])
             ds = -(r0 * dc[2 * f] + r1 * dc[2 * f + 1])
             after = s + fac * ds
-            if (s > 0.0 and after < 0.0) or (s < 0.0 and after > 0.0):
-                fac = -s / ds
+            if abs(s) > _KINK_AT and ((s > 0.0 and after < 0.0) or (s < 0.0 and after > 0.0)):
+                fac = -s / ds * _KINK_PAST
     if k_stop > 0.0:
         for j in range(2 * F):
             x = c[j]
             step = fac * dc[j]
             for b in (jlo[j], jhi[j]):
-                if (x > b and x + step < b) or (x < b and x + step > b):
-                    fac = (b - x) / dc[j]
+                cross = (x > b and x + step < b) or (x < b and x + step > b)
+                if abs(x - b) > _KINK_AT and cross:
+                    fac = (b - x) / dc[j] * _KINK_PAST
                     step = fac * dc[j]
     return fac
 
@@ -206,7 +215,7 @@ def _solve_one(c0, du, s_in, geom, par, ipar, ws1, ws2):  # type: ignore[no-unty
     ``k_stop`` > 0 turns the joint stops on (a one-sided penalty
     ``1/2 k_stop max(0, lo - theta, theta - hi)^2`` per joint); ``one_sided`` 1.0 makes the
     tendons one-sided (tension ``k_t max(s, 0)``)."""
-    qc, flex, lp, cx, cy, pf, pg, jlo, jhi = geom
+    qc, flex, lp, cx, cy, pf, pg, jlo, jhi, jrest = geom
     r0, r1, kp, kd, kt, rm, tol_h, tol_g, max_step, jump_check, k_stop, one_sided = par
     max_iter, substeps, use_s = ipar
     c, lam, lam0, s0, tens, d, q, J, kin, gram, ab, h, As, he = ws1
@@ -232,8 +241,11 @@ def _solve_one(c0, du, s_in, geom, par, ipar, ws1, ws2):  # type: ignore[no-unty
         if d[k] < 1e-9:
             return False, 0
     _pairs(pf, pg, flex, d, q, kin, ab, h, As)
-    # Equilibrium at c0 (the state at c0 is reused by the first Newton iteration).
-    if not _equilibrium(c0, lp, pf, pg, As, r0, r1, kp, kd, kt, lam0, s0, E, e, G, gv):
+    # Equilibrium at c0 (the state at c0 is reused by the first Newton iteration); the
+    # springs act on the deflection from the rest angles (in rhs, free until the Newton loop).
+    for i in range(n):
+        rhs[i] = c0[i] - jrest[i]
+    if not _equilibrium(rhs, lp, pf, pg, As, r0, r1, kp, kd, kt, lam0, s0, E, e, G, gv):
         return False, 0
     if use_s == 1:
         for f in range(F):
@@ -273,8 +285,8 @@ def _solve_one(c0, du, s_in, geom, par, ipar, ws1, ws2):  # type: ignore[no-unty
                     if one_sided > 0.0 and s <= 0.0:
                         taut = 0.0
                     ts = kt * s * taut
-                    rhs[2 * f] = kp * c[2 * f] - ts * r0
-                    rhs[2 * f + 1] = kd * c[2 * f + 1] - ts * r1
+                    rhs[2 * f] = kp * (c[2 * f] - jrest[2 * f]) - ts * r0
+                    rhs[2 * f + 1] = kd * (c[2 * f + 1] - jrest[2 * f + 1]) - ts * r1
                     he[3 * f] = kt * taut * r0 * r0 + kp
                     he[3 * f + 1] = kt * taut * r0 * r1
                     he[3 * f + 2] = kt * taut * r1 * r1 + kd
@@ -456,6 +468,7 @@ def _solve_batch(  # type: ignore[no-untyped-def]
     pg,
     jlo,
     jhi,
+    jrest,
     par,
     ipar,
     out_c,
@@ -480,7 +493,7 @@ def _solve_batch(  # type: ignore[no-untyped-def]
                 break
             start = chunk * N // n_chunks
             stop = (chunk + 1) * N // n_chunks
-            geom = (qc, flex, lp, cx, cy, pf, pg, jlo, jhi)
+            geom = (qc, flex, lp, cx, cy, pf, pg, jlo, jhi, jrest)
             _solve_range(
                 c0s,
                 dus,
@@ -510,6 +523,7 @@ def solve_numba(
     settings: SolverSettings,
     limits: FloatArray,
     stretch: FloatArray | None = None,
+    rest: FloatArray | None = None,
 ) -> MotionResult:
     """Numba implementation of G; same contract as :func:`underhand_cli.model.motion.solve_numpy`.
 
@@ -556,6 +570,7 @@ def solve_numba(
         tuple(int(i) for i in arrays.pairs[:, 1]),
         _floats(limits[:, 0]),
         _floats(limits[:, 1]),
+        _floats(np.zeros(n) if rest is None else rest),
     )
     buf = np.empty(n_workers * _scratch_stride(F, len(arrays.pairs)))  # per-thread scratch
     out = (out_c, out_ok, out_it, out_t)

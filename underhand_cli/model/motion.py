@@ -124,8 +124,11 @@ def _pair_distances(arrays: HandArrays, c: FloatArray) -> FloatArray:
     return np.asarray(np.linalg.norm(q[:, f] - q[:, g], axis=-1), dtype=np.float64)
 
 
-def _equilibrium_numpy(arrays: HandArrays, c: FloatArray) -> tuple[FloatArray, FloatArray]:
-    """Tensions ``(N, F) N`` and multipliers ``(N, P)`` that make ``c`` stationary."""
+def _equilibrium_numpy(
+    arrays: HandArrays, c: FloatArray, rest: FloatArray | None = None
+) -> tuple[FloatArray, FloatArray]:
+    """Tensions ``(N, F) N`` and multipliers ``(N, P)`` that make ``c`` stationary (springs
+    neutral at ``rest``, ``(n,) rad``, default 0)."""
     N, n = c.shape
     F, P = len(arrays.lp), len(arrays.pairs)
     d = _pair_distances(arrays, c)
@@ -135,7 +138,7 @@ def _equilibrium_numpy(arrays: HandArrays, c: FloatArray) -> tuple[FloatArray, F
         M[:, 2 * f, f] = -arrays.radii[0]
         M[:, 2 * f + 1, f] = -arrays.radii[1]
     M[:, :, F:] = np.swapaxes(A, 1, 2)
-    b = -(np.tile(arrays.stiffness, F) * c)
+    b = -(np.tile(arrays.stiffness, F) * (c if rest is None else c - rest))
     scale = np.linalg.norm(M, axis=1, keepdims=True)  # column scaling
     Ms = M / scale
     MtM = np.swapaxes(Ms, 1, 2) @ Ms + 1e-14 * np.eye(F + P)
@@ -149,6 +152,7 @@ def _energy_terms(
     s: FloatArray,
     limits: FloatArray,
     settings: SolverSettings,
+    rest: FloatArray,
 ) -> tuple[FloatArray, FloatArray]:
     """Gradient ``(N, n)`` and Hessian ``(N, n, n)`` of the spring, tendon and stop energy at
     ``c`` with tendon stretch ``s`` ``(N, F) m`` (one-sided tendons: a slack one adds
@@ -160,7 +164,7 @@ def _energy_terms(
     if settings.one_sided_tendons:
         taut = (s > 0.0).astype(np.float64)
     kdiag = np.tile(arrays.stiffness, F)
-    grad = kdiag * c - arrays.k_tendon * ((s * taut)[:, :, None] * r).reshape(N, n)
+    grad = kdiag * (c - rest) - arrays.k_tendon * ((s * taut)[:, :, None] * r).reshape(N, n)
     blocks = np.diag(arrays.stiffness)[None, None] + arrays.k_tendon * (
         taut[:, :, None, None] * np.outer(r, r)
     )  # (N, F, 2, 2)
@@ -175,6 +179,11 @@ def _energy_terms(
         idx = np.arange(n)
         H[:, idx, idx] += settings.stop_stiffness * (over != 0.0)
     return grad, H
+
+
+#: The numba kernel's kink rule (``_motion_numba._KINK_PAST``, ``_KINK_AT``).
+_KINK_PAST = 1.0 + 1e-6
+_KINK_AT = 1e-14
 
 
 def _kink_limit(
@@ -197,13 +206,15 @@ def _kink_limit(
             for f in range(s.shape[1]):
                 after = s[:, f] + fac * ds[:, f]
                 cross = ((s[:, f] > 0) & (after < 0)) | ((s[:, f] < 0) & (after > 0))
-                fac = np.where(cross, -s[:, f] / ds[:, f], fac)
+                cross &= np.abs(s[:, f]) > _KINK_AT
+                fac = np.where(cross, -s[:, f] / ds[:, f] * _KINK_PAST, fac)
         if settings.joint_stops:
             for j in range(n):
                 for b in limits[j]:
                     x, step = c[:, j], fac * dc[:, j]
                     cross = ((x > b) & (x + step < b)) | ((x < b) & (x + step > b))
-                    fac = np.where(cross, (b - x) / dc[:, j], fac)
+                    cross &= np.abs(x - b) > _KINK_AT
+                    fac = np.where(cross, (b - x) / dc[:, j] * _KINK_PAST, fac)
     return fac
 
 
@@ -214,14 +225,18 @@ def solve_numpy(
     settings: SolverSettings,
     limits: FloatArray | None = None,
     stretch: FloatArray | None = None,
+    rest: FloatArray | None = None,
 ) -> MotionResult:
     """Batched numpy reference of G (no sub-step retry, used by tests).
 
-    ``limits`` ``(n, 2) rad``: the joint stops (required when ``settings.joint_stops``);
-    ``stretch`` ``(N, F) m``: the tendon stretch at ``c0`` (default: the equilibrium one).
+    ``limits`` ``(n, 2) rad``: the joint stops (none by default); ``stretch`` ``(N, F) m``:
+    the tendon stretch at ``c0`` (default, and where NaN: the equilibrium one); ``rest``
+    ``(n,) rad``: the springs' neutral angles (default 0).
     """
     if limits is None:
         limits = np.tile([[-np.inf, np.inf]], (c0.shape[1], 1))
+    if rest is None:
+        rest = np.zeros(c0.shape[1])
     N, n = c0.shape
     F, P = len(arrays.lp), len(arrays.pairs)
     d = _pair_distances(arrays, c0)
@@ -240,7 +255,7 @@ def solve_numpy(
                 degenerate[:, None], stretch[np.flatnonzero(~degenerate)[0]], stretch
             )
         inner = solve_numpy(
-            arrays, np.ascontiguousarray(c_safe), du, settings, limits, s_safe
+            arrays, np.ascontiguousarray(c_safe), du, settings, limits, s_safe, rest
         )
         ok = inner.ok & ~degenerate
         return MotionResult(
@@ -249,7 +264,7 @@ def solve_numpy(
             iterations=inner.iterations,
             tension=np.where(ok[:, None], inner.tension, 0.0),
         )
-    tension0, lam = _equilibrium_numpy(arrays, c0)
+    tension0, lam = _equilibrium_numpy(arrays, c0, rest)
     s0 = tension0 / arrays.k_tendon
     if stretch is not None:
         given = np.asarray(stretch, dtype=np.float64)
@@ -267,7 +282,7 @@ def solve_numpy(
         terms = _constraint_terms(arrays, c, d)
         dth = (c - c0).reshape(N, F, 2)
         s = s0 + arrays.spool_radius * du - dth @ r
-        grad, HEc = _energy_terms(arrays, c, s, limits, settings)
+        grad, HEc = _energy_terms(arrays, c, s, limits, settings, rest)
         res1 = grad + np.einsum("npi,np->ni", terms.A, lam)
         conv = (np.max(np.abs(terms.h), axis=1) < settings.tol_rigidity) & (
             np.max(np.abs(res1), axis=1) < settings.tol_stationarity
@@ -298,7 +313,7 @@ def solve_numpy(
     c_end = np.where(ok[:, None], c, c0)
     terms = _constraint_terms(arrays, c_end, d)
     s_end = s0 + arrays.spool_radius * du - (c_end - c0).reshape(N, F, 2) @ r
-    H = _energy_terms(arrays, c_end, s_end, limits, settings)[1] + np.einsum(
+    H = _energy_terms(arrays, c_end, s_end, limits, settings, rest)[1] + np.einsum(
         "np,npij->nij", lam, terms.Hc
     )
     _, _, Vt = np.linalg.svd(terms.A)
@@ -377,12 +392,12 @@ class MotionModel:
             )
             if np.any(np.isinf(stretch)):
                 raise MotionModelError("tendon stretches must be finite or NaN")
-        limits = self.hand.joint_limits
+        limits, rest = self.hand.joint_limits, self.hand.rest_angles
         if self.backend == "numpy":
-            return solve_numpy(self.arrays, c, du, self.settings, limits, stretch)
+            return solve_numpy(self.arrays, c, du, self.settings, limits, stretch, rest)
         from underhand_cli.model._motion_numba import solve_numba
 
-        return solve_numba(self.arrays, c, du, self.settings, limits, stretch)
+        return solve_numba(self.arrays, c, du, self.settings, limits, stretch, rest)
 
     def stretch(self, result: MotionResult) -> FloatArray:
         """``(N, F) m``: the signed tendon stretch at a step's result (to carry to the next)."""
@@ -399,7 +414,9 @@ class MotionModel:
 
     def equilibrium_tension(self, c: FloatArray) -> FloatArray:
         """Tendon tensions ``(N, F) N`` that make ``c`` an equilibrium (least squares)."""
-        return _equilibrium_numpy(self.arrays, np.asarray(c, dtype=np.float64))[0]
+        return _equilibrium_numpy(
+            self.arrays, np.asarray(c, dtype=np.float64), self.hand.rest_angles
+        )[0]
 
     def grasp_frames(self, c: FloatArray) -> Pose:
         """``T_palm_grasp`` (eq. 5) for configurations ``(N, n_joints)``."""
