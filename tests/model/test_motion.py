@@ -6,11 +6,15 @@ stretch ``s_i = s0_i + r_m du_i - r_p (tp - tp0) - r_d (td - td0)``, minimised s
 rigid distances between the fingers' contact centres. Every shipped hand is driven through
 ``N_GRASPS`` random grasps and ``N_STEPS`` motor twiddles ``u_k = u_0 + delta_k``,
 ``delta_k ~ N(0, SIGMA)`` per motor; the checks then use that recorded trajectory.
+
+These are the checks of the smooth model: springs neutral at 0, no joint stops, two-sided
+tendons (``SMOOTH``). The stops and one-sided tendons are checked in ``test_stops_slack.py``.
 """
 
 from __future__ import annotations
 
 import copy
+import dataclasses
 import itertools
 from dataclasses import dataclass
 
@@ -31,6 +35,20 @@ FloatArray = npt.NDArray[np.float64]
 
 N_STEPS = 50
 SIGMA = 0.03  # rad, per motor
+SMOOTH = SolverSettings(joint_stops=False, one_sided_tendons=False)
+
+
+@pytest.fixture(scope="session")
+def hand(hand: HandModel) -> HandModel:
+    """The shipped hand with its springs neutral at 0 (the formulation re-derived here)."""
+    fingers = tuple(dataclasses.replace(f, rest=np.zeros(2)) for f in hand.fingers)
+    return dataclasses.replace(hand, fingers=fingers)
+
+
+@pytest.fixture(scope="session")
+def model(hand: HandModel) -> MotionModel:
+    """The smooth motion model of ``hand``."""
+    return MotionModel(hand, settings=SMOOTH)
 
 
 # --------------------------------------------------------------------------------------
@@ -339,7 +357,7 @@ def test_failed_rows_return_the_input_unchanged(
 ) -> None:
     """Large steps from grasps (some fail) and nonsense input (random configurations, absurd
     motor steps): failed rows come back unchanged, nothing is NaN."""
-    m = MotionModel(hand, backend=backend)  # type: ignore[arg-type]
+    m = MotionModel(hand, backend=backend, settings=SMOOTH)  # type: ignore[arg-type]
     rng = np.random.default_rng(9)
     n_grasp = 300
     c = np.concatenate([grasp_configs[:n_grasp], rng.uniform(-3.0, 3.0, (300, hand.n_joints))])
@@ -386,7 +404,7 @@ COINCIDENT = np.array([[0.1, 0.2, 0.1, 0.2], [0.1, 0.2, 0.3, 0.1]])  # row 0: di
 
 
 def test_numba_flags_coincident_contact_centres() -> None:
-    m = MotionModel(_coincident_hand())
+    m = MotionModel(_coincident_hand(), settings=SMOOTH)
     assert centre_distances(m.arrays, COINCIDENT)[0, 0] == 0.0
     result = m.step(COINCIDENT, np.full((2, 2), 0.01))
     assert not result.ok[0]
@@ -399,7 +417,7 @@ def test_numba_flags_coincident_contact_centres() -> None:
 @pytest.mark.filterwarnings("ignore:invalid value encountered:RuntimeWarning")
 @pytest.mark.filterwarnings("ignore:divide by zero encountered:RuntimeWarning")
 def test_numpy_flags_coincident_contact_centres() -> None:
-    m = MotionModel(_coincident_hand(), backend="numpy")
+    m = MotionModel(_coincident_hand(), backend="numpy", settings=SMOOTH)
     result = m.step(COINCIDENT, np.full((2, 2), 0.01))
     assert not result.ok[0]
     assert result.ok[1]
@@ -416,7 +434,7 @@ def test_empty_batch(model: MotionModel) -> None:
 def test_numba_and_numpy_backends_agree(
     hand: HandModel, model: MotionModel, grasp_configs: FloatArray
 ) -> None:
-    reference = MotionModel(hand, backend="numpy")
+    reference = MotionModel(hand, backend="numpy", settings=SMOOTH)
     rng = np.random.default_rng(31)
     c = grasp_configs[:300]
     for sigma in (SIGMA, 0.1):
@@ -436,7 +454,7 @@ def test_newton_converges_quadratically(
 ) -> None:
     """With the exact Lagrangian Hessian a twiddle takes a handful of Newton iterations (an
     approximate Hessian, e.g. without the constraint curvature, converges only linearly)."""
-    m = MotionModel(hand, backend=backend)  # type: ignore[arg-type]
+    m = MotionModel(hand, backend=backend, settings=SMOOTH)  # type: ignore[arg-type]
     c = grasp_configs[:300]
     du = np.random.default_rng(1).normal(0.0, SIGMA, size=(len(c), hand.n_fingers))
     result = m.step(c, du)
@@ -500,7 +518,7 @@ def test_stiff_tendon_tends_to_the_hard_tendon_relation(
     ok = np.ones(len(c), dtype=bool)
     stiffness = (1e5, 1e6, 1e7, 1e8)
     for k_t in stiffness:
-        result = MotionModel(hand.with_parameters(k_tendon=k_t)).step(c, du)
+        result = MotionModel(hand.with_parameters(k_tendon=k_t), settings=SMOOTH).step(c, du)
         ok &= result.ok
         dth = (result.c - c).reshape(len(c), -1, 2)
         residuals.append(np.abs(hand.spool_radius * du - dth @ r))
@@ -517,6 +535,9 @@ def _free_finger_hand(k_tendon: float = 1e5) -> HandModel:
     doc["fingers"][0]["proximal_length"] = 1e-9
     doc["fingers"][0]["contacts"] = [[1e-9, 0.0, 0.0]]
     doc["stiffness"]["tendon"] = k_tendon
+    for finger in doc["fingers"]:  # springs neutral at 0, the formulation re-derived here
+        finger["proximal_rest"] = 0.0
+        finger["distal_rest"] = 0.0
     return parse_hand(doc, "free-finger")
 
 
@@ -526,7 +547,7 @@ def test_free_swing_ratio(backend: str, k_tendon: float) -> None:
     """openhand-parameters.md: a free finger swings with theta_d / theta_p = 0.4, and
     theta_i = lambda r_i / k_i with the tendon tension lambda."""
     hand = _free_finger_hand(k_tendon)
-    m = MotionModel(hand, backend=backend)  # type: ignore[arg-type]
+    m = MotionModel(hand, backend=backend, settings=SMOOTH)  # type: ignore[arg-type]
     du = np.array([[0.01, 0.0], [0.05, 0.0], [0.2, 0.0], [-0.02, 0.0]])
     c0 = np.zeros((len(du), hand.n_joints))
     result = m.step(c0, du)
@@ -622,7 +643,7 @@ def test_predict_pom_zero_step_and_broadcast(
     ],
 )
 def test_wrong_configuration_shape(c_shape: tuple[int, ...], match: str) -> None:
-    m = MotionModel(load_hand("model_o"))
+    m = MotionModel(load_hand("model_o"), settings=SMOOTH)
     with pytest.raises(MotionModelError, match=match):
         m.step(np.zeros(c_shape), np.zeros(3))
 
@@ -644,8 +665,8 @@ def test_non_finite_input(model: MotionModel, grasp_configs: FloatArray, bad: fl
 def test_motor_step_broadcasts(hand: HandModel, grasp_configs: FloatArray) -> None:
     # The numpy backend: the check is shared, and a broadcast du would make numba compile
     # another specialisation (a writable du instead of a read-only view).
-    m = MotionModel(hand, backend="numpy")
-    assert m.settings == SolverSettings()
+    m = MotionModel(hand, backend="numpy", settings=SMOOTH)
+    assert m.settings == SMOOTH
     F = hand.n_fingers
     du = np.full((5, F), 0.01)
     full = m.step(grasp_configs[:5], du)
@@ -655,6 +676,6 @@ def test_motor_step_broadcasts(hand: HandModel, grasp_configs: FloatArray) -> No
 
 @pytest.mark.parametrize("du_shape", [(4,), (3, 4), (2, 3)])
 def test_wrong_motor_step_shape(du_shape: tuple[int, ...]) -> None:
-    m = MotionModel(load_hand("model_o"))
+    m = MotionModel(load_hand("model_o"), settings=SMOOTH)
     with pytest.raises(MotionModelError, match="motor"):
         m.step(np.full((3, 6), 0.3), np.zeros(du_shape))

@@ -451,6 +451,9 @@ def estimate(
                     summary["plot"] = str(plot)
         for _, e in result.events:
             warn(c, e)
+        if result.fit is not None:
+            for w in result.fit.warnings:
+                warn(c, f"model fit: {w}")
         if not c.json:
             _print_estimate(summary, model_hand)
         return summary
@@ -464,24 +467,28 @@ def _print_estimate(summary: dict[str, Any], hand: HandModel) -> None:
         f"[bold]{summary['input']}[/bold]: {summary['steps']} steps, "
         f"{summary['observed_states']} observed, {summary['particles']} particles; "
         + (
-            f"converged after [bold]{conv}[/bold] iterations"
+            f"the filter converged after [bold]{conv}[/bold] iterations"
             if summary["converged"]
-            else "[yellow]did not converge[/yellow]"
+            else "[yellow]the filter did not converge[/yellow]"
         )
     )
-    table = Table(title="final configuration (rad)")
+    kept = summary["refinement_kept"]
+    table = Table(
+        title="final configuration (rad); estimate: "
+        + ("the refinement's" if kept else "the filter's")
+    )
     table.add_column("joint")
-    table.add_column("filter")
-    table.add_column("spread")
+    table.add_column("filter (mean)" + (" *" if not kept else ""))
+    table.add_column("filter std")
     has_refined = summary["refined_config"] is not None
     if has_refined:
-        table.add_column("refined")
+        table.add_column("refinement" + (" *" if kept else ""))
     has_truth = "true_final_config" in summary
     if has_truth:
         table.add_column("true")
         table.add_column("error (filter)")
         if has_refined:
-            table.add_column("error (refined)")
+            table.add_column("error (refinement)")
     for j, name in enumerate(hand.joint_names):
         row = [
             name,
@@ -497,8 +504,27 @@ def _print_estimate(summary: dict[str, Any], hand: HandModel) -> None:
                 row.append(f"{summary['refined_joint_error_rad'][j]:.4f}")
         table.add_row(*row)
     console.print(table)
+    fc, rc = summary["filter_fit_cost"], summary["refined_fit_cost"]
+    if has_refined and rc is not None and fc is not None:
+        console.print(
+            f"fit cost (sum of squared normalised residuals): filter {fc:.1f}, refinement "
+            f"{rc:.1f}: "
+            + (
+                "the refinement is the estimate"
+                if kept
+                else "the refinement fits no better, so the filter's estimate is kept"
+            )
+        )
+    fit = summary["model_fit"]
+    if fit is not None:
+        console.print(
+            f"model fit: {fit['rms_position_m'] * 1e3:.2f} mm RMS against "
+            f"{fit['baseline_rms_position_m'] * 1e3:.2f} mm for an object that never moves; "
+            f"normalised residual {fit['normalised_residual']:.2f}; "
+            f"{fit['states_outside_limits']} of {fit['states']} states outside the joint limits"
+        )
     if has_truth:
-        console.print(f"max joint error: {summary['max_joint_error_rad']:.4f} rad")
+        console.print(f"max joint error (estimate): {summary['max_joint_error_rad']:.4f} rad")
     spi = summary["seconds_per_iteration"]
     if spi is not None:
         console.print(f"median time per filter iteration: {spi * 1e3:.1f} ms")

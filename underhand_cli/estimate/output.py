@@ -85,9 +85,7 @@ def _errors(result: EstimateResult, session: Session) -> dict[str, Any]:
             out["refined_max_joint_error_at_convergence_rad"] = float(
                 np.max(np.abs(result.refined_trajectory[k] - truth[k]))
             )
-    out["max_joint_error_rad"] = out.get(
-        "refined_max_joint_error_rad", out["filter_max_joint_error_rad"]
-    )
+    out["max_joint_error_rad"] = float(np.max(np.abs(result.final_config - final_truth)))
     return out
 
 
@@ -95,7 +93,7 @@ def estimate_summary(
     result: EstimateResult, session: Session, hand: HandModel, output: Path | None
 ) -> dict[str, Any]:
     """The JSON summary of ``underhand estimate --json``."""
-    final = result.refined_config if result.refined_config is not None else result.filter_config
+    final = result.final_config
     summary: dict[str, Any] = {
         "input": str(session.path),
         "output": None if output is None else str(output),
@@ -114,6 +112,11 @@ def estimate_summary(
         if result.refined_config is None
         else [float(v) for v in result.refined_config],
         "refine_rms_residual": result.refine_rms,
+        "final_source": "refined" if result.refinement_kept else "filter",
+        "refinement_kept": result.refinement_kept,
+        "filter_fit_cost": result.filter_fit_cost,
+        "refined_fit_cost": result.refined_fit_cost,
+        "model_fit": None if result.fit is None else result.fit.as_dict(),
         "stiffness_ratio": result.stiffness_ratio,
         "failed_solves": result.failed_solves,
         "seconds_per_iteration": result.seconds_per_iteration,
@@ -240,7 +243,7 @@ class EstimateWriter:
                     configuration(ns, self._names, c),
                 )
         ns_end = int(session.t_ns[-1]) + 3
-        final = result.refined_config if result.refined_config is not None else result.filter_config
+        final = result.final_config
         self._put(
             TOPIC_SUMMARY,
             "underhand.EstimateSummary",

@@ -10,6 +10,7 @@ import numpy as np
 import numpy.typing as npt
 
 from underhand_cli.estimate.filter import ParticleFilter, StepReport
+from underhand_cli.estimate.fit import ModelFit, model_fit, trajectory_cost
 from underhand_cli.estimate.settings import EstimatorSettings
 from underhand_cli.logio.session import Session
 from underhand_cli.model.motion import MotionModel
@@ -43,6 +44,13 @@ class EstimateResult:
         events: ``(state, message)`` warnings.
         settings: The settings used.
         stiffness_ratio: The refined ``k_d / k_p`` with ``estimate_stiffness``, else None.
+        filter_trajectory: ``(K+1, n) rad`` or None: the filter's final estimate rolled back
+            over the log with the motion model (its own fit to every observation).
+        filter_fit_cost: Sum of squared normalised residuals of ``filter_trajectory``.
+        refined_fit_cost: The same for ``refined_trajectory`` (same fixed-offset fit).
+        refinement_kept: The refinement fits better than the filter and is the estimate;
+            False: it was no better and the filter's estimate is kept.
+        fit: The model-fit report of the final estimate (:mod:`underhand_cli.estimate.fit`).
     """
 
     reports: list[StepReport]
@@ -61,6 +69,26 @@ class EstimateResult:
     events: list[tuple[int, str]]
     settings: EstimatorSettings
     stiffness_ratio: float | None = None
+    filter_trajectory: FloatArray | None = None
+    filter_fit_cost: float | None = None
+    refined_fit_cost: float | None = None
+    refinement_kept: bool = False
+    fit: ModelFit | None = None
+
+    @property
+    def final_config(self) -> FloatArray:
+        """``(n,) rad``: the estimate at the final state: the refinement's if kept, else the
+        filter's."""
+        if self.refinement_kept and self.refined_config is not None:
+            return self.refined_config
+        return self.filter_config
+
+    @property
+    def final_trajectory(self) -> FloatArray | None:
+        """``(K+1, n) rad``: the trajectory of :attr:`final_config`, if one was fitted."""
+        if self.refinement_kept and self.refined_trajectory is not None:
+            return self.refined_trajectory
+        return self.filter_trajectory
 
     def settings_dict(self) -> dict[str, Any]:
         """The settings as plain data."""
@@ -135,6 +163,26 @@ def run_estimator(
             refined_traj, cost, rms = fit.trajectory, fit.cost, fit.rms
             refined_config = refined_traj[-1]
             stiffness_ratio = fit.stiffness_ratio
+    # The filter's own fit: its final estimate rolled back over the log.
+    sp, sr = settings.sigma_position, settings.sigma_rotation
+    filter_traj: FloatArray | None = None
+    filter_cost = refined_cost = None
+    if session.n_observed >= 2:
+        from underhand_cli.estimate.refine import rollout_backward
+
+        back, back_ok = rollout_backward(model, mean[None], session.motors)
+        if back_ok[0]:
+            filter_traj = back[0]
+            filter_cost = trajectory_cost(model, filter_traj, session, sp, sr)
+    if refined_traj is not None:
+        refined_cost = trajectory_cost(model, refined_traj, session, sp, sr)
+    kept = refined_cost is not None and (filter_cost is None or refined_cost < filter_cost)
+    final_traj = refined_traj if kept else filter_traj
+    fit_report = (
+        model_fit(model, model.hand, final_traj, session, sp, sr)
+        if final_traj is not None
+        else None
+    )
     return EstimateResult(
         reports=reports,
         converged=pf.converged_at is not None,
@@ -152,4 +200,9 @@ def run_estimator(
         events=pf.events,
         settings=settings,
         stiffness_ratio=stiffness_ratio,
+        filter_trajectory=filter_traj,
+        filter_fit_cost=filter_cost,
+        refined_fit_cost=refined_cost,
+        refinement_kept=bool(kept),
+        fit=fit_report,
     )

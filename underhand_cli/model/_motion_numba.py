@@ -556,9 +556,7 @@ def solve_numba(
         1.0 if settings.one_sided_tendons else 0.0,
     )
     use_s = stretch is not None
-    s_in = (
-        np.ascontiguousarray(stretch, dtype=np.float64) if use_s else np.zeros((N, F))
-    )
+    s_in = np.ascontiguousarray(stretch, dtype=np.float64) if use_s else np.zeros((N, F))
     ipar = (int(settings.max_iterations), int(settings.substeps), 1 if use_s else 0)
     geom = (
         _floats(arrays.bases + arrays.centre_local[:, 2, None] * arrays.axes),  # (F*3,)

@@ -251,9 +251,7 @@ def solve_numpy(
         c_safe = np.where(degenerate[:, None], c0[np.flatnonzero(~degenerate)[0]], c0)
         s_safe = None
         if stretch is not None:
-            s_safe = np.where(
-                degenerate[:, None], stretch[np.flatnonzero(~degenerate)[0]], stretch
-            )
+            s_safe = np.where(degenerate[:, None], stretch[np.flatnonzero(~degenerate)[0]], stretch)
         inner = solve_numpy(
             arrays, np.ascontiguousarray(c_safe), du, settings, limits, s_safe, rest
         )
