@@ -115,6 +115,9 @@ class Run:
     states: int = 0
     states_past_limit: int = 0
     worst_past_limit: float = 0.0
+    filter_spread: float | None = None  # max per-joint std the filter reported at convergence
+    calibrated: bool | None = None  # filter error at convergence <= 3x its per-joint std
+    refinement_kept: bool = True
 
 
 def run_one(
@@ -154,7 +157,13 @@ def run_one(
     filter_error = (
         float(np.max(np.abs(result.reports[k - 1].mean - truth[k]))) if k is not None else None
     )
-    refined = result.refined_config if result.refined_config is not None else result.filter_config
+    calibrated = None
+    spread = None
+    if k is not None:
+        report = result.reports[k - 1]
+        spread = float(np.max(report.spread))
+        calibrated = bool(np.all(np.abs(report.mean - truth[k]) <= 3.0 * report.spread))
+    refined = result.final_config
     # The simulated hand has no joint stops by default (underhand_cli/model/sim.py): count the true
     # states that are past a joint limit of the hand description, and by how much.
     lim = hand.joint_limits
@@ -173,6 +182,9 @@ def run_one(
         states=len(truth),
         states_past_limit=int(np.sum(np.any(excess > 1e-9, axis=1))),
         worst_past_limit=float(np.max(excess)),
+        filter_spread=spread,
+        calibrated=calibrated,
+        refinement_kept=result.refinement_kept,
     )
 
 
@@ -212,6 +224,9 @@ class Totals:
     states: int
     states_past_limit: int
     worst_past_limit: float
+    mean_filter_at_convergence: float | None = None
+    calibrated: int = 0
+    refinement_kept: int = 0
 
     @property
     def correct_fraction(self) -> float:
@@ -233,6 +248,11 @@ def totals(runs: list[Run]) -> Totals:
         states=sum(r.states for r in runs),
         states_past_limit=sum(r.states_past_limit for r in runs),
         worst_past_limit=max(r.worst_past_limit for r in runs),
+        mean_filter_at_convergence=statistics.fmean(fe)
+        if (fe := [r.filter_error for r in runs if r.filter_error is not None])
+        else None,
+        calibrated=sum(bool(r.calibrated) for r in runs),
+        refinement_kept=sum(r.refinement_kept for r in runs),
     )
 
 
@@ -277,8 +297,22 @@ def table(runs: list[Run], args: argparse.Namespace, command: str) -> str:
         f"{_verdict(t.median_iterations is not None and t.median_iterations <= 9)}.",
         f"* Mean max joint error after refinement: **{t.mean_refined:.3f} rad**; goal ≤ 0.04 "
         f"rad: {_verdict(t.mean_refined <= 0.04)}.",
-        f"* Mean max joint error of the filter alone at the final state: "
-        f"{t.mean_filter_final:.3f} rad.",
+        f"* Mean max joint error of the filter alone at convergence: "
+        + (
+            "—"
+            if t.mean_filter_at_convergence is None
+            else f"**{t.mean_filter_at_convergence:.3f} rad**; goal ≤ 0.10 rad: "
+            f"{_verdict(t.mean_filter_at_convergence <= 0.10)}."
+        ),
+        f"* Calibration: runs whose filter error at convergence is within 3× the per-joint "
+        f"std it reported (every joint): **{t.calibrated}/{t.runs} "
+        f"({100 * t.calibrated / t.runs:.0f}%)**; goal ≥ 80%: "
+        f"{_verdict(t.calibrated >= 0.8 * t.runs)}.",
+        f"* Mean max joint error of the 100-particle tracker at the final state: "
+        f"**{t.mean_filter_final:.3f} rad**; goal ≤ 0.10 rad: "
+        f"{_verdict(t.mean_filter_final <= 0.10)}.",
+        f"* The refinement fitted better than the filter and was kept in "
+        f"{t.refinement_kept}/{t.runs} runs (else the filter's estimate is the estimate).",
         f"* Median seconds per filter iteration (all tempering stages): {spi} s; median wall "
         f"time per run {t.median_seconds:.1f} s.",
         "* States of the simulated true hand past a joint limit "

@@ -286,7 +286,10 @@ def write_estimate(
 def plot_estimate(
     path: Path, result: EstimateResult, session: Session, hand: HandModel, *, force: bool = False
 ) -> None:
-    """A PNG like the paper's Fig. 8: estimated and true joints per iteration, total error."""
+    """A PNG like the paper's Fig. 8: one panel per finger with its joints per iteration (one
+    colour per joint; true dashed, filter solid, refinement dotted), the labelled iteration
+    of convergence, and a last panel with the total joint error of the filter and of the
+    refinement on the same axes (without ground truth: the filter's largest spread)."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -296,39 +299,57 @@ def plot_estimate(
 
     reports = [r for r in result.reports if r.observed]
     it = np.array([r.iteration for r in reports])
-    est = np.array([r.mean for r in reports])
+    states = np.array([r.state for r in reports], dtype=np.int64)
+    est = np.array([r.mean for r in reports]).reshape(len(reports), hand.n_joints)
     truth = session.truth_config
-    has_truth = truth is not None and bool(
-        np.all(session.truth_observed[[r.state for r in reports]])
-    )
-    n = hand.n_joints
-    fig, axes = plt.subplots(2, 1, figsize=(9, 6.5), sharex=True)
-    for j in range(n):
-        axes[0].plot(it, est[:, j], color="tab:blue", lw=1.2, label="estimated" if j == 0 else None)
-        if has_truth:
-            assert truth is not None
-            axes[0].plot(
-                it,
-                truth[[r.state for r in reports], j],
-                color="tab:red",
-                lw=1.0,
-                ls="--",
-                label="true" if j == 0 else None,
-            )
-    if result.iterations_to_converge is not None:
-        for ax in axes:
-            ax.axvline(result.iterations_to_converge, color="0.5", lw=0.8, ls=":")
-    axes[0].set_ylabel("joint angle (rad)")
-    axes[0].legend(loc="upper right")
-    axes[0].set_title(f"{hand.name}: {session.path.name}")
+    has_truth = truth is not None and bool(np.all(session.truth_observed[states]))
+    refined = None if result.refined_trajectory is None else result.refined_trajectory[states]
+    F = hand.n_fingers
+    fig, axes = plt.subplots(F + 1, 1, figsize=(9, 2.2 * (F + 1) + 0.6), sharex=True)
+    colours = ("tab:blue", "tab:orange")
+    for f in range(F):
+        ax = axes[f]
+        for a in range(2):
+            j = 2 * f + a
+            name = hand.joint_names[j].split("/")[-1]
+            ax.plot(it, est[:, j], color=colours[a], lw=1.3, label=f"{name}: filter")
+            if refined is not None:
+                ax.plot(it, refined[:, j], color=colours[a], lw=1.3, ls=":", label="refinement")
+            if has_truth:
+                assert truth is not None
+                ax.plot(it, truth[states, j], color=colours[a], lw=1.0, ls="--", label="true")
+        ax.set_ylabel(f"{hand.fingers[f].name}\n(rad)")
+        ax.legend(loc="upper right", fontsize=7, ncol=2)
+    total_ax = axes[F]
     if has_truth:
         assert truth is not None
-        total = np.sum(np.abs(est - truth[[r.state for r in reports]]), axis=1)
-        axes[1].plot(it, total, color="k")
-        axes[1].set_ylabel("total joint error (rad)")
+        total_ax.plot(it, np.sum(np.abs(est - truth[states]), axis=1), color="k", label="filter")
+        if refined is not None:
+            total_ax.plot(
+                it,
+                np.sum(np.abs(refined - truth[states]), axis=1),
+                color="k",
+                ls=":",
+                label="refinement",
+            )
+        total_ax.set_ylabel("total joint\nerror (rad)")
     else:
-        axes[1].plot(it, np.max([r.spread for r in reports], axis=1), color="k")
-        axes[1].set_ylabel("max joint spread (rad)")
-    axes[1].set_xlabel("iteration")
+        total_ax.plot(it, np.max([r.spread for r in reports], axis=1), color="k", label="filter")
+        total_ax.set_ylabel("largest joint\nspread (rad)")
+    total_ax.legend(loc="upper right", fontsize=7)
+    if result.iterations_to_converge is not None:
+        for ax in axes:
+            ax.axvline(result.iterations_to_converge, color="0.4", lw=0.8, ls="-.")
+        axes[0].annotate(
+            f"converged (iteration {result.iterations_to_converge})",
+            xy=(result.iterations_to_converge, 1.0),
+            xycoords=("data", "axes fraction"),
+            xytext=(3, -10),
+            textcoords="offset points",
+            fontsize=8,
+            color="0.3",
+        )
+    axes[0].set_title(f"{hand.name}: {session.path.name}")
+    total_ax.set_xlabel("iteration")
     fig.tight_layout()
     save_figure(fig, path, [session.path], force=force)
