@@ -4,13 +4,14 @@ Run: ``python benchmarks/table1.py`` (full protocol; about 3 min on the 2-core m
 ``python benchmarks/table1.py --twiddles 0.05,0.06,0.08`` (the same protocol at each
 excitation, plus a table comparing them; about 8 min) or
 ``python benchmarks/table1.py --grasps 2 --particles-o 3000`` (a quick look).
-``--session-stops`` simulates the sessions on the physical hand of ``underhand_cli/model/sim.py``
-(mechanical joint stops, slack tendons), which the estimator's motion model does not have.
+Sessions are simulated on the physical hand of ``underhand_cli/model/sim.py`` (grasps closed on
+an object, mechanical joint stops, slack tendons), as the estimator's motion model now is;
+``--ideal`` uses the ideal hand (no stops, two-sided tendons) instead.
 
 Protocol (paper sec. 6.1, Table 1): Model O with 10,000 particles on five objects, T42 with
 1,000 particles on three cuboids, ``--grasps`` random grasps per object (default 5), the
 ``paper`` noise profile. Each run simulates a session of ``--steps`` random motor twiddles
-(std ``--twiddle`` rad per motor around the grasp, default 0.06), runs the estimator on it
+(std ``--twiddle`` rad per motor around the grasp, default 0.05, the ``simulate`` default), runs the estimator on it
 and records:
 iterations until the stop rule (max per-joint weighted std < 0.01 rad), the filter's max
 joint error at convergence, and the max joint error of the refined estimate at the final
@@ -134,7 +135,7 @@ def run_one(
     profile = noise_profile(args.noise)
     rng = np.random.default_rng([seed, 11])
     sim = SimulatedHand(
-        hand, profile, rng, spec=spec, joint_stops=bool(getattr(args, "session_stops", False))
+        hand, profile, rng, spec=spec, joint_stops=not bool(getattr(args, "ideal", False))
     )
     session = session_in_memory(simulate_session(sim, args.steps, args.twiddle, rng), hand, profile)
     particles = args.particles_o if hand_name == "model_o" else args.particles_t42
@@ -316,7 +317,7 @@ def table(runs: list[Run], args: argparse.Namespace, command: str) -> str:
         f"* Median seconds per filter iteration (all tempering stages): {spi} s; median wall "
         f"time per run {t.median_seconds:.1f} s.",
         "* States of the simulated true hand past a joint limit "
-        f"({'joint stops on' if getattr(args, 'session_stops', False) else 'it has no stops'}): "
+        f"({'the ideal hand: no stops' if getattr(args, 'ideal', False) else 'joint stops on'}): "
         f"{t.states_past_limit}/{t.states} (worst {t.worst_past_limit:.2f} rad).",
     ]
     if args.noise == "none":
@@ -389,7 +390,7 @@ def main() -> None:
     parser.add_argument("--particles-o", type=int, default=10_000)
     parser.add_argument("--particles-t42", type=int, default=1_000)
     parser.add_argument("--steps", type=int, default=40)
-    parser.add_argument("--twiddle", type=float, default=0.06)
+    parser.add_argument("--twiddle", type=float, default=0.05)
     parser.add_argument(
         "--twiddles",
         default=None,
@@ -400,10 +401,10 @@ def main() -> None:
     parser.add_argument("--section", default=None, help="results.md section (default table1-NOISE)")
     parser.add_argument("--no-write", action="store_true")
     parser.add_argument(
-        "--session-stops",
+        "--ideal",
         action="store_true",
-        help="simulate the sessions on the hand with joint stops and slack tendons "
-        "(sim.py joint_stops); the estimator's motion model has neither",
+        help="simulate the sessions on the ideal hand (no joint stops, two-sided tendons; "
+        "sim.py joint_stops=False) instead of the physical hand (the default)",
     )
     parser.add_argument(
         "--set",
