@@ -9,7 +9,13 @@ for 100 particles (the tracking phase after convergence):
 * the median wall time per iteration over all iterations of ``--seeds`` simulated sessions,
 * the median time per tempering stage (one propagation plus weighting),
 * the median number of stages per iteration,
+* the mean per iteration (the early iterations, with many stages, weigh in),
+* beside them, the time of one G step of the motion model for the same number of
+  hypotheses (the model's cost), and the ratio of the filter's cost to it,
 * the peak resident memory of the process.
+
+The CLI's own figure (``seconds_per_iteration`` in ``estimate --json``) is the median over the
+estimation-phase iterations of one session, every tempering stage included.
 
 Numba compiles before timing starts (one warm-up run).
 """
@@ -86,12 +92,29 @@ def main() -> None:
             t0 = time.perf_counter()
             tracker.update(du, Pose(session.pom_R[k], session.pom_t[k]))
             track_times.append(time.perf_counter() - t0)
+    # The model's cost: one G step of the same number of hypotheses from the prior box.
+    hand = model.hand
+    box = hand.prior_ranges
+    c = np.random.default_rng(1).uniform(box[:, 0], box[:, 1], size=(args.particles, hand.n_joints))
+    du = np.random.default_rng(2).normal(0.0, 0.05, size=hand.n_fingers)
+    g_times = []
+    for _ in range(5):
+        t0 = time.perf_counter()
+        model.step(c, du)
+        g_times.append(time.perf_counter() - t0)
+    g_step = statistics.median(g_times)
     peak_mib = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
     print(
         f"estimation, {args.particles} particles: median {statistics.median(est_times) * 1e3:.1f}"
         f" ms per iteration over {len(est_times)} iterations ({args.seeds} sessions); "
         f"median {statistics.median(stage_times) * 1e3:.1f} ms per tempering stage, "
-        f"median {statistics.median(stages):g} stages per iteration"
+        f"median {statistics.median(stages):g} stages per iteration; mean "
+        f"{statistics.fmean(est_times) * 1e3:.1f} ms per iteration"
+    )
+    print(
+        f"G step, {args.particles} hypotheses: median {g_step * 1e3:.1f} ms; filter iteration / "
+        f"G step = {statistics.median(est_times) / g_step:.1f} (median), "
+        f"{statistics.fmean(est_times) / g_step:.1f} (mean)"
     )
     print(
         f"tracking, 100 particles: median {statistics.median(track_times) * 1e3:.2f} ms per "

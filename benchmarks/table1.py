@@ -11,8 +11,8 @@ an object, mechanical joint stops, slack tendons), as the estimator's motion mod
 Protocol (paper sec. 6.1, Table 1): Model O with 10,000 particles on five objects, T42 with
 1,000 particles on three cuboids, ``--grasps`` random grasps per object (default 5), the
 ``paper`` noise profile. Each run simulates a session of ``--steps`` random motor twiddles
-(std ``--twiddle`` rad per motor around the grasp, default 0.05, the ``simulate`` default), runs the estimator on it
-and records:
+(std ``--twiddle`` rad per motor around the grasp, default 0.05, the ``simulate`` default),
+runs the estimator on it and records:
 iterations until the stop rule (max per-joint weighted std < 0.01 rad), the filter's max
 joint error at convergence, and the max joint error of the refined estimate at the final
 state. A run is in the correct mode when its refined max joint error is <= 0.1 rad.
@@ -198,7 +198,10 @@ def _overrides(items: list[str]) -> dict[str, object]:
         if not hasattr(defaults, name):
             raise SystemExit(f"--set: EstimatorSettings has no field {name!r}")
         kind = type(getattr(defaults, name))
-        out[name] = text.lower() in ("1", "true", "yes") if kind is bool else kind(text)
+        if getattr(defaults, name) is None:  # the prior bounds: comma-separated rad per joint
+            out[name] = [float(v) for v in text.split(",")]
+        else:
+            out[name] = text.lower() in ("1", "true", "yes") if kind is bool else kind(text)
     return out
 
 
@@ -298,7 +301,7 @@ def table(runs: list[Run], args: argparse.Namespace, command: str) -> str:
         f"{_verdict(t.median_iterations is not None and t.median_iterations <= 9)}.",
         f"* Mean max joint error after refinement: **{t.mean_refined:.3f} rad**; goal ≤ 0.04 "
         f"rad: {_verdict(t.mean_refined <= 0.04)}.",
-        f"* Mean max joint error of the filter alone at convergence: "
+        "* Mean max joint error of the filter alone at convergence: "
         + (
             "—"
             if t.mean_filter_at_convergence is None
