@@ -441,8 +441,9 @@ def main() -> None:
     body = table(results[args.twiddle], args, command)
     if not args.no_write:
         body += "\n\n" + "\n".join(
-            f"![Fig. 8-style: {h}, {next(iter(OBJECTS[h]))} seed 0, the filter alone: estimated "
-            f"(blue) and true (red) joint angles per iteration, and the total joint error]"
+            f"![Fig. 8-style: {h}, {next(iter(OBJECTS[h]))} seed 0: per finger, each joint's "
+            f"filter estimate (solid), refinement (dotted) and truth (dashed) per iteration; "
+            f"last panel, the total joint error of the filter and of the refinement]"
             f"({figure_path(section, h).relative_to(RESULTS.parent)})"
             for h in args.hands.split(",")
         )
