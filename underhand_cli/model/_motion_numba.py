@@ -173,7 +173,7 @@ _KINK_PAST = 1.0 + 1e-6
 _KINK_AT = 1e-14
 
 
-@numba.njit(**_JIT_INLINE)
+@numba.njit(**_JIT)
 def _kink_limit(c, c0, dc, s0, du, frac, jlo, jhi, par, fac):  # type: ignore[no-untyped-def]
     """The step fraction, at most ``fac``, at which the Newton step ``dc`` first reaches a
     kink of the energy: a tendon changing between taut and slack, a joint meeting or
@@ -196,12 +196,14 @@ def _kink_limit(c, c0, dc, s0, du, frac, jlo, jhi, par, fac):  # type: ignore[no
     if k_stop > 0.0:
         for j in range(2 * F):
             x = c[j]
-            step = fac * dc[j]
-            for b in (jlo[j], jhi[j]):
-                cross = (x > b and x + step < b) or (x < b and x + step > b)
-                if abs(x - b) > _KINK_AT and cross:
-                    fac = (b - x) / dc[j] * _KINK_PAST
-                    step = fac * dc[j]
+            after = x + fac * dc[j]
+            b = jlo[j]
+            if abs(x - b) > _KINK_AT and ((x > b and after < b) or (x < b and after > b)):
+                fac = (b - x) / dc[j] * _KINK_PAST
+                after = x + fac * dc[j]
+            b = jhi[j]
+            if abs(x - b) > _KINK_AT and ((x > b and after < b) or (x < b and after > b)):
+                fac = (b - x) / dc[j] * _KINK_PAST
     return fac
 
 
