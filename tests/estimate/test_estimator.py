@@ -125,7 +125,7 @@ def test_predict_only_steps(model_o: MotionModel) -> None:
 def test_degenerate_weights_recover_with_event(model_o: MotionModel) -> None:
     session = make_session("model_o", "paper", seed=5, steps=10)
     pom_t = session.pom_t.copy()
-    pom_t[[4, 5, 6]] += np.array([0.1, 0.0, 0.0])  # 10 cm off, three in a row
+    pom_t[[4, 5, 6]] += np.array([0.2, 0.0, 0.0])  # 20 cm (400 sigma) off, three in a row
     bad = dataclasses.replace(session, pom_t=pom_t)
     pf = ParticleFilter(model_o, bad, EstimatorSettings(particles=300), np.random.default_rng(0))
     reports = list(pf)
@@ -141,7 +141,9 @@ def test_degenerate_weights_recover_with_event(model_o: MotionModel) -> None:
 def test_all_solves_failing_never_gives_nan(model_o: MotionModel) -> None:
     session = make_session("model_o", "paper", seed=6, steps=4)
     motors = session.motors.copy()
-    motors[2] += 50.0  # an impossible motor step: every hypothesis fails to solve it
+    # An impossible motor step (10 km of tendon): every hypothesis fails to solve it (a
+    # smaller one would press the joints into their stops, which the physical model solves).
+    motors[2] += 1e6
     bad = dataclasses.replace(session, motors=motors)
     pf = ParticleFilter(model_o, bad, EstimatorSettings(particles=200), np.random.default_rng(0))
     reports = list(pf)
