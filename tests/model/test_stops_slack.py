@@ -103,7 +103,20 @@ def test_g_is_continuous_across_the_boundaries(
     F = model.hand.n_fingers
     c, s = _start(sim, 1)
     direction = np.zeros(F)
-    direction[0] = -1.0 if which == "slack" else 1.0
+    direction[0] = -1.0
+    if which == "stop":
+        # A motor step that ends with a joint pressed into its stop, found among random
+        # large steps from the grasp (the path to it crosses the stop boundary).
+        fast = MotionModel(sim.real_hand)
+        rng = np.random.default_rng(7)
+        lim = model.hand.joint_limits
+        cs, ss = _start(sim, 400)
+        trial = rng.normal(0.0, 0.3, size=(400, F))
+        ends = fast.step(cs, trial, ss)
+        past = ends.ok & np.any((ends.c < lim[:, 0]) | (ends.c > lim[:, 1]), axis=1)
+        if not past.any():
+            pytest.skip("no random step from this grasp reaches a stop")
+        direction = trial[int(np.argmax(past))] / 0.3
     ts = np.linspace(0.0, 0.3, 301)
     result = model.step(np.repeat(c, len(ts), 0), ts[:, None] * direction, np.repeat(s, len(ts), 0))
     ok = np.logical_and.accumulate(result.ok)
