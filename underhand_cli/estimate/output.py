@@ -376,4 +376,5 @@ def plot_estimate(
     axes[0].set_title(f"{hand.name}: {session.path.name}")
     total_ax.set_xlabel("iteration")
     fig.tight_layout()
+    fig.subplots_adjust(left=max(fig.subplotpars.left, 0.11))  # room for two-line labels
     save_figure(fig, path, [session.path], force=force)
