@@ -4,14 +4,15 @@ Run: ``python benchmarks/table1.py`` (full protocol; about 3 min on the 2-core m
 ``python benchmarks/table1.py --twiddles 0.05,0.06,0.08`` (the same protocol at each
 excitation, plus a table comparing them; about 8 min) or
 ``python benchmarks/table1.py --grasps 2 --particles-o 3000`` (a quick look).
-``--session-stops`` simulates the sessions on the physical hand of ``underhand_cli/model/sim.py``
-(mechanical joint stops, slack tendons), which the estimator's motion model does not have.
+Sessions are simulated on the physical hand of ``underhand_cli/model/sim.py`` (grasps closed on
+an object, mechanical joint stops, slack tendons), as the estimator's motion model now is;
+``--ideal`` uses the ideal hand (no stops, two-sided tendons) instead.
 
 Protocol (paper sec. 6.1, Table 1): Model O with 10,000 particles on five objects, T42 with
 1,000 particles on three cuboids, ``--grasps`` random grasps per object (default 5), the
 ``paper`` noise profile. Each run simulates a session of ``--steps`` random motor twiddles
-(std ``--twiddle`` rad per motor around the grasp, default 0.06), runs the estimator on it
-and records:
+(std ``--twiddle`` rad per motor around the grasp, default 0.05, the ``simulate`` default),
+runs the estimator on it and records:
 iterations until the stop rule (max per-joint weighted std < 0.01 rad), the filter's max
 joint error at convergence, and the max joint error of the refined estimate at the final
 state. A run is in the correct mode when its refined max joint error is <= 0.1 rad.
@@ -116,6 +117,9 @@ class Run:
     states: int = 0
     states_past_limit: int = 0
     worst_past_limit: float = 0.0
+    filter_spread: float | None = None  # max per-joint std the filter reported at convergence
+    calibrated: bool | None = None  # filter error at convergence <= 3x its per-joint std
+    refinement_kept: bool = True
 
 
 def run_one(
@@ -132,7 +136,7 @@ def run_one(
     profile = noise_profile(args.noise)
     rng = np.random.default_rng([seed, 11])
     sim = SimulatedHand(
-        hand, profile, rng, spec=spec, joint_stops=bool(getattr(args, "session_stops", False))
+        hand, profile, rng, spec=spec, joint_stops=not bool(getattr(args, "ideal", False))
     )
     session = session_in_memory(simulate_session(sim, args.steps, args.twiddle, rng), hand, profile)
     particles = args.particles_o if hand_name == "model_o" else args.particles_t42
@@ -155,7 +159,13 @@ def run_one(
     filter_error = (
         float(np.max(np.abs(result.reports[k - 1].mean - truth[k]))) if k is not None else None
     )
-    refined = result.refined_config if result.refined_config is not None else result.filter_config
+    calibrated = None
+    spread = None
+    if k is not None:
+        report = result.reports[k - 1]
+        spread = float(np.max(report.spread))
+        calibrated = bool(np.all(np.abs(report.mean - truth[k]) <= 3.0 * report.spread))
+    refined = result.final_config
     # The simulated hand has no joint stops by default (underhand_cli/model/sim.py): count the true
     # states that are past a joint limit of the hand description, and by how much.
     lim = hand.joint_limits
@@ -174,6 +184,9 @@ def run_one(
         states=len(truth),
         states_past_limit=int(np.sum(np.any(excess > 1e-9, axis=1))),
         worst_past_limit=float(np.max(excess)),
+        filter_spread=spread,
+        calibrated=calibrated,
+        refinement_kept=result.refinement_kept,
     )
 
 
@@ -186,7 +199,10 @@ def _overrides(items: list[str]) -> dict[str, object]:
         if not hasattr(defaults, name):
             raise SystemExit(f"--set: EstimatorSettings has no field {name!r}")
         kind = type(getattr(defaults, name))
-        out[name] = text.lower() in ("1", "true", "yes") if kind is bool else kind(text)
+        if getattr(defaults, name) is None:  # the prior bounds: comma-separated rad per joint
+            out[name] = [float(v) for v in text.split(",")]
+        else:
+            out[name] = text.lower() in ("1", "true", "yes") if kind is bool else kind(text)
     return out
 
 
@@ -213,6 +229,9 @@ class Totals:
     states: int
     states_past_limit: int
     worst_past_limit: float
+    mean_filter_at_convergence: float | None = None
+    calibrated: int = 0
+    refinement_kept: int = 0
 
     @property
     def correct_fraction(self) -> float:
@@ -234,6 +253,11 @@ def totals(runs: list[Run]) -> Totals:
         states=sum(r.states for r in runs),
         states_past_limit=sum(r.states_past_limit for r in runs),
         worst_past_limit=max(r.worst_past_limit for r in runs),
+        mean_filter_at_convergence=statistics.fmean(fe)
+        if (fe := [r.filter_error for r in runs if r.filter_error is not None])
+        else None,
+        calibrated=sum(bool(r.calibrated) for r in runs),
+        refinement_kept=sum(r.refinement_kept for r in runs),
     )
 
 
@@ -278,12 +302,26 @@ def table(runs: list[Run], args: argparse.Namespace, command: str) -> str:
         f"{_verdict(t.median_iterations is not None and t.median_iterations <= 9)}.",
         f"* Mean max joint error after refinement: **{t.mean_refined:.3f} rad**; goal ≤ 0.04 "
         f"rad: {_verdict(t.mean_refined <= 0.04)}.",
-        f"* Mean max joint error of the filter alone at the final state: "
-        f"{t.mean_filter_final:.3f} rad.",
+        "* Mean max joint error of the filter alone at convergence: "
+        + (
+            "—"
+            if t.mean_filter_at_convergence is None
+            else f"**{t.mean_filter_at_convergence:.3f} rad**; goal ≤ 0.10 rad: "
+            f"{_verdict(t.mean_filter_at_convergence <= 0.10)}."
+        ),
+        f"* Calibration: runs whose filter error at convergence is within 3× the per-joint "
+        f"std it reported (every joint): **{t.calibrated}/{t.runs} "
+        f"({100 * t.calibrated / t.runs:.0f}%)**; goal ≥ 80%: "
+        f"{_verdict(t.calibrated >= 0.8 * t.runs)}.",
+        f"* Mean max joint error of the 100-particle tracker at the final state: "
+        f"**{t.mean_filter_final:.3f} rad**; goal ≤ 0.10 rad: "
+        f"{_verdict(t.mean_filter_final <= 0.10)}.",
+        f"* The refinement fitted better than the filter and was kept in "
+        f"{t.refinement_kept}/{t.runs} runs (else the filter's estimate is the estimate).",
         f"* Median seconds per filter iteration (all tempering stages): {spi} s; median wall "
         f"time per run {t.median_seconds:.1f} s.",
         "* States of the simulated true hand past a joint limit "
-        f"({'joint stops on' if getattr(args, 'session_stops', False) else 'it has no stops'}): "
+        f"({'the ideal hand: no stops' if getattr(args, 'ideal', False) else 'joint stops on'}): "
         f"{t.states_past_limit}/{t.states} (worst {t.worst_past_limit:.2f} rad).",
     ]
     if args.noise == "none":
@@ -362,7 +400,7 @@ def main() -> None:
     parser.add_argument("--particles-o", type=int, default=10_000)
     parser.add_argument("--particles-t42", type=int, default=1_000)
     parser.add_argument("--steps", type=int, default=40)
-    parser.add_argument("--twiddle", type=float, default=0.06)
+    parser.add_argument("--twiddle", type=float, default=0.05)
     parser.add_argument(
         "--twiddles",
         default=None,
@@ -373,10 +411,10 @@ def main() -> None:
     parser.add_argument("--section", default=None, help="results.md section (default table1-NOISE)")
     parser.add_argument("--no-write", action="store_true")
     parser.add_argument(
-        "--session-stops",
+        "--ideal",
         action="store_true",
-        help="simulate the sessions on the hand with joint stops and slack tendons "
-        "(sim.py joint_stops); the estimator's motion model has neither",
+        help="simulate the sessions on the ideal hand (no joint stops, two-sided tendons; "
+        "sim.py joint_stops=False) instead of the physical hand (the default)",
     )
     parser.add_argument(
         "--set",
@@ -418,8 +456,9 @@ def main() -> None:
     body = table(results[args.twiddle], args, command)
     if not args.no_write:
         body += "\n\n" + "\n".join(
-            f"![Fig. 8-style: {h}, {next(iter(OBJECTS[h]))} seed 0, the filter alone: estimated "
-            f"(blue) and true (red) joint angles per iteration, and the total joint error]"
+            f"![Fig. 8-style: {h}, {next(iter(OBJECTS[h]))} seed 0: per finger, each joint's "
+            f"filter estimate (solid), refinement (dotted) and truth (dashed) per iteration; "
+            f"last panel, the total joint error of the filter and of the refinement]"
             f"({figure_path(section, h).relative_to(RESULTS.parent)})"
             for h in args.hands.split(",")
         )

@@ -131,6 +131,9 @@ def estimate_file(
             summary["plot"] = str(plot)
     for _, e in result.events:
         warn(e)
+    if result.fit is not None:
+        for w in result.fit.warnings:
+            warn(f"model fit: {w}")
     return summary, model_hand
 
 

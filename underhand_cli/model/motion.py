@@ -124,8 +124,11 @@ def _pair_distances(arrays: HandArrays, c: FloatArray) -> FloatArray:
     return np.asarray(np.linalg.norm(q[:, f] - q[:, g], axis=-1), dtype=np.float64)
 
 
-def _equilibrium_numpy(arrays: HandArrays, c: FloatArray) -> tuple[FloatArray, FloatArray]:
-    """Tensions ``(N, F) N`` and multipliers ``(N, P)`` that make ``c`` stationary."""
+def _equilibrium_numpy(
+    arrays: HandArrays, c: FloatArray, rest: FloatArray | None = None
+) -> tuple[FloatArray, FloatArray]:
+    """Tensions ``(N, F) N`` and multipliers ``(N, P)`` that make ``c`` stationary (springs
+    neutral at ``rest``, ``(n,) rad``, default 0)."""
     N, n = c.shape
     F, P = len(arrays.lp), len(arrays.pairs)
     d = _pair_distances(arrays, c)
@@ -135,7 +138,7 @@ def _equilibrium_numpy(arrays: HandArrays, c: FloatArray) -> tuple[FloatArray, F
         M[:, 2 * f, f] = -arrays.radii[0]
         M[:, 2 * f + 1, f] = -arrays.radii[1]
     M[:, :, F:] = np.swapaxes(A, 1, 2)
-    b = -(np.tile(arrays.stiffness, F) * c)
+    b = -(np.tile(arrays.stiffness, F) * (c if rest is None else c - rest))
     scale = np.linalg.norm(M, axis=1, keepdims=True)  # column scaling
     Ms = M / scale
     MtM = np.swapaxes(Ms, 1, 2) @ Ms + 1e-14 * np.eye(F + P)
@@ -143,10 +146,97 @@ def _equilibrium_numpy(arrays: HandArrays, c: FloatArray) -> tuple[FloatArray, F
     return y[:, :F], y[:, F:]
 
 
+def _energy_terms(
+    arrays: HandArrays,
+    c: FloatArray,
+    s: FloatArray,
+    limits: FloatArray,
+    settings: SolverSettings,
+    rest: FloatArray,
+) -> tuple[FloatArray, FloatArray]:
+    """Gradient ``(N, n)`` and Hessian ``(N, n, n)`` of the spring, tendon and stop energy at
+    ``c`` with tendon stretch ``s`` ``(N, F) m`` (one-sided tendons: a slack one adds
+    nothing; stops: ``k_stop`` times the overshoot past a limit)."""
+    N, n = c.shape
+    F = n // 2
+    r = arrays.radii
+    taut = np.ones_like(s)
+    if settings.one_sided_tendons:
+        taut = (s > 0.0).astype(np.float64)
+    kdiag = np.tile(arrays.stiffness, F)
+    grad = kdiag * (c - rest) - arrays.k_tendon * ((s * taut)[:, :, None] * r).reshape(N, n)
+    blocks = np.diag(arrays.stiffness)[None, None] + arrays.k_tendon * (
+        taut[:, :, None, None] * np.outer(r, r)
+    )  # (N, F, 2, 2)
+    H = np.zeros((N, n, n))
+    for f in range(F):
+        H[:, 2 * f : 2 * f + 2, 2 * f : 2 * f + 2] = blocks[:, f]
+    if settings.joint_stops:
+        over = np.where(
+            c < limits[:, 0], c - limits[:, 0], np.where(c > limits[:, 1], c - limits[:, 1], 0.0)
+        )
+        grad = grad + settings.stop_stiffness * over
+        idx = np.arange(n)
+        H[:, idx, idx] += settings.stop_stiffness * (over != 0.0)
+    return grad, H
+
+
+#: The numba kernel's kink rule (``_motion_numba._KINK_PAST``, ``_KINK_AT``).
+_KINK_PAST = 1.0 + 1e-6
+_KINK_AT = 1e-14
+
+
+def _kink_limit(
+    arrays: HandArrays,
+    c: FloatArray,
+    s: FloatArray,
+    dc: FloatArray,
+    fac: FloatArray,
+    limits: FloatArray,
+    settings: SolverSettings,
+) -> FloatArray:
+    """``(N,)``: the step fraction, at most ``fac``, at which the Newton step ``dc`` first
+    reaches a kink of the energy (a tendon turning slack or taut, a joint meeting or
+    leaving its stop), the numba kernel's ``_kink_limit`` in the same order."""
+    N, n = c.shape
+    fac = fac.copy()
+    with np.errstate(all="ignore"):
+        if settings.one_sided_tendons:
+            ds = -(dc.reshape(N, -1, 2) @ arrays.radii)  # (N, F)
+            for f in range(s.shape[1]):
+                after = s[:, f] + fac * ds[:, f]
+                cross = ((s[:, f] > 0) & (after < 0)) | ((s[:, f] < 0) & (after > 0))
+                cross &= np.abs(s[:, f]) > _KINK_AT
+                fac = np.where(cross, -s[:, f] / ds[:, f] * _KINK_PAST, fac)
+        if settings.joint_stops:
+            for j in range(n):
+                for b in limits[j]:
+                    x, step = c[:, j], fac * dc[:, j]
+                    cross = ((x > b) & (x + step < b)) | ((x < b) & (x + step > b))
+                    cross &= np.abs(x - b) > _KINK_AT
+                    fac = np.where(cross, (b - x) / dc[:, j] * _KINK_PAST, fac)
+    return fac
+
+
 def solve_numpy(
-    arrays: HandArrays, c0: FloatArray, du: FloatArray, settings: SolverSettings
+    arrays: HandArrays,
+    c0: FloatArray,
+    du: FloatArray,
+    settings: SolverSettings,
+    limits: FloatArray | None = None,
+    stretch: FloatArray | None = None,
+    rest: FloatArray | None = None,
 ) -> MotionResult:
-    """Batched numpy reference of G (no sub-step retry, used by tests)."""
+    """Batched numpy reference of G (no sub-step retry, used by tests).
+
+    ``limits`` ``(n, 2) rad``: the joint stops (none by default); ``stretch`` ``(N, F) m``:
+    the tendon stretch at ``c0`` (default, and where NaN: the equilibrium one); ``rest``
+    ``(n,) rad``: the springs' neutral angles (default 0).
+    """
+    if limits is None:
+        limits = np.tile([[-np.inf, np.inf]], (c0.shape[1], 1))
+    if rest is None:
+        rest = np.zeros(c0.shape[1])
     N, n = c0.shape
     F, P = len(arrays.lp), len(arrays.pairs)
     d = _pair_distances(arrays, c0)
@@ -159,7 +249,12 @@ def solve_numpy(
             )
         # Solve the good rows with placeholders (a good row) in the degenerate ones.
         c_safe = np.where(degenerate[:, None], c0[np.flatnonzero(~degenerate)[0]], c0)
-        inner = solve_numpy(arrays, np.ascontiguousarray(c_safe), du, settings)
+        s_safe = None
+        if stretch is not None:
+            s_safe = np.where(degenerate[:, None], stretch[np.flatnonzero(~degenerate)[0]], stretch)
+        inner = solve_numpy(
+            arrays, np.ascontiguousarray(c_safe), du, settings, limits, s_safe, rest
+        )
         ok = inner.ok & ~degenerate
         return MotionResult(
             c=np.where(ok[:, None], inner.c, c0),
@@ -167,9 +262,11 @@ def solve_numpy(
             iterations=inner.iterations,
             tension=np.where(ok[:, None], inner.tension, 0.0),
         )
-    tension0, lam = _equilibrium_numpy(arrays, c0)
+    tension0, lam = _equilibrium_numpy(arrays, c0, rest)
     s0 = tension0 / arrays.k_tendon
-    kdiag = np.tile(arrays.stiffness, F)
+    if stretch is not None:
+        given = np.asarray(stretch, dtype=np.float64)
+        s0 = np.where(np.isnan(given), s0, given)
     r = arrays.radii
     HE = np.zeros((n, n))
     for f in range(F):
@@ -183,7 +280,7 @@ def solve_numpy(
         terms = _constraint_terms(arrays, c, d)
         dth = (c - c0).reshape(N, F, 2)
         s = s0 + arrays.spool_radius * du - dth @ r
-        grad = kdiag * c - arrays.k_tendon * (s[:, :, None] * r).reshape(N, n)
+        grad, HEc = _energy_terms(arrays, c, s, limits, settings, rest)
         res1 = grad + np.einsum("npi,np->ni", terms.A, lam)
         conv = (np.max(np.abs(terms.h), axis=1) < settings.tol_rigidity) & (
             np.max(np.abs(res1), axis=1) < settings.tol_stationarity
@@ -191,7 +288,7 @@ def solve_numpy(
         done |= conv
         if np.all(done):
             break
-        H = HE + np.einsum("np,npij->nij", lam, terms.Hc)
+        H = HEc + np.einsum("np,npij->nij", lam, terms.Hc)
         K = np.zeros((N, n + P, n + P))
         K[:, :n, :n] = H
         K[:, :n, n:] = np.swapaxes(terms.A, 1, 2)
@@ -205,13 +302,18 @@ def solve_numpy(
         dc = step[:, :n]
         big = np.max(np.abs(dc), axis=1, keepdims=True)
         factor = np.where(big > settings.max_step, settings.max_step / np.maximum(big, 1e-300), 1)
+        factor = _kink_limit(arrays, c, s, dc, factor[:, 0], limits, settings)[:, None]
         active = ~done[:, None]
         c = np.where(active, c + factor * dc, c)
         lam = np.where(active, lam + factor * step[:, n:], lam)
         iterations += ~done
     ok = done & np.all(np.isfinite(c), axis=1)
-    terms = _constraint_terms(arrays, np.where(ok[:, None], c, c0), d)
-    H = HE + np.einsum("np,npij->nij", lam, terms.Hc)
+    c_end = np.where(ok[:, None], c, c0)
+    terms = _constraint_terms(arrays, c_end, d)
+    s_end = s0 + arrays.spool_radius * du - (c_end - c0).reshape(N, F, 2) @ r
+    H = _energy_terms(arrays, c_end, s_end, limits, settings, rest)[1] + np.einsum(
+        "np,npij->nij", lam, terms.Hc
+    )
     _, _, Vt = np.linalg.svd(terms.A)
     Z = np.swapaxes(Vt[:, P:, :], 1, 2)  # (N, n, n-P)
     reduced = np.swapaxes(Z, 1, 2) @ H @ Z
@@ -250,7 +352,10 @@ class MotionModel:
         return self.hand.n_joints
 
     def _check(self, c: FloatArray, du: FloatArray) -> tuple[FloatArray, FloatArray]:
-        c = np.ascontiguousarray(c, dtype=np.float64)
+        # Writable, C-contiguous float64 always: numba compiles a kernel once per array type,
+        # and a read-only array (a broadcast view, a caller's frozen array) is another type,
+        # which cost a second compilation of the whole solve (measured in bench_firstrun.py).
+        c = np.require(c, dtype=np.float64, requirements=["C", "W"])
         du = np.asarray(du, dtype=np.float64)
         if c.ndim != 2 or c.shape[1] != self.n_joints:
             raise MotionModelError(
@@ -262,24 +367,43 @@ class MotionModel:
                 f"motor steps must have shape ({F},) or (N, {F}) with N = {c.shape[0]}, "
                 f"found {du.shape}"
             )
-        du = np.ascontiguousarray(np.broadcast_to(du, (c.shape[0], F)))
+        du = np.require(np.broadcast_to(du, (c.shape[0], F)), requirements=["C", "W"])
         if not (np.all(np.isfinite(c)) and np.all(np.isfinite(du))):
             raise MotionModelError("configurations and motor steps must be finite")
         return c, du
 
-    def step(self, c: FloatArray, du: FloatArray) -> MotionResult:
+    def step(
+        self, c: FloatArray, du: FloatArray, stretch: FloatArray | None = None
+    ) -> MotionResult:
         """``G(c, du)``: configurations after the motor step ``du``.
 
         Args:
             c: ``(N, n_joints) float64, rad``: configurations before the step.
             du: ``(N, n_fingers)`` or ``(n_fingers,) float64, rad``: motor position change.
+            stretch: ``(N, n_fingers) float64, m``: the signed tendon stretch at ``c`` (the
+                previous step's ``tension / k_t``); None: the stretch that makes ``c`` an
+                equilibrium without stops (exact for a configuration off its stops with
+                taut tendons; a joint held by its stop needs the carried stretch). A NaN
+                entry takes that finger's equilibrium stretch.
         """
         c, du = self._check(c, du)
+        if stretch is not None:
+            stretch = np.require(
+                np.broadcast_to(np.asarray(stretch, dtype=np.float64), du.shape),
+                requirements=["C", "W"],
+            )
+            if np.any(np.isinf(stretch)):
+                raise MotionModelError("tendon stretches must be finite or NaN")
+        limits, rest = self.hand.joint_limits, self.hand.rest_angles
         if self.backend == "numpy":
-            return solve_numpy(self.arrays, c, du, self.settings)
+            return solve_numpy(self.arrays, c, du, self.settings, limits, stretch, rest)
         from underhand_cli.model._motion_numba import solve_numba
 
-        return solve_numba(self.arrays, c, du, self.settings)
+        return solve_numba(self.arrays, c, du, self.settings, limits, stretch, rest)
+
+    def stretch(self, result: MotionResult) -> FloatArray:
+        """``(N, F) m``: the signed tendon stretch at a step's result (to carry to the next)."""
+        return np.asarray(result.tension / self.arrays.k_tendon, dtype=np.float64)
 
     def settle(self, c: FloatArray) -> MotionResult:
         """``G(c, 0)``: the nearest equilibrium keeping the contact distances of ``c``.
@@ -292,7 +416,9 @@ class MotionModel:
 
     def equilibrium_tension(self, c: FloatArray) -> FloatArray:
         """Tendon tensions ``(N, F) N`` that make ``c`` an equilibrium (least squares)."""
-        return _equilibrium_numpy(self.arrays, np.asarray(c, dtype=np.float64))[0]
+        return _equilibrium_numpy(
+            self.arrays, np.asarray(c, dtype=np.float64), self.hand.rest_angles
+        )[0]
 
     def grasp_frames(self, c: FloatArray) -> Pose:
         """``T_palm_grasp`` (eq. 5) for configurations ``(N, n_joints)``."""
@@ -311,7 +437,9 @@ class MotionModel:
         g_new = self.grasp_frames(c_new)
         return compose(compose(g_new, invert(g_prev)), pom_prev)
 
-    def motion(self, c: FloatArray, du: FloatArray, pom_prev: Pose) -> tuple[MotionResult, Pose]:
+    def motion(
+        self, c: FloatArray, du: FloatArray, pom_prev: Pose, stretch: FloatArray | None = None
+    ) -> tuple[MotionResult, Pose]:
         """The full motion model ``L(c, du, f)`` of eq. (9): new configurations and POM."""
-        result = self.step(c, du)
+        result = self.step(c, du, stretch)
         return result, self.predict_pom(c, result.c, pom_prev)
