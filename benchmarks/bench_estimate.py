@@ -33,7 +33,7 @@ import numpy as np
 from underhand_cli.estimate.filter import ParticleFilter
 from underhand_cli.estimate.settings import EstimatorSettings
 from underhand_cli.logio.session import Session
-from underhand_cli.model.hand import load_hand
+from underhand_cli.model.hand_file import load_hand
 from underhand_cli.model.motion import MotionModel
 from underhand_cli.model.sim import SimulatedHand, noise_profile
 from underhand_cli.model.simulate import session_in_memory, simulate_session

@@ -22,7 +22,7 @@ import numba
 import numpy as np
 
 from underhand_cli.model.grasps import sample_grasps
-from underhand_cli.model.hand import load_hand
+from underhand_cli.model.hand_file import load_hand
 from underhand_cli.model.motion import MotionModel
 
 

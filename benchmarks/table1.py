@@ -56,7 +56,7 @@ from underhand_cli.batch import EngineSpec, map_ordered
 from underhand_cli.estimate.run import run_estimator
 from underhand_cli.estimate.settings import EstimatorSettings
 from underhand_cli.model.grasps import GraspSpec
-from underhand_cli.model.hand import load_hand
+from underhand_cli.model.hand_file import load_hand
 from underhand_cli.model.motion import MotionModel
 from underhand_cli.model.sim import SimulatedHand, noise_profile
 from underhand_cli.model.simulate import session_in_memory, simulate_session

@@ -66,7 +66,7 @@ from underhand_cli.estimate.settings import EstimatorSettings
 from underhand_cli.logio import read_log
 from underhand_cli.logio.session import make_metadata, session_from_log
 from underhand_cli.model.grasps import Grasp
-from underhand_cli.model.hand import load_hand
+from underhand_cli.model.hand_file import load_hand
 from underhand_cli.model.motion import MotionModel
 from underhand_cli.model.sim import SimulatedHand, noise_profile
 from underhand_cli.model.simulate import simulate_session, write_simulated_session

@@ -19,7 +19,8 @@ from typing import Any
 import numpy as np
 
 from underhand_cli.model.closing import close_grasps, parse_object
-from underhand_cli.model.hand import HandModel, load_hand, parse_hand
+from underhand_cli.model.hand import HandModel
+from underhand_cli.model.hand_file import load_hand, parse_hand
 from underhand_cli.model.motion import MotionModel
 from underhand_cli.model.sim import SQUEEZE_TENSION_N, SimulatedHand, noise_profile
 from underhand_cli.model.simulate import simulate_session

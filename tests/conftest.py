@@ -11,7 +11,8 @@ import numpy as np
 import pytest
 
 from underhand_cli.model.grasps import Grasp, sample_grasps
-from underhand_cli.model.hand import SHIPPED_HANDS, HandModel, load_hand
+from underhand_cli.model.hand import SHIPPED_HANDS, HandModel
+from underhand_cli.model.hand_file import load_hand
 from underhand_cli.model.motion import MotionModel
 
 #: Grasps sampled per shipped hand.

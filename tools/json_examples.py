@@ -31,6 +31,10 @@ def examples(tmp: Path) -> dict[str, list[list[str]]]:
     return {
         "hands list": [["hands", "list"]],
         "hands show": [["hands", "show", "t42"]],
+        "workspace": [
+            ["workspace", "--hand", "t42", "--object", "cylinder:0.035", "--grasps", "2"],
+            ["workspace", "--object", "C", "--grasps", "1", "--seed", "1"],
+        ],
         "simulate": [
             ["simulate", "--steps", "6", "--seed", "3", "-o", f"{t}/sim.mcap"],
             ["simulate", "--steps", "3", "-o", f"{t}/r.mcap", "--render", f"{t}/frames"],

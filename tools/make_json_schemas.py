@@ -30,6 +30,8 @@ from underhand_cli.cli import app  # noqa: E402
 OUT = ROOT / "docs" / "json"
 #: Keys whose value is a map (topic -> count, record name -> record), not a fixed key set.
 MAPS = {"messages", "metadata"}
+#: Keys whose value maps a name to a map (workspace: direction -> stop reason -> count).
+MAPS_OF_MAPS = {"stopped_by"}
 #: Keys that are ``null`` by design when there is nothing to summarise (the aggregate's
 #: statistics over zero runs), whether or not the examples happen to show it.
 NULLABLE = {"median", "mean", "max"}
@@ -47,7 +49,10 @@ def _merge(values: list[Any], key: str = "") -> dict[str, Any]:
         kinds.discard("integer")
     out: dict[str, Any] = {"type": sorted(kinds) if len(kinds) > 1 else next(iter(kinds))}
     dicts = [v for v in values if isinstance(v, dict)]
-    if dicts and key in MAPS:
+    if dicts and key in MAPS_OF_MAPS:
+        inner = [x for d in dicts for v in d.values() if isinstance(v, dict) for x in v.values()]
+        out["additionalProperties"] = {"type": "object", "additionalProperties": _merge(inner)}
+    elif dicts and key in MAPS:
         out["additionalProperties"] = _merge([x for d in dicts for x in d.values()])
     elif dicts:
         out |= _object(dicts)

@@ -565,7 +565,7 @@ def test_a_recorded_hand_that_differs_from_the_shipped_one_is_used(tmp_path: Pat
     """A log made with a custom TOML named ``model_o`` is estimated, planned and replayed with
     the recorded description (with a warning), not the shipped Model O (``docs/schema.md``)."""
     from underhand_cli.logio import read_log
-    from underhand_cli.model.hand import load_hand
+    from underhand_cli.model.hand_file import load_hand
 
     custom = tmp_path / "custom.toml"
     custom.write_text(_replace_once(_shipped(), "tendon = 1.0e5", "tendon = 2.0e5"))

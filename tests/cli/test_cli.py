@@ -171,7 +171,7 @@ def test_info_text_and_json(sim_log: Path) -> None:
     topics = {t["topic"]: t for t in d["topics"]}
     assert topics["/pom/pose"]["schema"] == "foxglove.PoseInFrame"
     assert topics["/pom/pose"]["messages"] == 13
-    assert d["messages"] == 78
+    assert d["messages"] == 79  # 13 states x 6 topics + /hand/scene once
     assert d["start_ns"] == 1_000_000_000
     assert d["metadata"]["underhand"]["seed"] == "7"
     code, _, stderr = invoke("info", str(sim_log))

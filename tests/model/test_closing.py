@@ -10,7 +10,8 @@ from underhand_cli.estimate.output import fingertip_errors
 from underhand_cli.model import closing
 from underhand_cli.model.closing import OBJECT_PRESETS, close_on_object, parse_object
 from underhand_cli.model.grasps import Grasp
-from underhand_cli.model.hand import HandModel, load_hand
+from underhand_cli.model.hand import HandModel
+from underhand_cli.model.hand_file import load_hand
 from underhand_cli.model.kinematics import fingertip_ik, fingertip_markers, link_poses
 from underhand_cli.model.motion import MotionModel
 from underhand_cli.model.sim import SimulatedHand, noise_profile

@@ -21,7 +21,8 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from underhand_cli.errors import HandDescriptionError
-from underhand_cli.model.hand import SHIPPED_HANDS, HandModel, load_hand
+from underhand_cli.model.hand import SHIPPED_HANDS, HandModel
+from underhand_cli.model.hand_file import load_hand
 
 if sys.version_info >= (3, 11):
     import tomllib

@@ -8,7 +8,7 @@ import pytest
 from underhand_cli.estimate.filter import ParticleFilter
 from underhand_cli.estimate.settings import EstimatorSettings
 from underhand_cli.model._kin_numba import grasp_frames_numba, pom_chi2_numba
-from underhand_cli.model.hand import load_hand
+from underhand_cli.model.hand_file import load_hand
 from underhand_cli.model.kinematics import grasp_frames, hand_arrays
 from underhand_cli.model.motion import MotionModel
 from underhand_cli.model.sim import SimulatedHand, noise_profile

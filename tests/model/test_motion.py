@@ -25,7 +25,8 @@ from scipy.optimize import minimize
 
 from underhand_cli.errors import MotionModelError
 from underhand_cli.model.grasps import Grasp
-from underhand_cli.model.hand import HandModel, load_hand, parse_hand
+from underhand_cli.model.hand import HandModel
+from underhand_cli.model.hand_file import load_hand, parse_hand
 from underhand_cli.model.kinematics import HandArrays, contact_centres, contact_points
 from underhand_cli.model.motion import MotionModel
 from underhand_cli.model.types import MotionResult, SolverSettings

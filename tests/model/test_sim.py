@@ -11,7 +11,8 @@ import pytest
 
 from underhand_cli.errors import MotionModelError, UsageError
 from underhand_cli.model.grasps import TAG_DOWN, Grasp, GraspSpec, sample_grasps
-from underhand_cli.model.hand import HandModel, load_hand
+from underhand_cli.model.hand import HandModel
+from underhand_cli.model.hand_file import load_hand
 from underhand_cli.model.kinematics import contact_normals, contact_points
 from underhand_cli.model.motion import MotionModel
 from underhand_cli.model.sim import NoiseName, NoiseProfile, SimulatedHand, noise_profile

@@ -15,7 +15,8 @@ import numpy.typing as npt
 import pytest
 
 from underhand_cli.model.grasps import sample_grasps
-from underhand_cli.model.hand import HandModel, load_hand
+from underhand_cli.model.hand import HandModel
+from underhand_cli.model.hand_file import load_hand
 from underhand_cli.model.motion import MotionModel
 from underhand_cli.model.sim import SimulatedHand, noise_profile
 from underhand_cli.model.stops import solve_with_stops

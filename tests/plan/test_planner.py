@@ -15,7 +15,7 @@ from scene_frames import check_scene_frames_reach_palm
 from underhand_cli.errors import LogReadError, LogSchemaError, LogWriteError, UsageError
 from underhand_cli.logio.session import make_metadata
 from underhand_cli.model.grasps import sample_grasps
-from underhand_cli.model.hand import load_hand
+from underhand_cli.model.hand_file import load_hand
 from underhand_cli.model.motion import MotionModel
 from underhand_cli.plan.font import STROKE_FONT, SUPPORTED_CHARACTERS, letter_path
 from underhand_cli.plan.jacobian import numeric_jacobian, pose_error, step_direction, target_poses

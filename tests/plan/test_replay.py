@@ -12,7 +12,7 @@ from scene_frames import check_scene_frames_reach_palm
 from underhand_cli.errors import UsageError
 from underhand_cli.logio.session import load_session, make_metadata
 from underhand_cli.model.grasps import sample_grasps
-from underhand_cli.model.hand import load_hand
+from underhand_cli.model.hand_file import load_hand
 from underhand_cli.model.motion import MotionModel
 from underhand_cli.model.sim import noise_profile
 from underhand_cli.model.simulate import real_hand_parameters

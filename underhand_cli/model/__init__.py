@@ -29,7 +29,8 @@ from underhand_cli.model.closing import (
 )
 from underhand_cli.model.figure import open_pose, plot_hand
 from underhand_cli.model.grasps import Grasp, GraspSpec, sample_grasps
-from underhand_cli.model.hand import SHIPPED_HANDS, Finger, HandModel, load_hand, resolve_hand
+from underhand_cli.model.hand import SHIPPED_HANDS, Finger, HandModel
+from underhand_cli.model.hand_file import load_hand, resolve_hand
 from underhand_cli.model.jitcache import CompileStart, compile_notice
 from underhand_cli.model.kinematics import fingertip_markers
 from underhand_cli.model.motion import MotionModel

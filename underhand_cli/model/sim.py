@@ -56,6 +56,7 @@ from underhand_cli.model.stops import (
     physical_tension,
     solve_with_stops,
 )
+from underhand_cli.model.types import SolverSettings
 from underhand_cli.se3 import Pose, compose, matrix_from_rotvec
 
 __all__ = [
@@ -192,7 +193,12 @@ class SimulatedHand:
             k_distal=nominal.k_distal * scale[1],
             k_tendon=nominal.k_tendon * scale[2],
         ).with_contact_offsets(offsets)
-        self.model = MotionModel(self.real_hand, backend=backend)  # type: ignore[arg-type]
+        # The ideal hand (joint_stops False) follows the stop-free motion model: no stop
+        # penalty and tendons that push; the physical hand executes with solve_with_stops.
+        self._settings = (
+            None if self.joint_stops else SolverSettings(joint_stops=False, one_sided_tendons=False)
+        )
+        self.model = MotionModel(self.real_hand, backend=backend, settings=self._settings)  # type: ignore[arg-type]
         self.obj: GraspObject | None = None
         if grasp is None and self.joint_stops:
             self.obj = obj or parse_object(DEFAULT_OBJECTS.get(nominal.name, "C"))
@@ -202,7 +208,7 @@ class SimulatedHand:
         if grasp.contacts is not None:
             # The pads touch the object where closing put them: the real contact points.
             self.real_hand = self.real_hand.with_contacts(grasp.contacts)
-            self.model = MotionModel(self.real_hand, backend=backend)  # type: ignore[arg-type]
+            self.model = MotionModel(self.real_hand, backend=backend, settings=self._settings)  # type: ignore[arg-type]
         self.grasp = grasp
         self.config = grasp.config.copy()
         hand = self.real_hand

@@ -18,7 +18,8 @@ import numpy.typing as npt
 
 from underhand_cli.errors import LogSchemaError
 from underhand_cli.logio.messages import parse_pose
-from underhand_cli.model.hand import HandModel, resolve_hand
+from underhand_cli.model.hand import HandModel
+from underhand_cli.model.hand_file import resolve_hand
 from underhand_cli.plan.paths import WaypointKind, Waypoints
 from underhand_cli.plan.result import Plan
 from underhand_cli.plan.settings import PlannerSettings

@@ -14,7 +14,8 @@ import numpy.typing as npt
 from underhand_cli.errors import LogSchemaError, UsageError
 from underhand_cli.logio import LogFile, read_log, require_topic
 from underhand_cli.logio.messages import parse_pose
-from underhand_cli.model.hand import HandModel, resolve_hand
+from underhand_cli.model.hand import HandModel
+from underhand_cli.model.hand_file import resolve_hand
 from underhand_cli.se3 import Pose
 
 __all__ = [
