@@ -34,7 +34,17 @@ MAPS = {"messages", "metadata"}
 MAPS_OF_MAPS = {"stopped_by"}
 #: Keys that are ``null`` by design when there is nothing to summarise (the aggregate's
 #: statistics over zero runs), whether or not the examples happen to show it.
-NULLABLE = {"median", "mean", "max"}
+NULLABLE = {
+    "median",
+    "mean",
+    "max",
+    # null when the filter never converged (no tracking phase) or had no iteration to time
+    "seconds_per_iteration",
+    "seconds_per_tracking_step",
+    "iterations_to_converge",
+    "converged_state",
+    "iterations",
+}
 _TYPES = {bool: "boolean", int: "integer", float: "number", str: "string", type(None): "null"}
 
 

@@ -74,10 +74,11 @@ def test_estimate_sample() -> None:
     assert settings["particles"] == 10_000
     assert log.metadata["input.underhand"]["seed"] == "7"
     # Golden figures of the run that wrote the sample (the README's command, seed 0).
-    # On the physical hand's sample (closed grasp, preloaded springs, stops) the estimator's
-    # stop rule is not met within the 40 steps, though the refined estimate is within 0.05 rad.
+    # On the physical hand's sample (closed grasp, preloaded springs, stops), estimated with
+    # the motion model's stops and one-sided tendons, the estimator's stop rule is not met
+    # within the 40 steps; the refined estimate ends 0.077 rad off (filter alone 0.083 rad).
     assert log.metadata["underhand.estimate"] == {
-        "failed_solves": "347",
+        "failed_solves": "173",
         "converged": "false",
         "iterations_to_converge": "null",
     }
@@ -89,4 +90,4 @@ def test_estimate_sample() -> None:
     error = max(
         abs(a - b) for a, b in zip(summary["final_config"], truth["positions"], strict=True)
     )
-    assert error < 0.05
+    assert error < 0.08

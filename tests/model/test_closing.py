@@ -148,7 +148,10 @@ def test_fingertip_error_is_zero_for_an_exact_estimate_and_grows_with_its_error(
     off = fingertip_errors(hand, c + np.array([0.05, 0, 0, 0, 0, 0]), markers)
     assert off["fingertip_error_mm"] > 1.0
     assert off["ik_max_joint_error_rad"] == pytest.approx(0.05, abs=1e-6)
-    assert fingertip_errors(hand, c, markers[:2]) == {}
+    # Markers that do not fit the hand: every key present (the --json key set is fixed), null.
+    assert fingertip_errors(hand, c, markers[:2]) == dict.fromkeys(
+        ("fingertip_error_mm", "fingertip_errors_mm", "ik_config", "ik_max_joint_error_rad")
+    )
 
 
 def test_a_line_the_planar_hand_cannot_steer_has_no_travel() -> None:
