@@ -137,9 +137,12 @@ def _interrupt(signum: int, frame: Any) -> None:
 
 
 def _init_worker(numba_threads: int) -> None:
-    """A local worker: numba's thread count before numba loads; Ctrl-C is the parent's to
-    handle (it stops the workers with SIGTERM, which unwinds the job like Ctrl-C)."""
-    os.environ["NUMBA_NUM_THREADS"] = str(numba_threads)
+    """A local worker: Ctrl-C is the parent's to handle (it stops the workers with SIGTERM,
+    which unwinds the job like Ctrl-C). numba's thread count is set per job by
+    :func:`_call` with ``numba.set_num_threads``: changing ``NUMBA_NUM_THREADS`` here, after
+    numba was imported, made the first compilation in a worker (a cold cache) fail with
+    "Cannot set NUMBA_NUM_THREADS to a different value once the threads have been launched"."""
+    del numba_threads
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     signal.signal(signal.SIGTERM, _interrupt)
 
