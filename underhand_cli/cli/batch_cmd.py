@@ -27,6 +27,15 @@ from underhand_cli.cli.common import (
     run,
     warn,
 )
+from underhand_cli.cli.estimate_opts import (
+    PairToleranceOpt,
+    ParticlesOpt,
+    RefineOpt,
+    SigmaPositionOpt,
+    SigmaRotationOpt,
+    StrictOpt,
+    TrackingParticlesOpt,
+)
 from underhand_cli.cli.gates import (
     MaxJointErrorOpt,
     MaxPositionErrorOpt,
@@ -243,30 +252,16 @@ def batch_estimate(
         str | None,
         typer.Option("--hand", help="model_o | t42 | PATH.toml (default: each log's hand)."),
     ] = None,
-    particles: Annotated[
-        int, typer.Option("--particles", help="Particles (paper: 10^4).")
-    ] = 10_000,
-    tracking_particles: Annotated[
-        int, typer.Option("--tracking-particles", help="Particles kept after convergence.")
-    ] = 100,
-    sigma_position: Annotated[
-        float | None,
-        typer.Option("--sigma-position", help="POM position noise, m (default: log, 0.0005)."),
-    ] = None,
-    sigma_rotation: Annotated[
-        float | None,
-        typer.Option("--sigma-rotation", help="POM rotation noise, rad (default: log, 0.01)."),
-    ] = None,
-    refine: Annotated[
-        bool, typer.Option("--refine/--no-refine", help="Batch least-squares refinement.")
-    ] = True,
+    particles: ParticlesOpt = 10_000,
+    tracking_particles: TrackingParticlesOpt = 100,
+    sigma_position: SigmaPositionOpt = None,
+    sigma_rotation: SigmaRotationOpt = None,
+    refine: RefineOpt = True,
     estimate_stiffness: Annotated[
         bool, typer.Option("--estimate-stiffness", help="Also estimate k_d/k_p (refinement).")
     ] = False,
-    pair_tolerance: Annotated[
-        float, typer.Option("--pair-tolerance", help="Pose-to-actuation pairing window, s.")
-    ] = 1.0,
-    strict: Annotated[bool, typer.Option("--strict", help="Refuse a truncated log.")] = False,
+    pair_tolerance: PairToleranceOpt = 1.0,
+    strict: StrictOpt = False,
     require_converged: RequireConvergedOpt = False,
     max_joint_error: MaxJointErrorOpt = None,
     seed: SeedOpt = 0,
