@@ -28,11 +28,21 @@ Structure exploited (all exact; only rounding differs from the dense formulation
 Compilation: the hand's sizes and geometry are passed as tuples, so ``F`` and ``P`` are
 compile-time constants (one specialisation per hand shape, cached on disk) and the small
 loops can unroll completely (they are written with full ranges and the triangular bounds as
-conditions for that). The hot helpers are inlined (``inline="always"``). All scratch
-arrays of a thread are views, without meminfo, into one buffer allocated by
-:func:`solve_numba` (see :func:`_view`): numba's reference counting of arrays passed
-between functions is an atomic operation per array and call, and cost more than the
-arithmetic of this kernel. ``fastmath`` is restricted to ``nsz, arcp`` (no
+conditions for that). Geometry passed as arrays instead (one compiled kernel for every
+hand) was measured on 2026-12-17: it compiled no faster and a G step took twice as long,
+as loops of unknown length get vector and remainder code. The kernel is split into three
+functions that numba compiles separately: :func:`_solve_range` (a chunk of hypotheses),
+:func:`_solve_one` (one hypothesis: its rigid distances and equilibrium, the sub-step
+loop, the minimum test) and :func:`_newton_iteration` (one Newton-KKT step, into which the
+terms, the Hessian and the KKT solve are inlined, ``inline="always"``, once each). Before,
+everything was inlined into one function, and numba's inlining and type inference of it
+took 18 of the first run's 24 s of compilation; now about 9 s, for a G step within the noise
+of the same (``benchmarks/bench_firstrun.py``, ``benchmarks/bench_motion.py``). All
+scratch arrays of a thread are views, without meminfo, into one buffer allocated by
+:func:`solve_numba` (see :func:`_view` and :func:`_carve`), and the functions pass the
+thread's scratch ``region`` rather than its thirty views: numba's reference counting of
+arrays passed between functions is an atomic operation per array and call, and cost more
+than the arithmetic of this kernel. ``fastmath`` is restricted to ``nsz, arcp`` (no
 reassociation, so no vectorised reductions over these tiny loops; no ``nnan``/``ninf``, so
 the finiteness tests stay; no ``contract``: fused multiply-adds made a kernel compiled in one
 process differ in the last bits from the same kernel loaded from the cache, and the filter
@@ -49,8 +59,12 @@ import numpy.typing as npt
 from numba.core import types
 from numba.extending import intrinsic
 
-from underhand_cli.model._jit import _JIT, _JIT_INLINE, _view
-from underhand_cli.model._kkt_numba import _kkt_solve, _lu_solve_call, _reduced_hessian_pd
+from underhand_cli.model._jit import _JIT, _JIT_INLINE, _address, _view
+from underhand_cli.model._kkt_numba import (
+    _kkt_solve,
+    _lu_solve_call,
+    _reduced_hessian_pd,
+)
 from underhand_cli.model._terms_numba import _fingers, _hessian, _pairs
 from underhand_cli.model.kinematics import HandArrays
 from underhand_cli.model.types import MotionResult, SolverSettings
@@ -208,29 +222,199 @@ def _kink_limit(c, c0, dc, s0, du, frac, jlo, jhi, par, fac):  # type: ignore[no
 
 
 @numba.njit(**_JIT_INLINE)
-def _solve_one(c0, du, s_in, geom, par, ipar, ws1, ws2):  # type: ignore[no-untyped-def]
-    """Solve one hypothesis. Returns (ok, iterations); result in c, tensions in tens.
+def _carve(region, F, P):  # type: ignore[no-untyped-def]
+    """The views of one thread's scratch ``region``: ``(c0, du, s_in)``, the state and
+    term arrays ``ws1``, the linear-algebra arrays ``ws2``, and the length used (which
+    :func:`_scratch_size` must match)."""
+    n = 2 * F
+    m = n + P
+    nu = F + P
+    off = 0
+    c0 = numba.carray(_address(region, off), n)  # type: ignore[call-arg]
+    off += n
+    du = numba.carray(_address(region, off), F)  # type: ignore[call-arg]
+    off += F
+    s_in = numba.carray(_address(region, off), F)  # type: ignore[call-arg]
+    off += F
+    c = numba.carray(_address(region, off), n)  # type: ignore[call-arg]
+    off += n
+    lam = numba.carray(_address(region, off), P)  # type: ignore[call-arg]
+    off += P
+    lam0 = numba.carray(_address(region, off), P)  # type: ignore[call-arg]
+    off += P
+    s0 = numba.carray(_address(region, off), F)  # type: ignore[call-arg]
+    off += F
+    tens = numba.carray(_address(region, off), F)  # type: ignore[call-arg]
+    off += F
+    d = numba.carray(_address(region, off), 2 * P)  # type: ignore[call-arg]
+    off += 2 * P
+    q = numba.carray(_address(region, off), 3 * F)  # type: ignore[call-arg]
+    off += 3 * F
+    J = numba.carray(_address(region, off), 6 * F)  # type: ignore[call-arg]
+    off += 6 * F
+    kin = numba.carray(_address(region, off), 4 * F)  # type: ignore[call-arg]
+    off += 4 * F
+    gram = numba.carray(_address(region, off), 3 * F)  # type: ignore[call-arg]
+    off += 3 * F
+    ab = numba.carray(_address(region, off), 3 * P)  # type: ignore[call-arg]
+    off += 3 * P
+    h = numba.carray(_address(region, off), P)  # type: ignore[call-arg]
+    off += P
+    As = numba.carray(_address(region, off), 4 * P)  # type: ignore[call-arg]
+    off += 4 * P
+    he = numba.carray(_address(region, off), 3 * F)  # type: ignore[call-arg]
+    off += 3 * F
+    H = numba.carray(_address(region, off), n * n)  # type: ignore[call-arg]
+    off += n * n
+    L = numba.carray(_address(region, off), n * n)  # type: ignore[call-arg]
+    off += n * n
+    Dv = numba.carray(_address(region, off), 2 * n)  # type: ignore[call-arg]
+    off += 2 * n
+    B = numba.carray(_address(region, off), n * (P + 1))  # type: ignore[call-arg]
+    off += n * (P + 1)
+    S = numba.carray(_address(region, off), P * P)  # type: ignore[call-arg]
+    off += P * P
+    t = numba.carray(_address(region, off), max(n, P))  # type: ignore[call-arg]
+    off += max(n, P)
+    K = numba.carray(_address(region, off), m * m)  # type: ignore[call-arg]
+    off += m * m
+    R = numba.carray(_address(region, off), n * n)  # type: ignore[call-arg]
+    off += n * n
+    rhs = numba.carray(_address(region, off), m)  # type: ignore[call-arg]
+    off += m
+    E = numba.carray(_address(region, off), max(F * P, n * nu))  # type: ignore[call-arg]
+    off += max(F * P, n * nu)
+    e = numba.carray(_address(region, off), max(F, nu))  # type: ignore[call-arg]
+    off += max(F, nu)
+    G = numba.carray(_address(region, off), max(P * P, nu * nu))  # type: ignore[call-arg]
+    off += max(P * P, nu * nu)
+    gv = numba.carray(_address(region, off), max(n, nu))  # type: ignore[call-arg]
+    off += max(n, nu)
+    ws1 = (c, lam, lam0, s0, tens, d, q, J, kin, gram, ab, h, As, he)
+    ws2 = (H, L, Dv, B, S, t, K, R, rhs, E, e, G, gv)
+    return (c0, du, s_in), ws1, ws2, off
 
-    The arguments are bundled in tuples (few arguments, so that the call can be inlined):
-    geometry, float settings, int settings and the scratch arrays. ``s_in`` (F,): the
+
+# The terms as separate (not inlined) functions, for the once-per-hypothesis evaluations of
+# :func:`_solve_one` (at c0, and the final minimum test), so that each is inlined only once,
+# into :func:`_newton_iteration`.
+_fingers_call = numba.njit(**_JIT)(_fingers.py_func)
+_pairs_call = numba.njit(**_JIT)(_pairs.py_func)
+_hessian_call = numba.njit(**_JIT)(_hessian.py_func)
+
+
+@numba.njit(**_JIT)
+def _newton_iteration(region, geom, par, frac, first):  # type: ignore[no-untyped-def]
+    """One Newton-KKT iteration of :func:`_solve_one` at motor fraction ``frac``, on the
+    state in ``region`` (:func:`_carve`): the terms at the iterate (kept from the previous
+    evaluation when ``first``), the residual, and unless it is within tolerance the step
+    (taken in place on c and lam). Returns 1 if the iterate had converged (no step), 0
+    after a step, -1 if the KKT system could not be solved.
+
+    A separate (not inlined) function with few arguments: the terms, the Hessian and the
+    KKT solve are inlined here once each, where inlining each twice into one large
+    function was most of the kernel's compile time; one call per iteration costs little."""
+    qc, flex, lp, cx, cy, pf, pg, jlo, jhi, jrest = geom
+    r0, r1, kp, kd, kt, rm, tol_h, tol_g, max_step, _jump_check, k_stop, one_sided = par
+    F = len(lp)
+    P = len(pf)
+    n = 2 * F
+    io, ws1, ws2, _ = _carve(region, F, P)
+    c0, du, _s_in = io
+    c, lam, _lam0, s0, _tens, d, q, J, kin, gram, ab, h, As, he = ws1
+    H, L, Dv, B, S, t, K, _R, rhs, _E, _e, _G, _gv = ws2
+    if not first:
+        _fingers(c, qc, flex, lp, cx, cy, q, J, kin, gram)
+        _pairs(pf, pg, flex, d, q, kin, ab, h, As)
+    worst_h = 0.0
+    for k in range(P):
+        worst_h = max(worst_h, abs(h[k]))
+        rhs[n + k] = -h[k]
+    for f in range(F):
+        s = s0[f] + rm * du[f] * frac
+        s -= r0 * (c[2 * f] - c0[2 * f]) + r1 * (c[2 * f + 1] - c0[2 * f + 1])
+        taut = 1.0
+        if one_sided > 0.0 and s <= 0.0:
+            taut = 0.0
+        ts = kt * s * taut
+        rhs[2 * f] = kp * (c[2 * f] - jrest[2 * f]) - ts * r0
+        rhs[2 * f + 1] = kd * (c[2 * f + 1] - jrest[2 * f + 1]) - ts * r1
+        he[3 * f] = kt * taut * r0 * r0 + kp
+        he[3 * f + 1] = kt * taut * r0 * r1
+        he[3 * f + 2] = kt * taut * r1 * r1 + kd
+        if k_stop > 0.0:
+            for a in range(2):
+                j = 2 * f + a
+                x = c[j]
+                pen = 0.0
+                if x < jlo[j]:
+                    pen = x - jlo[j]
+                elif x > jhi[j]:
+                    pen = x - jhi[j]
+                if pen != 0.0:
+                    rhs[j] += k_stop * pen
+                    he[3 * f + 2 * a] += k_stop
+    for k in range(P):
+        f = pf[k]
+        g = pg[k]
+        lk = lam[k]
+        rhs[2 * f] += As[4 * k] * lk
+        rhs[2 * f + 1] += As[4 * k + 1] * lk
+        rhs[2 * g] += As[4 * k + 2] * lk
+        rhs[2 * g + 1] += As[4 * k + 3] * lk
+    worst_g = 0.0
+    for i in range(n):
+        worst_g = max(worst_g, abs(rhs[i]))
+        rhs[i] = -rhs[i]
+    if worst_h < tol_h and worst_g < tol_g:
+        return 1
+    _hessian(lp, pf, pg, d, lam, he, J, kin, gram, ab, H)
+    if not _kkt_solve(lp, pf, pg, H, As, rhs, L, Dv, B, S, t, K):
+        return -1
+    big = 0.0
+    for i in range(n):
+        big = max(big, abs(rhs[i]))
+    fac = 1.0 if big <= max_step else max_step / big
+    fac = _kink_limit(c, c0, rhs, s0, du, frac, jlo, jhi, par, fac)
+    for i in range(n):
+        c[i] += fac * rhs[i]
+    for k in range(P):
+        lam[k] += fac * rhs[n + k]
+    return 0
+
+
+@numba.njit(**_JIT)
+def _solve_one(region, geom, par, ipar):  # type: ignore[no-untyped-def]
+    """Solve one hypothesis. Returns (ok, iterations); result in c, tensions in tens (the
+    views of ``region`` laid out by :func:`_carve`, where c0, du, s_in are the input).
+
+    Not inlined into :func:`_solve_range`: numba's own inlining of this large function
+    (``inline="always"``) was most of the kernel's compile time (18 s of the first run's
+    24). So that the call per hypothesis stays cheap, it takes few arguments: the thread's
+    scratch ``region`` (a view without meminfo, so no reference counting), the geometry,
+    the float settings and the int settings. ``s_in`` (F,): the
     tendon stretch at c0, used instead of the equilibrium stretch when ``ipar[2]`` is 1.
     ``k_stop`` > 0 turns the joint stops on (a one-sided penalty
     ``1/2 k_stop max(0, lo - theta, theta - hi)^2`` per joint); ``one_sided`` 1.0 makes the
     tendons one-sided (tension ``k_t max(s, 0)``)."""
-    qc, flex, lp, cx, cy, pf, pg, jlo, jhi, jrest = geom
-    r0, r1, kp, kd, kt, rm, tol_h, tol_g, max_step, jump_check, k_stop, one_sided = par
+    qc, flex, lp, cx, cy, pf, pg, _jlo, _jhi, jrest = geom
+    r0, r1, kp, kd, kt, rm, _tol_h, _tol_g, _max_step, jump_check, _k_stop, _one_sided = par
     max_iter, substeps, use_s = ipar
-    c, lam, lam0, s0, tens, d, q, J, kin, gram, ab, h, As, he = ws1
-    H, L, Dv, B, S, t, K, R, rhs, E, e, G, gv = ws2
     F = len(lp)
     P = len(pf)
     n = 2 * F
+    io, ws1, ws2, used = _carve(region, F, P)
+    if used != region.shape[0]:
+        raise AssertionError("scratch layout out of step with _scratch_size")
+    c0, du, s_in = io
+    c, lam, lam0, s0, tens, d, q, J, kin, gram, ab, h, As, he = ws1
+    H, _L, Dv, _B, _S, t, _K, R, rhs, E, e, G, gv = ws2
     for i in range(n):
         c[i] = c0[i]
     for f in range(F):
         tens[f] = 0.0
     # Distances at c0: the rigid grasp of this hypothesis.
-    _fingers(c0, qc, flex, lp, cx, cy, q, J, kin, gram)
+    _fingers_call(c0, qc, flex, lp, cx, cy, q, J, kin, gram)
     for k in range(P):
         f = pf[k]
         g = pg[k]
@@ -242,7 +426,7 @@ def _solve_one(c0, du, s_in, geom, par, ipar, ws1, ws2):  # type: ignore[no-unty
         d[P + k] = 1.0 / d[k]
         if d[k] < 1e-9:
             return False, 0
-    _pairs(pf, pg, flex, d, q, kin, ab, h, As)
+    _pairs_call(pf, pg, flex, d, q, kin, ab, h, As)
     # Equilibrium at c0 (the state at c0 is reused by the first Newton iteration); the
     # springs act on the deflection from the rest angles (in rhs, free until the Newton loop).
     for i in range(n):
@@ -273,65 +457,15 @@ def _solve_one(c0, du, s_in, geom, par, ipar, ws1, ws2):  # type: ignore[no-unty
             frac = (sub + 1.0) / nsub
             converged = False
             for it in range(max_iter):
-                if attempt > 0 or sub > 0 or it > 0:
-                    _fingers(c, qc, flex, lp, cx, cy, q, J, kin, gram)
-                    _pairs(pf, pg, flex, d, q, kin, ab, h, As)
-                worst_h = 0.0
-                for k in range(P):
-                    worst_h = max(worst_h, abs(h[k]))
-                    rhs[n + k] = -h[k]
-                for f in range(F):
-                    s = s0[f] + rm * du[f] * frac
-                    s -= r0 * (c[2 * f] - c0[2 * f]) + r1 * (c[2 * f + 1] - c0[2 * f + 1])
-                    taut = 1.0
-                    if one_sided > 0.0 and s <= 0.0:
-                        taut = 0.0
-                    ts = kt * s * taut
-                    rhs[2 * f] = kp * (c[2 * f] - jrest[2 * f]) - ts * r0
-                    rhs[2 * f + 1] = kd * (c[2 * f + 1] - jrest[2 * f + 1]) - ts * r1
-                    he[3 * f] = kt * taut * r0 * r0 + kp
-                    he[3 * f + 1] = kt * taut * r0 * r1
-                    he[3 * f + 2] = kt * taut * r1 * r1 + kd
-                    if k_stop > 0.0:
-                        for a in range(2):
-                            j = 2 * f + a
-                            x = c[j]
-                            pen = 0.0
-                            if x < jlo[j]:
-                                pen = x - jlo[j]
-                            elif x > jhi[j]:
-                                pen = x - jhi[j]
-                            if pen != 0.0:
-                                rhs[j] += k_stop * pen
-                                he[3 * f + 2 * a] += k_stop
-                for k in range(P):
-                    f = pf[k]
-                    g = pg[k]
-                    lk = lam[k]
-                    rhs[2 * f] += As[4 * k] * lk
-                    rhs[2 * f + 1] += As[4 * k + 1] * lk
-                    rhs[2 * g] += As[4 * k + 2] * lk
-                    rhs[2 * g + 1] += As[4 * k + 3] * lk
-                worst_g = 0.0
-                for i in range(n):
-                    worst_g = max(worst_g, abs(rhs[i]))
-                    rhs[i] = -rhs[i]
-                if worst_h < tol_h and worst_g < tol_g:
+                status = _newton_iteration(
+                    region, geom, par, frac, attempt == 0 and sub == 0 and it == 0
+                )
+                if status == 1:
                     converged = True
                     break
                 total += 1
-                _hessian(lp, pf, pg, d, lam, he, J, kin, gram, ab, H)
-                if not _kkt_solve(lp, pf, pg, H, As, rhs, L, Dv, B, S, t, K):
+                if status < 0:
                     break
-                big = 0.0
-                for i in range(n):
-                    big = max(big, abs(rhs[i]))
-                fac = 1.0 if big <= max_step else max_step / big
-                fac = _kink_limit(c, c0, rhs, s0, du, frac, jlo, jhi, par, fac)
-                for i in range(n):
-                    c[i] += fac * rhs[i]
-                for k in range(P):
-                    lam[k] += fac * rhs[n + k]
             if not converged:
                 good = False
                 break
@@ -342,7 +476,7 @@ def _solve_one(c0, du, s_in, geom, par, ipar, ws1, ws2):  # type: ignore[no-unty
             if attempt == 0 and change > jump_check and substeps > 1:
                 continue  # a large change: confirm it by following the path in sub-steps
             # A true minimum: the reduced Hessian of the Lagrangian is positive definite.
-            _hessian(lp, pf, pg, d, lam, he, J, kin, gram, ab, H)
+            _hessian_call(lp, pf, pg, d, lam, he, J, kin, gram, ab, H)
             if _reduced_hessian_pd(lp, pf, pg, H, As, R, Dv, t, hscale):
                 for f in range(F):
                     s = s0[f] + rm * du[f]
@@ -376,60 +510,47 @@ def _scratch_stride(F, P):  # type: ignore[no-untyped-def]
 
 @numba.njit(**_JIT)
 def _solve_range(  # type: ignore[no-untyped-def]
-    c0s, dus, s_ins, geom, par, ipar, out_c, out_ok, out_it, out_t, start, stop, buf, off
+    c0s,
+    dus,
+    s_ins,
+    geom,
+    par,
+    ipar,
+    out_c,
+    out_ok,
+    out_it,
+    out_t,
+    start,
+    stop,
+    buf,
+    off,
 ):
     """Solve hypotheses start..stop-1, with scratch arrays carved out of buf[off:]. One call
-    per chunk; the per-hypothesis solve is inlined and its arrays carry no meminfo, so no
+    per chunk; the arrays handed to the per-hypothesis solve carry no meminfo, so no
     reference counting happens per hypothesis. geom, par, ipar: see :func:`_solve_one`."""
     lp = geom[2]
     pf = geom[5]
-    off0 = off
     F = len(lp)
     P = len(pf)
     n = 2 * F
-    m = n + P
-    nu = F + P
-    c0, off = _view(buf, off, n)
-    du, off = _view(buf, off, F)
-    s_in, off = _view(buf, off, F)
-    c, off = _view(buf, off, n)
-    lam, off = _view(buf, off, P)
-    lam0, off = _view(buf, off, P)
-    s0, off = _view(buf, off, F)
-    tens, off = _view(buf, off, F)
-    d, off = _view(buf, off, 2 * P)
-    q, off = _view(buf, off, 3 * F)
-    J, off = _view(buf, off, 6 * F)
-    kin, off = _view(buf, off, 4 * F)
-    gram, off = _view(buf, off, 3 * F)
-    ab, off = _view(buf, off, 3 * P)
-    h, off = _view(buf, off, P)
-    As, off = _view(buf, off, 4 * P)
-    he, off = _view(buf, off, 3 * F)
-    H, off = _view(buf, off, n * n)
-    L, off = _view(buf, off, n * n)
-    Dv, off = _view(buf, off, 2 * n)
-    B, off = _view(buf, off, n * (P + 1))
-    S, off = _view(buf, off, P * P)
-    t, off = _view(buf, off, max(n, P))
-    K, off = _view(buf, off, m * m)
-    R, off = _view(buf, off, n * n)
-    rhs, off = _view(buf, off, m)
-    E, off = _view(buf, off, max(F * P, n * nu))
-    e, off = _view(buf, off, max(F, nu))
-    G, off = _view(buf, off, max(P * P, nu * nu))
-    gv, off = _view(buf, off, max(n, nu))
-    if off - off0 != _scratch_size(F, P) or off > buf.shape[0]:
-        raise AssertionError("scratch layout out of step with _scratch_size")
-    ws1 = (c, lam, lam0, s0, tens, d, q, J, kin, gram, ab, h, As, he)
-    ws2 = (H, L, Dv, B, S, t, K, R, rhs, E, e, G, gv)
+    size = _scratch_size(F, P)
+    if off + size > buf.shape[0]:
+        raise AssertionError("scratch buffer too small")
+    region, _ = _view(buf, off, size)
+    # The input and output views of _carve's layout (c0, du, s_in, c, ..., tens): only
+    # these five here, as carving all thirty cost a second of compilation.
+    c0 = numba.carray(_address(region, 0), n)  # type: ignore[call-arg]
+    du = numba.carray(_address(region, n), F)  # type: ignore[call-arg]
+    s_in = numba.carray(_address(region, n + F), F)  # type: ignore[call-arg]
+    c = numba.carray(_address(region, n + 2 * F), n)  # type: ignore[call-arg]
+    tens = numba.carray(_address(region, 2 * n + 3 * F + 2 * P), F)  # type: ignore[call-arg]
     for p in range(start, stop):
         for i in range(n):
             c0[i] = c0s[p, i]
         for f in range(F):
             du[f] = dus[p, f]
             s_in[f] = s_ins[p, f]
-        ok, it = _solve_one(c0, du, s_in, geom, par, ipar, ws1, ws2)
+        ok, it = _solve_one(region, geom, par, ipar)
         out_ok[p] = ok
         out_it[p] = it
         for i in range(n):
