@@ -136,6 +136,40 @@ def test_engines_give_the_serial_payloads(
         assert b["peak_rss_mib"] > 0
 
 
+@pytest.mark.parametrize("engine", [["--jobs", "2"], ["--scheduler", "local", "--workers", "1"]])
+def test_workers_compile_on_a_cold_numba_cache(
+    engine: list[str],
+    serial: tuple[Path, dict],
+    sessions: Path,
+    tmp_path: Path,
+) -> None:
+    """A fresh install's workers compile the kernels themselves. Setting NUMBA_NUM_THREADS
+    in a worker once numba had launched its threads failed every job there ("Cannot set
+    NUMBA_NUM_THREADS to a different value once the threads have been launched"), on both
+    engines in turn; a warm cache hides it, as loading a kernel does not reread numba's
+    configuration."""
+    if engine[0] == "--scheduler":
+        pytest.importorskip("distributed", reason="the dask extra is not installed")
+    _out, doc = serial
+    one = tmp_path / "one"
+    one.mkdir()
+    shutil.copy(sessions / "s1.mcap", one / "s1.mcap")
+    (tmp_path / "out").mkdir()
+    args = ["batch", "estimate", str(one), *FAST, "--out-dir", str(tmp_path / "out")]
+    done = subprocess.run(  # as a user runs it: the parent process, too, starts cold
+        [str(Path(sys.executable).parent / "underhand"), *args, "--seed", "5", *engine, "--json"],
+        capture_output=True,
+        text=True,
+        env={**os.environ, "NUMBA_CACHE_DIR": str(tmp_path / "cold-cache")},
+        timeout=600,
+    )
+    par = json.loads(done.stdout.strip().splitlines()[-1])
+    assert done.returncode == 0, par
+    assert [r["status"] for r in par["runs"]] == ["ok"]
+    assert any((tmp_path / "cold-cache").rglob("*.nbi"))  # the worker compiled and cached
+    assert payloads(Path(par["runs"][0]["output"])) == payloads(Path(doc["runs"][0]["output"]))
+
+
 def test_a_bad_input_fails_alone_with_the_single_commands_error(
     sessions: Path, tmp_path: Path
 ) -> None:

@@ -26,6 +26,7 @@ from __future__ import annotations
 
 import os
 import signal
+import sys
 import time
 from collections.abc import Callable, Iterator, Sequence
 from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
@@ -102,7 +103,6 @@ class Done:
 def peak_rss_mib() -> float:
     """Peak resident memory of this process so far, MiB (``ru_maxrss``)."""
     import resource
-    import sys
 
     rss = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
     return rss / (1 << 20) if sys.platform == "darwin" else rss / 1024
@@ -123,13 +123,31 @@ def _call(fn: Callable[[Any], Any], item: Any, numba_threads: int | None) -> dic
         value = fn(item)
     except Exception as err:  # a bug in one job must not end the batch
         error = f"{type(err).__name__}: {err}"
-    return {
+    out = {
         "value": value,
         "error": error,
         "seconds": time.perf_counter() - t0,
         "peak_rss_mib": peak_rss_mib(),
         "worker": f"{socket.gethostname()}:{os.getpid()}",
     }
+    _release_memory()
+    return out
+
+
+def _release_memory() -> None:
+    """Hand the memory a finished job freed back to the system, so that the next job on
+    this worker starts from the same footprint (glibc keeps freed heap pages, split over
+    one arena per thread, and a Dask worker's jobs run on a thread of their own: without
+    this, a worker's peak grew by about 5 MiB over its first four jobs)."""
+    import gc
+
+    gc.collect()
+    if sys.platform.startswith("linux"):
+        import contextlib
+        import ctypes
+
+        with contextlib.suppress(OSError, AttributeError):  # not glibc
+            ctypes.CDLL("libc.so.6").malloc_trim(0)
 
 
 def _interrupt(signum: int, frame: Any) -> None:
@@ -210,13 +228,27 @@ class Engine:
             raise UsageError(f"--scheduler needs Dask distributed: {DASK_HINT}") from None
         if self.spec.scheduler == "local":
             n = self.spec.workers or (self.spec.jobs if self.spec.jobs > 1 else os.cpu_count())
-            with dask.config.set({"distributed.scheduler.allowed-failures": 1}):
+            # The workers' statistical profiler samples every thread's stack 100 times a
+            # second, for the dashboard, which a batch run does not start.
+            # Dask sets MALLOC_TRIM_THRESHOLD_ in its workers (to give memory back sooner);
+            # setting it turns off glibc's adaptive mmap threshold, so that every array of
+            # over 128 KiB was mapped and unmapped anew: a job ran 25% slower than in a
+            # local process. Memory is handed back after each job instead (_call).
+            config = {
+                "distributed.scheduler.allowed-failures": 1,
+                "distributed.worker.profile.enabled": False,
+                "distributed.nanny.pre-spawn-environ.MALLOC_TRIM_THRESHOLD_": None,
+            }
+            with dask.config.set(config):
                 self._cluster = LocalCluster(
                     n_workers=n,
                     threads_per_worker=1,
                     processes=True,
                     dashboard_address=None,
-                    env={"NUMBA_NUM_THREADS": str(self.spec.numba_threads)},
+                    # No NUMBA_NUM_THREADS in the workers' environment: numba reads it again
+                    # whenever it compiles, and a value other than the one its threads were
+                    # launched with fails that compilation (a cold cache failed every job);
+                    # the thread count is set per job by _call instead.
                 )
                 self._client = Client(self._cluster)
         else:
