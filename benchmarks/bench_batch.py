@@ -80,11 +80,13 @@ def simulate(folder: Path, n: int, steps: int, prefix: str) -> None:
             raise SystemExit(f"simulate failed: {result.stderr}")
 
 
-def batch(inputs: Path, out: Path, *extra: str) -> tuple[float, dict[str, Any]]:
+def batch(
+    inputs: Path, out: Path, *extra: str, env: dict[str, str] | None = None
+) -> tuple[float, dict[str, Any]]:
     if out.exists():
         shutil.rmtree(out)
     out.mkdir(parents=True)
-    return cli("batch", "estimate", str(inputs), "--out-dir", str(out), *extra)
+    return cli("batch", "estimate", str(inputs), "--out-dir", str(out), *extra, env=env)
 
 
 def single_rss(log: Path, particles: int) -> float:
@@ -129,6 +131,7 @@ def main() -> None:
     parser.add_argument("--steps", type=int, default=40)
     parser.add_argument("--particles", type=int, default=1000)
     parser.add_argument("--trivial", type=int, default=200)
+    parser.add_argument("--rounds", type=int, default=3, help="runs of each engine (median)")
     parser.add_argument("--no-write", action="store_true")
     args = parser.parse_args()
     command = "flock /tmp/underhand-bench.lock python benchmarks/bench_batch.py " + " ".join(
@@ -148,12 +151,28 @@ def main() -> None:
         say(f"load average before (1/5/15 min): {load()}")
 
         fast = ["--particles", str(args.particles)]
-        w1, d1 = batch(t / "logs", t / "o1", *fast, "--jobs", "1")
-        say(f"--jobs 1: {w1:.1f} s (load {load()})")
-        w2, d2 = batch(t / "logs", t / "o2", *fast, "--jobs", "2")
-        say(f"--jobs 2: {w2:.1f} s (load {load()})")
-        wd, dd = batch(t / "logs", t / "od", *fast, "--scheduler", "local", "--workers", "2")
-        say(f"--scheduler local --workers 2: {wd:.1f} s (load {load()})")
+        one_thread = {"NUMBA_NUM_THREADS": "1"}
+        engines = {  # name: (batch options, environment)
+            "j1": (["--jobs", "1"], None),
+            "j1t1": (["--jobs", "1"], one_thread),
+            "j2": (["--jobs", "2"], None),
+            "dask": (["--scheduler", "local", "--workers", "2"], None),
+        }
+        walls: dict[str, list[float]] = {k: [] for k in engines}
+        docs: dict[str, dict[str, Any]] = {}
+        job_means: dict[str, list[float]] = {k: [] for k in engines}
+        for r in range(args.rounds):  # interleaved, so a slow spell of the host hits all
+            for key, (opts, env) in engines.items():
+                w, d = batch(t / "logs", t / f"o-{key}", *fast, *opts, env=env)
+                walls[key].append(w)
+                docs[key] = d
+                job_means[key].append(statistics.fmean(x["seconds"] for x in d["runs"]))
+                say(
+                    f"round {r + 1}, {' '.join(opts)}{' (NUMBA_NUM_THREADS=1)' if env else ''}: "
+                    f"{w:.1f} s, mean job {job_means[key][-1]:.2f} s (load {load()})"
+                )
+        w1, w1t, w2, wd = (statistics.median(walls[k]) for k in ("j1", "j1t1", "j2", "dask"))
+        d1, d2, dd = docs["j1"], docs["j2"], docs["dask"]
         same = all(
             a["summary"]["filter_config"]
             == b["summary"]["filter_config"]
@@ -205,24 +224,41 @@ def main() -> None:
             f"{compiled:.1f} s compiling every kernel (UNDERHAND_NUMBA_CACHE=0)"
         )
         say(f"load average after: {load()}")
-        out_mib = sum(p.stat().st_size for p in (t / "o1").glob("*.mcap")) / args.sessions / 2**20
+        out_mib = sum(p.stat().st_size for p in (t / "o-j1").glob("*.mcap")) / args.sessions / 2**20
 
     r2, rd = w1 / w2, w1 / wd
+    pair = statistics.median(job_means["j2"])
+    alone = statistics.median(job_means["j1t1"])
     body = "\n".join(
         [
             "## Batch runs (`underhand batch`)",
             "",
-            f"Measured by `{command.strip()}` on this 2-core machine, shared with other work: "
-            "load averages are beside each figure, and the ratios are depressed by that load.",
+            f"Measured by `{command.strip()}` on this 2-core machine: each engine run "
+            f"{args.rounds} times, interleaved, medians (the host's speed varies by up to 2x "
+            "from minute to minute: a fixed Python loop took 0.68-1.33 s); load averages "
+            "are beside each run below.",
             "",
             f"{args.sessions} simulated {args.steps}-step Model O sessions (paper noise), "
             f"{args.particles} particles, refinement on; wall time of the whole command:",
             "",
-            "| engine | wall (s) | speed-up vs --jobs 1 | goal |",
+            "| engine | wall (s), median | speed-up vs --jobs 1 | goal |",
             "| --- | --- | --- | --- |",
-            f"| `--jobs 1` (in-process) | {w1:.1f} | 1.00x | |",
-            f"| `--jobs 2` | {w2:.1f} | {r2:.2f}x | >= 1.7x |",
+            f"| `--jobs 1` (in-process, numba's 2 threads: the default) | {w1:.1f} | 1.00x | |",
+            f"| `--jobs 2` (2 processes, 1 numba thread each) | {w2:.1f} | {r2:.2f}x | >= 1.7x |",
             f"| `--scheduler local --workers 2` | {wd:.1f} | {rd:.2f}x | >= 1.6x |",
+            f"| `--jobs 1` with `NUMBA_NUM_THREADS=1` (a serial run) | {w1t:.1f} | "
+            f"{w1 / w1t:.2f}x | |",
+            "",
+            f"Against the serial run, `--jobs 2` is {w1t / w2:.2f}x and the LocalCluster "
+            f"{w1t / wd:.2f}x. Mean job time: {statistics.median(job_means['j1']):.2f} s "
+            f"in-process with numba's 2 threads, {alone:.2f} s with one thread alone, "
+            f"{pair:.2f} s with one thread while another job runs on the other core "
+            f"(`--jobs 2`), {statistics.median(job_means['dask']):.2f} s on a Dask worker "
+            f"beside another: two single-thread jobs at once each run "
+            f"{pair / alone - 1:+.0%} slower than one alone, so two processes can give at most "
+            f"{2 * alone / pair:.2f}x the serial run's throughput on this machine, and at most "
+            f"{2 * alone / pair * statistics.median(job_means['j1']) / alone:.2f}x the default "
+            "`--jobs 1`, whose kernel already uses both cores.",
             "",
             f"Mean job time in-process: {job_s:.2f} s; outputs identical on all engines: "
             f"{'yes' if same else 'NO'}; mean output size {out_mib:.2f} MiB per session.",

@@ -138,10 +138,8 @@ def _release_memory() -> None:
     """Hand the memory a finished job freed back to the system, so that the next job on
     this worker starts from the same footprint (glibc keeps freed heap pages, split over
     one arena per thread, and a Dask worker's jobs run on a thread of their own: without
-    this, a worker's peak grew by about 5 MiB over its first four jobs)."""
-    import gc
-
-    gc.collect()
+    this, a worker's peak grew by about 5 MiB over its first four jobs). No
+    ``gc.collect()``: it found nothing to collect after a job and took 65 ms."""
     if sys.platform.startswith("linux"):
         import contextlib
         import ctypes
