@@ -1,8 +1,10 @@
 """Numba kernel of the motion model G (see :mod:`underhand_cli.model.motion` for the formulation).
 
 One hypothesis at a time per thread, allocation-free inside the loop, parallel over the
-cores: each thread claims chunks of 256 hypotheses from a shared counter (dynamic load
-balance); a batch of at most one chunk, or a single configured thread, runs serially.
+cores (Python threads around a kernel that releases the GIL, as many as
+``numba.get_num_threads()``): each thread claims chunks of 256 hypotheses from a shared
+counter (dynamic load balance); a batch of at most one chunk, or a single configured
+thread, runs serially.
 The batched numpy reference :func:`underhand_cli.model.motion.solve_numpy` computes the same thing
 and the tests compare the two. The algorithm (equilibrium at ``c0``, Newton-KKT with the
 exact Lagrangian Hessian, the sub-step retry and the positive-definiteness test of the
@@ -36,7 +38,8 @@ functions that numba compiles separately: :func:`_solve_range` (a chunk of hypot
 loop, the minimum test) and :func:`_newton_iteration` (one Newton-KKT step, into which the
 terms, the Hessian and the KKT solve are inlined, ``inline="always"``, once each). Before,
 everything was inlined into one function, and numba's inlining and type inference of it
-took 18 of the first run's 24 s of compilation; now about 9 s, for a G step within the noise
+took 18 of the first run's 24 s of compilation; now about 9 s (and no ``prange`` kernel,
+whose parallel lowering took another 3 s), for a G step within the noise
 of the same (``benchmarks/bench_firstrun.py``, ``benchmarks/bench_motion.py``). All
 scratch arrays of a thread are views, without meminfo, into one buffer allocated by
 :func:`solve_numba` (see :func:`_view` and :func:`_carve`), and the functions pass the
@@ -52,6 +55,8 @@ carries such differences into its output, so the same seed must not depend on th
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
+from concurrent.futures import ThreadPoolExecutor
 
 import numba
 import numpy as np
@@ -577,62 +582,44 @@ def _claim(typingctx, counter):  # type: ignore[no-untyped-def]
     return types.int64(counter), codegen
 
 
-@numba.njit(parallel=True, **_JIT)
-def _solve_batch(  # type: ignore[no-untyped-def]
-    c0s,
-    dus,
-    s_ins,
-    qc,
-    flex,
-    lp,
-    cx,
-    cy,
-    pf,
-    pg,
-    jlo,
-    jhi,
-    jrest,
-    par,
-    ipar,
-    out_c,
-    out_ok,
-    out_it,
-    out_t,
-    buf,
-    counter,
+@numba.njit(nogil=True, **_JIT)
+def _solve_claimed(  # type: ignore[no-untyped-def]
+    c0s, dus, s_ins, geom, par, ipar, out_c, out_ok, out_it, out_t, buf, off, counter, n_chunks
 ):
-    """One prange iteration per thread; each claims chunks of hypotheses from a shared
-    counter until none are left (dynamic load balance: a thread slowed down by another
-    process on its core does less of the work). Worker w uses scratch buf[w * W:]. (The
-    geometry tuples are separate arguments: a tuple of tuples cannot enter a prange.)"""
+    """The work of one thread: claim chunks of hypotheses from the shared ``counter`` until
+    none are left (dynamic load balance: a thread slowed down by another process on its
+    core does less of the work), each solved by :func:`_solve_range` with the scratch at
+    ``buf[off:]``. Runs without the GIL, on the threads of :func:`_run_threads`."""
     N = c0s.shape[0]
-    W = _scratch_stride(len(lp), len(pf))
-    n_workers = max(1, buf.shape[0] // W)
-    n_chunks = max(n_workers, (N + _CHUNK - 1) // _CHUNK)
-    for w in numba.prange(n_workers):
-        while True:
-            chunk: int = _claim(counter)  # type: ignore[call-arg]
-            if chunk >= n_chunks:
-                break
-            start = chunk * N // n_chunks
-            stop = (chunk + 1) * N // n_chunks
-            geom = (qc, flex, lp, cx, cy, pf, pg, jlo, jhi, jrest)
-            _solve_range(
-                c0s,
-                dus,
-                s_ins,
-                geom,
-                par,
-                ipar,
-                out_c,
-                out_ok,
-                out_it,
-                out_t,
-                start,
-                stop,
-                buf,
-                w * W,
-            )
+    while True:
+        chunk: int = _claim(counter)  # type: ignore[call-arg]
+        if chunk >= n_chunks:
+            break
+        start = chunk * N // n_chunks
+        stop = (chunk + 1) * N // n_chunks
+        _solve_range(
+            c0s, dus, s_ins, geom, par, ipar, out_c, out_ok, out_it, out_t, start, stop, buf, off
+        )
+
+
+_POOL: list[ThreadPoolExecutor] = []
+_COMPILED: set[tuple[int, int]] = set()  # hand shapes (F, P) this process has run serially once
+
+
+def _run_threads(n_workers: int, work: Callable[[int], None]) -> None:
+    """Run ``work(w)`` for ``w`` in ``range(n_workers)`` on a kept pool of threads.
+
+    Python threads around a ``nogil`` kernel, not a numba ``prange``: the parallel
+    kernel's compilation cost 3 s of a fresh install's first run, and its launch costs no
+    less than this. The thread count is numba's (``numba.get_num_threads()``, which the
+    batch engine sets to 1 per worker).
+    """
+    if not _POOL or _POOL[0]._max_workers < n_workers:
+        if _POOL:
+            _POOL.pop().shutdown(wait=True)
+        _POOL.append(ThreadPoolExecutor(n_workers, thread_name_prefix="underhand-G"))
+    for f in [_POOL[0].submit(work, w) for w in range(n_workers)]:
+        f.result()
 
 
 def _floats(x: npt.ArrayLike) -> tuple[float, ...]:
@@ -695,11 +682,21 @@ def solve_numba(
     )
     buf = np.empty(n_workers * _scratch_stride(F, len(arrays.pairs)))  # per-thread scratch
     out = (out_c, out_ok, out_it, out_t)
-    if n_workers == 1:
-        # One thread's worth of work (or one thread): no parallel region, whose launch and
-        # closing barrier cost milliseconds when another process holds the other core.
+    shape = (F, len(arrays.pairs))
+    if n_workers == 1 or shape not in _COMPILED:
+        # One thread's worth of work (or one thread): no threads, whose launch and join
+        # cost milliseconds when another process holds the other core. The first call for
+        # a hand shape also runs here, so that numba compiles (or loads) the kernels in
+        # this thread, not in a pool thread while the others wait for its compiler lock.
+        _COMPILED.add(shape)
         _solve_range(c0, du, s_in, geom, par, ipar, *out, 0, N, buf, 0)
     else:
         counter = np.zeros(1, dtype=np.int64)  # chunks claimed so far
-        _solve_batch(c0, du, s_in, *geom, par, ipar, *out, buf, counter)
+        n_chunks = max(n_workers, -(-N // _CHUNK))
+        stride = _scratch_stride(F, len(arrays.pairs))
+
+        def work(w: int) -> None:
+            _solve_claimed(c0, du, s_in, geom, par, ipar, *out, buf, w * stride, counter, n_chunks)
+
+        _run_threads(n_workers, work)
     return MotionResult(c=out_c, ok=out_ok, iterations=out_it, tension=out_t)
