@@ -33,7 +33,7 @@ loops can unroll completely (they are written with full ranges and the triangula
 conditions for that). Geometry passed as arrays instead (one compiled kernel for every
 hand) was measured on 2026-12-17: it compiled no faster and a G step took twice as long,
 as loops of unknown length get vector and remainder code. The kernel is split into three
-functions that numba compiles separately: :func:`_solve_range` (a chunk of hypotheses),
+functions that numba compiles separately: :func:`_solve_chunks` (the hypotheses of one thread),
 :func:`_solve_one` (one hypothesis: its rigid distances and equilibrium, the sub-step
 loop, the minimum test) and :func:`_newton_iteration` (one Newton-KKT step, into which the
 terms, the Hessian and the KKT solve are inlined, ``inline="always"``, once each). Before,
@@ -393,7 +393,7 @@ def _solve_one(region, geom, par, ipar):  # type: ignore[no-untyped-def]
     """Solve one hypothesis. Returns (ok, iterations); result in c, tensions in tens (the
     views of ``region`` laid out by :func:`_carve`, where c0, du, s_in are the input).
 
-    Not inlined into :func:`_solve_range`: numba's own inlining of this large function
+    Not inlined into :func:`_solve_chunks`: numba's own inlining of this large function
     (``inline="always"``) was most of the kernel's compile time (18 s of the first run's
     24). So that the call per hypothesis stays cheap, it takes few arguments: the thread's
     scratch ``region`` (a view without meminfo, so no reference counting), the geometry,
@@ -495,7 +495,7 @@ def _solve_one(region, geom, par, ipar):  # type: ignore[no-untyped-def]
 
 @numba.njit(**_JIT_INLINE)
 def _scratch_size(F, P):  # type: ignore[no-untyped-def]
-    """Length of the scratch buffer of one thread (the views of :func:`_solve_range`)."""
+    """Length of the scratch buffer of one thread (the views of :func:`_solve_chunks`)."""
     n = 2 * F
     m = n + P
     nu = F + P
@@ -511,57 +511,6 @@ def _scratch_stride(F, P):  # type: ignore[no-untyped-def]
     """Spacing of the threads' scratch buffers: the size rounded up to 16 doubles plus a
     gap of 16, so that no two threads write to the same cache line."""
     return (_scratch_size(F, P) + 15) // 16 * 16 + 16
-
-
-@numba.njit(**_JIT)
-def _solve_range(  # type: ignore[no-untyped-def]
-    c0s,
-    dus,
-    s_ins,
-    geom,
-    par,
-    ipar,
-    out_c,
-    out_ok,
-    out_it,
-    out_t,
-    start,
-    stop,
-    buf,
-    off,
-):
-    """Solve hypotheses start..stop-1, with scratch arrays carved out of buf[off:]. One call
-    per chunk; the arrays handed to the per-hypothesis solve carry no meminfo, so no
-    reference counting happens per hypothesis. geom, par, ipar: see :func:`_solve_one`."""
-    lp = geom[2]
-    pf = geom[5]
-    F = len(lp)
-    P = len(pf)
-    n = 2 * F
-    size = _scratch_size(F, P)
-    if off + size > buf.shape[0]:
-        raise AssertionError("scratch buffer too small")
-    region, _ = _view(buf, off, size)
-    # The input and output views of _carve's layout (c0, du, s_in, c, ..., tens): only
-    # these five here, as carving all thirty cost a second of compilation.
-    c0 = numba.carray(_address(region, 0), n)  # type: ignore[call-arg]
-    du = numba.carray(_address(region, n), F)  # type: ignore[call-arg]
-    s_in = numba.carray(_address(region, n + F), F)  # type: ignore[call-arg]
-    c = numba.carray(_address(region, n + 2 * F), n)  # type: ignore[call-arg]
-    tens = numba.carray(_address(region, 2 * n + 3 * F + 2 * P), F)  # type: ignore[call-arg]
-    for p in range(start, stop):
-        for i in range(n):
-            c0[i] = c0s[p, i]
-        for f in range(F):
-            du[f] = dus[p, f]
-            s_in[f] = s_ins[p, f]
-        ok, it = _solve_one(region, geom, par, ipar)
-        out_ok[p] = ok
-        out_it[p] = it
-        for i in range(n):
-            out_c[p, i] = c[i]
-        for f in range(F):
-            out_t[p, f] = tens[f]
 
 
 # Hypotheses per chunk claimed by a thread (about 0.1-0.3 ms of work).
@@ -583,23 +532,50 @@ def _claim(typingctx, counter):  # type: ignore[no-untyped-def]
 
 
 @numba.njit(nogil=True, **_JIT)
-def _solve_claimed(  # type: ignore[no-untyped-def]
+def _solve_chunks(  # type: ignore[no-untyped-def]
     c0s, dus, s_ins, geom, par, ipar, out_c, out_ok, out_it, out_t, buf, off, counter, n_chunks
 ):
-    """The work of one thread: claim chunks of hypotheses from the shared ``counter`` until
-    none are left (dynamic load balance: a thread slowed down by another process on its
-    core does less of the work), each solved by :func:`_solve_range` with the scratch at
-    ``buf[off:]``. Runs without the GIL, on the threads of :func:`_run_threads`."""
+    """The work of one thread: claim chunks of the hypotheses from the shared ``counter``
+    until none are left (dynamic load balance: a thread slowed down by another process on
+    its core does less of the work; one thread with ``n_chunks`` 1 solves them all), with
+    scratch arrays carved out of ``buf[off:]``. The arrays handed to the per-hypothesis
+    solve carry no meminfo, so no reference counting happens per hypothesis. Runs without
+    the GIL, on the threads of :func:`_run_threads`. geom, par, ipar: see
+    :func:`_solve_one`."""
+    lp = geom[2]
+    pf = geom[5]
+    F = len(lp)
+    P = len(pf)
+    n = 2 * F
     N = c0s.shape[0]
+    size = _scratch_size(F, P)
+    if off + size > buf.shape[0]:
+        raise AssertionError("scratch buffer too small")
+    region, _ = _view(buf, off, size)
+    # The input and output views of _carve's layout (c0, du, s_in, c, ..., tens): only
+    # these five here, as carving all thirty cost a second of compilation.
+    c0 = numba.carray(_address(region, 0), n)  # type: ignore[call-arg]
+    du = numba.carray(_address(region, n), F)  # type: ignore[call-arg]
+    s_in = numba.carray(_address(region, n + F), F)  # type: ignore[call-arg]
+    c = numba.carray(_address(region, n + 2 * F), n)  # type: ignore[call-arg]
+    tens = numba.carray(_address(region, 2 * n + 3 * F + 2 * P), F)  # type: ignore[call-arg]
     while True:
         chunk: int = _claim(counter)  # type: ignore[call-arg]
         if chunk >= n_chunks:
             break
-        start = chunk * N // n_chunks
-        stop = (chunk + 1) * N // n_chunks
-        _solve_range(
-            c0s, dus, s_ins, geom, par, ipar, out_c, out_ok, out_it, out_t, start, stop, buf, off
-        )
+        for p in range(chunk * N // n_chunks, (chunk + 1) * N // n_chunks):
+            for i in range(n):
+                c0[i] = c0s[p, i]
+            for f in range(F):
+                du[f] = dus[p, f]
+                s_in[f] = s_ins[p, f]
+            ok, it = _solve_one(region, geom, par, ipar)
+            out_ok[p] = ok
+            out_it[p] = it
+            for i in range(n):
+                out_c[p, i] = c[i]
+            for f in range(F):
+                out_t[p, f] = tens[f]
 
 
 _POOL: list[ThreadPoolExecutor] = []
@@ -689,14 +665,14 @@ def solve_numba(
         # a hand shape also runs here, so that numba compiles (or loads) the kernels in
         # this thread, not in a pool thread while the others wait for its compiler lock.
         _COMPILED.add(shape)
-        _solve_range(c0, du, s_in, geom, par, ipar, *out, 0, N, buf, 0)
+        _solve_chunks(c0, du, s_in, geom, par, ipar, *out, buf, 0, np.zeros(1, np.int64), 1)
     else:
         counter = np.zeros(1, dtype=np.int64)  # chunks claimed so far
         n_chunks = max(n_workers, -(-N // _CHUNK))
         stride = _scratch_stride(F, len(arrays.pairs))
 
         def work(w: int) -> None:
-            _solve_claimed(c0, du, s_in, geom, par, ipar, *out, buf, w * stride, counter, n_chunks)
+            _solve_chunks(c0, du, s_in, geom, par, ipar, *out, buf, w * stride, counter, n_chunks)
 
         _run_threads(n_workers, work)
     return MotionResult(c=out_c, ok=out_ok, iterations=out_it, tension=out_t)
