@@ -202,6 +202,15 @@ def simulate(
             "push, springs neutral at 0, sampled grasps. Default: the physical hand.",
         ),
     ] = False,
+    contacts: Annotated[
+        str,
+        typer.Option(
+            "--contacts",
+            help="fixed: each contact point fixed on its fingertip and on the object (the "
+            "paper's model, the default). rolling: the object rolls on the fingertip pads "
+            "(a cylinder or sphere; writes /truth/contacts).",
+        ),
+    ] = "fixed",
     force: ForceOpt = False,
     json_mode: JsonOpt = False,
 ) -> None:
@@ -229,7 +238,13 @@ def simulate(
             raise UsageError("--object closes a physical hand on an object; --ideal has none")
         obj = parse_object(object_text) if object_text is not None else None
         rng = np.random.default_rng(seed)
-        sim = SimulatedHand(nominal, profile, rng, joint_stops=not ideal, obj=obj)
+        if contacts not in ("fixed", "rolling"):
+            raise UsageError(f"--contacts: expected fixed or rolling, found '{contacts}'")
+        if ideal and contacts == "rolling":
+            raise UsageError("--contacts rolling is a physical hand's; --ideal has fixed contacts")
+        sim = SimulatedHand(
+            nominal, profile, rng, joint_stops=not ideal, obj=obj, contacts=contacts
+        )
         session = simulate_session(sim, steps, twiddle, rng)
         extra = {"twiddle_rad": repr(twiddle), "simulated_hand": "ideal" if ideal else "physical"}
         if sim.obj is not None:
@@ -244,6 +259,7 @@ def simulate(
             "steps": steps,
             "failed_steps": session.failed_steps,
             "simulated_hand": "ideal" if ideal else "physical",
+            "contacts": contacts,
             "object": None if sim.obj is None else sim.obj.to_dict(),
             "messages": counts,
             "initial_config": [round(float(v), 6) for v in session.truth_config[0]],

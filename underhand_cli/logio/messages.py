@@ -21,6 +21,7 @@ from underhand_cli.se3 import Pose, matrix_from_quat_xyzw, quat_xyzw_from_matrix
 __all__ = [
     "actuation",
     "configuration",
+    "contacts",
     "log_event",
     "parse_pose",
     "pose_dict",
@@ -76,6 +77,40 @@ def configuration(ns: int, names: Sequence[str], positions: FloatArray) -> dict[
         "timestamp": stamp(ns),
         "joint_names": list(names),
         "positions": [float(v) for v in positions],
+    }
+
+
+def contacts(
+    ns: int,
+    frame_id: str,
+    finger_names: Sequence[str],
+    *,
+    points: FloatArray,
+    normals: FloatArray,
+    pad_points: FloatArray,
+    on_pad_arc: npt.NDArray[np.bool_],
+    pad_travel: FloatArray,
+    object_travel: FloatArray,
+    object_pose: Pose,
+) -> dict[str, Any]:
+    """An ``underhand.Contacts`` message: where each pad touches the object (rolling contacts;
+    ``(F, 3) m`` points, normals and distal-frame pad points, ``(F,) m`` travels)."""
+    q = quat_xyzw_from_matrix(np.asarray(object_pose.R))
+    return {
+        "timestamp": stamp(ns),
+        "contact_model": "rolling",
+        "frame_id": frame_id,
+        "finger_names": list(finger_names),
+        "points": np.asarray(points, dtype=float).tolist(),
+        "normals": np.asarray(normals, dtype=float).tolist(),
+        "pad_points": np.asarray(pad_points, dtype=float).tolist(),
+        "on_pad_arc": [bool(v) for v in on_pad_arc],
+        "pad_travel_m": [float(v) for v in pad_travel],
+        "object_travel_m": [float(v) for v in object_travel],
+        "object_pose": {
+            "position": [float(v) for v in object_pose.t],
+            "orientation": [float(v) for v in q],
+        },
     }
 
 

@@ -27,8 +27,9 @@ import numpy.typing as npt
 from underhand_cli.errors import MotionModelError, UsageError
 from underhand_cli.model.grasps import TAG_DOWN, Grasp
 from underhand_cli.model.hand import UP, HandModel
-from underhand_cli.model.kinematics import contact_centres, hand_arrays
+from underhand_cli.model.kinematics import contact_centres, contact_points, hand_arrays
 from underhand_cli.model.motion import MotionModel
+from underhand_cli.model.rolling import fit_pose
 from underhand_cli.model.stops import solve_with_stops
 from underhand_cli.se3 import Pose, matrix_from_rotvec
 
@@ -346,12 +347,20 @@ def close_on_object(
         pom_t_palm = g.t[0] + np.array([lateral[0], lateral[1], height])
         pom_R_palm = TAG_DOWN @ matrix_from_rotvec(rng.uniform(-0.2, 0.2, size=3))
         pom_in_grasp = Pose(g.R[0].T @ pom_R_palm, g.R[0].T @ (pom_t_palm - g.t[0]))
+        # The object moved rigidly with the contact points while the grasp settled.
+        settle = fit_pose(
+            contact_points(real_model.arrays, config[None])[0],
+            contact_points(real_model.arrays, c[None])[0],
+        )
+        R0 = np.stack([place.across, np.cross(place.axis, place.across), place.axis], axis=1)
+        object_pose = Pose(settle.R @ R0, settle.R @ place.centre + settle.t)
         return Grasp(
             config=c.copy(),
             pom_in_grasp=pom_in_grasp,
             motors=motors,
             contacts=np.array(contacts),
             object_name=obj.name,
+            object_pose=object_pose,
         )
     raise MotionModelError(
         f"hand '{hand.name}': no stable fingertip grasp of {obj.name or obj.shape} "

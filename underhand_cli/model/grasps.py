@@ -72,6 +72,9 @@ class Grasp:
         contacts: ``(n_contacts, 3) float64, m``: where the pads touch the object, in the
             distal-link frames (closed grasps); None: the hand's own contact points.
         object_name: The object closed on (``C``, ``cylinder:0.04``); empty for sampled grasps.
+        object_pose: ``T_palm_object`` at ``config`` (closed grasps: the object's frame has
+            its origin at the object's centre and z along its axis; the placement moved
+            rigidly with the contact points while the grasp settled); None: sampled grasps.
     """
 
     config: FloatArray
@@ -79,6 +82,7 @@ class Grasp:
     motors: FloatArray | None = None
     contacts: FloatArray | None = None
     object_name: str = ""
+    object_pose: Pose | None = None
 
 
 def _grasp_ok(model: MotionModel, c: FloatArray, spec: GraspSpec) -> FloatArray:

@@ -50,6 +50,7 @@ from underhand_cli.model.kinematics import (
     hand_arrays,
 )
 from underhand_cli.model.motion import MotionModel
+from underhand_cli.model.rolling import CONTACT_MODELS, ROLLING_SHAPES, ContactState, RollingGrasp
 from underhand_cli.model.stops import (
     _settle_with_stops,
     _tendon_stretch,
@@ -57,7 +58,7 @@ from underhand_cli.model.stops import (
     solve_with_stops,
 )
 from underhand_cli.model.types import SolverSettings
-from underhand_cli.se3 import Pose, compose, matrix_from_rotvec
+from underhand_cli.se3 import Pose, compose, invert, matrix_from_rotvec
 
 __all__ = [
     "DEFAULT_OBJECTS",
@@ -153,6 +154,10 @@ class SimulatedHand:
             the joint limits, lets a tendon push and has its springs neutral at 0.
         obj: The object a physical hand closes on; default :data:`DEFAULT_OBJECTS`.
         squeeze_tension: The tendon tension of a closed grasp, N.
+        contacts: ``fixed`` (the default, the paper's model: each contact point fixed on
+            its link and on the object) or ``rolling`` (the object rolls on the fingertip
+            pads, :mod:`~underhand_cli.model.rolling`; a physical hand closed on a cylinder
+            or sphere only).
 
     Attributes:
         real_hand: The hand with the profile's parameter errors applied.
@@ -172,7 +177,15 @@ class SimulatedHand:
         joint_stops: bool = True,
         obj: GraspObject | None = None,
         squeeze_tension: float = SQUEEZE_TENSION_N,
+        contacts: str = "fixed",
     ) -> None:
+        if contacts not in CONTACT_MODELS:
+            raise UsageError(
+                f"unknown contact model '{contacts}': expected {' or '.join(CONTACT_MODELS)}"
+            )
+        if contacts == "rolling" and not joint_stops:
+            raise UsageError("--contacts rolling is a physical hand's; --ideal has fixed contacts")
+        self.contacts = contacts
         self.nominal = nominal
         self.joint_stops = bool(joint_stops)
         self.profile = profile
@@ -202,6 +215,11 @@ class SimulatedHand:
         self.obj: GraspObject | None = None
         if grasp is None and self.joint_stops:
             self.obj = obj or parse_object(DEFAULT_OBJECTS.get(nominal.name, "C"))
+            if contacts == "rolling" and self.obj.shape not in ROLLING_SHAPES:
+                raise UsageError(
+                    f"--contacts rolling supports {', '.join(ROLLING_SHAPES)} objects, not "
+                    f"'{self.obj.shape}' (its edges and faces are not modelled)"
+                )
             grasp = close_on_object(self.model, self.obj, rng, squeeze_tension=squeeze_tension)
         elif grasp is None:
             grasp = sample_grasps(self.model, 1, rng, spec)[0]
@@ -243,6 +261,29 @@ class SimulatedHand:
                     "equilibrium with the joint stops at its motor positions"
                 )
             self.config = settled.config
+        #: The rolling contacts (``contacts='rolling'``), else None.
+        self.rolling: RollingGrasp | None = None
+        if contacts == "rolling":
+            if self.obj is None or grasp.object_pose is None:
+                raise UsageError("--contacts rolling needs a grasp closed on an object (--object)")
+            # The tag is fixed on the object where the fixed-contact grasp puts it.
+            g = self.model.grasp_frames(self.config[None])
+            pom = compose(Pose(g.R[0], g.t[0]), grasp.pom_in_grasp)
+            self._pom_in_object = compose(invert(grasp.object_pose), pom)
+            self.rolling = RollingGrasp(
+                self.real_hand,
+                self.obj.shape,
+                self.obj.size / 2,
+                grasp.object_pose,
+                self.config,
+                self.motors,
+                self.model.settings,
+            )
+            self.config = self.rolling.config.copy()
+
+    def contact_state(self) -> ContactState | None:
+        """The rolling contacts now (None with fixed contacts)."""
+        return None if self.rolling is None else self.rolling.state()
 
     def tension(self) -> FloatArray:
         """``(F,) float64, N``: the true tendon tensions ``k_t s``; negative: slack (by
@@ -255,6 +296,8 @@ class SimulatedHand:
 
     def pom(self) -> Pose:
         """The true POM pose ``T_palm_pom``."""
+        if self.rolling is not None:
+            return self.rolling.pom(self._pom_in_object)
         g = self.model.grasp_frames(self.config[None])
         p = compose(Pose(g.R[0], g.t[0]), self.grasp.pom_in_grasp)
         return Pose(p.R, p.t)
@@ -278,7 +321,10 @@ class SimulatedHand:
         du = np.asarray(du_command, dtype=np.float64)
         if self.profile.actuation_fraction > 0:
             du = du * (1.0 + self.rng.normal(0.0, self.profile.actuation_fraction, size=du.shape))
-        if self.joint_stops:
+        if self.rolling is not None:
+            ok = self.rolling.step(du)
+            config = self.rolling.config.copy()
+        elif self.joint_stops:
             solved = solve_with_stops(
                 self.model, self.config, self.motors, du, distances=self.distances
             )

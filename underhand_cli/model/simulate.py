@@ -17,7 +17,13 @@ import numpy.typing as npt
 
 from underhand_cli.errors import LogSchemaError, UsageError
 from underhand_cli.logio import LogWriter
-from underhand_cli.logio.messages import actuation, configuration, pose_in_frame, poses_in_frame
+from underhand_cli.logio.messages import (
+    actuation,
+    configuration,
+    contacts,
+    pose_in_frame,
+    poses_in_frame,
+)
 from underhand_cli.logio.session import (
     MAX_STEPS,
     SETTLE_NS,
@@ -32,6 +38,7 @@ from underhand_cli.logio.session import (
 )
 from underhand_cli.model.hand import HandModel
 from underhand_cli.model.kinematics import fingertip_markers
+from underhand_cli.model.rolling import ContactState
 from underhand_cli.model.scene import TOPIC_HAND_SCENE, hand_records
 from underhand_cli.model.sim import NoiseProfile, SimulatedHand
 from underhand_cli.se3 import Pose
@@ -41,7 +48,12 @@ from underhand_cli.se3 import Pose
 #: tip; orientation identity): the ground truth the paper's side cameras gave.
 TOPIC_TRUTH_FINGERTIPS = "/truth/fingertips"
 
+#: The rolling contacts of a simulated session with ``--contacts rolling``
+#: (``underhand.Contacts``, frame ``palm``; docs/schema.md).
+TOPIC_TRUTH_CONTACTS = "/truth/contacts"
+
 __all__ = [
+    "TOPIC_TRUTH_CONTACTS",
     "TOPIC_TRUTH_FINGERTIPS",
     "SimulatedSession",
     "real_hand_from_metadata",
@@ -65,6 +77,7 @@ class SimulatedSession:
         observed_pom: observed POM poses ``(K+1, ...)``.
         failed_steps: steps the real hand could not execute.
         hand: the *real* (perturbed) hand.
+        contacts: the rolling contacts per state (``--contacts rolling``), else None.
     """
 
     motors: FloatArray
@@ -73,6 +86,7 @@ class SimulatedSession:
     observed_pom: Pose
     failed_steps: int
     hand: HandModel
+    contacts: tuple[ContactState, ...] | None = None
 
 
 def simulate_session(
@@ -94,6 +108,7 @@ def simulate_session(
     configs = [sim.config.copy()]
     truths = [sim.pom()]
     observations = [sim.observe()]
+    rolling = [sim.contact_state()]
     commanded = u0.copy()
     for _ in range(steps):
         target = u0 + rng.normal(0.0, twiddle_sigma, size=u0.shape)
@@ -103,6 +118,8 @@ def simulate_session(
         configs.append(sim.config.copy())
         truths.append(sim.pom())
         observations.append(sim.observe())
+        rolling.append(sim.contact_state())
+    states = tuple(r for r in rolling if r is not None)
     return SimulatedSession(
         motors=np.stack(commands),
         truth_config=np.stack(configs),
@@ -112,6 +129,7 @@ def simulate_session(
         ),
         failed_steps=sim.failed_steps,
         hand=sim.real_hand,
+        contacts=states if len(states) == len(rolling) else None,
     )
 
 
@@ -192,6 +210,10 @@ def write_simulated_session(
             "failed_steps": str(session.failed_steps),
         }
     )
+    if session.contacts is not None:
+        # Only a rolling hand's log says so: a log without the key had fixed contacts.
+        meta["contact_model"] = "rolling"
+
     with LogWriter(path, metadata=meta, force=force) as writer:
 
         def put(topic: str, schema: str, ns: int, msg: dict[str, Any]) -> None:
@@ -233,6 +255,25 @@ def write_simulated_session(
                     Pose(np.broadcast_to(np.eye(3), (len(markers), 3, 3)), markers),
                 ),
             )
+            if session.contacts is not None:
+                st = session.contacts[k]
+                put(
+                    TOPIC_TRUTH_CONTACTS,
+                    "underhand.Contacts",
+                    t_obs,
+                    contacts(
+                        t_obs,
+                        "palm",
+                        [f.name for f in nominal.fingers],
+                        points=st.points,
+                        normals=st.normals,
+                        pad_points=st.pad_local,
+                        on_pad_arc=st.on_arc,
+                        pad_travel=st.pad_travel,
+                        object_travel=st.object_travel,
+                        object_pose=st.object_pose,
+                    ),
+                )
             scene = TOPIC_HAND_SCENE if k == 0 else None
             for record in hand_records(
                 t_obs, session.hand, session.truth_config[k], TOPIC_TRANSFORMS, scene
