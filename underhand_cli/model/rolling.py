@@ -61,6 +61,7 @@ __all__ = [
     "PadContact",
     "RollingGrasp",
     "fit_pose",
+    "pad_arc_position",
     "pad_contact",
 ]
 
@@ -213,6 +214,17 @@ def pad_contact(
         on_arc=on_arc,
         angle=float(angle),
     )
+
+
+def pad_arc_position(finger: Finger, local: FloatArray) -> FloatArray:
+    """Where points ``(..., 3)`` (distal-link frame, on the palm-side surface) lie along the
+    finger's surface profile, m: the arc length from the junction of the flat and the pad
+    arc (positive on the arc towards the tip, ``rho * angle``; negative on the flat, towards
+    the distal pivot)."""
+    p = np.asarray(local, dtype=np.float64)
+    da = p[..., 0] - finger.pad_centre[0]
+    angle = np.arctan2(da, p[..., 1] - finger.pad_centre[1])
+    return np.asarray(np.where(da > 0.0, finger.pad_radius * angle, da), dtype=np.float64)
 
 
 def fit_pose(local: FloatArray, palm: FloatArray) -> Pose:

@@ -1,0 +1,349 @@
+"""The model error of fixed contacts, measured on the rolling simulated hand (issue 11).
+
+Run from the repository root (the estimates use both cores; the lock keeps benchmarks apart)::
+
+    flock /tmp/underhand-bench.lock .venv/bin/python benchmarks/rolling.py
+    flock /tmp/underhand-bench.lock .venv/bin/python benchmarks/rolling.py --seeds 2 --no-write
+
+Three measurements, every grasp fresh (closed on its object, ``model/closing.py``):
+
+* **Migration per mm of object travel, twiddle sessions.** ``--grasps`` sessions per hand and
+  object as ``underhand simulate`` makes them (paper noise, 40 twiddles of 0.05 rad), on the
+  rolling hand (``SimulatedHand(contacts="rolling")``): per finger, the path length its
+  contact migrates along the pad (sum over states of the change of the touching point in the
+  distal-link frame) over the path length of the object's centre. Beside it, the same ratio
+  that the *fixed*-contact hand's own kinematics imply on sessions of the same seeds: its
+  object moves rigidly with the fixed contact points, and the point where its pad is tangent
+  to the object (``rolling.pad_contact``) moves by that much while the model holds the
+  contact still.
+* **Migration along each finger over a sweep.** From ``--sweep-grasps`` grasps per hand, the
+  motors are driven apart in steps of 0.02 rad (T42: ``(+s, -s)`` then ``(-s, +s)``; Model O:
+  the same on fingers 1 and 2, finger 3 held) until a step fails or 60 steps: the range of
+  each contact's position along the finger's surface profile (``rolling.pad_arc_position``)
+  and the range of the object centre, to compare with the recording's 17-22 mm of rolling.
+* **What ``estimate`` (the fixed-contact model) does on rolling-hand sessions.** ``--seeds``
+  seeds per hand: ``underhand simulate --seed S [--contacts rolling]`` then ``underhand
+  estimate`` at its shipped defaults; the refined max joint error and ``fingertip_error_mm``
+  of the fixed-hand and rolling-hand session of each seed.
+
+The section goes into ``docs/results.md`` between ``<!-- rolling:start -->`` and
+``<!-- rolling:end -->`` (the rest of the file is left alone); ``--no-write`` only prints.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import subprocess
+import sys
+import tempfile
+from pathlib import Path
+from typing import Any
+
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+from underhand_cli.model import (
+    SimulatedHand,
+    load_hand,
+    noise_profile,
+    parse_object,
+    simulate_session,
+)
+from underhand_cli.model.kinematics import contact_points
+from underhand_cli.model.rolling import fit_pose, pad_arc_position, pad_contact
+from underhand_cli.se3 import Pose
+
+RESULTS = ROOT / "docs" / "results.md"
+START, END = "<!-- rolling:start -->", "<!-- rolling:end -->"
+CASES = [
+    ("t42", "cylinder:0.035"),
+    ("t42", "sphere:0.04"),
+    ("model_o", "C"),
+    ("model_o", "sphere:0.05"),
+]
+
+
+def _fixed_implied(sim: SimulatedHand, configs: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Per state, the pad points ``(K, F, 3)`` where the fixed hand's pads are tangent to its
+    object (moved rigidly with the fixed contact points), and the object centres ``(K, 3)``."""
+    assert sim.obj is not None
+    assert sim.grasp.object_pose is not None
+    arrays = sim.model.arrays
+    x0 = contact_points(arrays, configs[:1])[0]
+    T0 = sim.grasp.object_pose
+    hand = sim.real_hand
+    pads, centres = [], []
+    for c in configs:
+        move = fit_pose(x0, contact_points(arrays, c[None])[0])
+        T = Pose(move.R @ T0.R, move.R @ T0.t + move.t)
+        row = []
+        for f, finger in enumerate(hand.fingers):
+            got = pad_contact(
+                finger,
+                c[2 * f : 2 * f + 2],
+                sim.obj.shape,
+                sim.obj.size / 2,
+                T,
+                float(finger.contacts_local[:, 2].mean()),
+            )
+            row.append(np.full(3, np.nan) if got is None else got.local)
+        pads.append(row)
+        centres.append(T.t)
+    return np.array(pads), np.array(centres)
+
+
+def _ratio(pads: np.ndarray, centres: np.ndarray) -> np.ndarray:
+    """``(F,)`` mm of contact migration per mm of object-centre travel over a session."""
+    travel = float(np.sum(np.linalg.norm(np.diff(centres, axis=0), axis=-1)))
+    moved = np.nansum(np.linalg.norm(np.diff(pads, axis=0), axis=-1), axis=0)
+    return np.asarray(moved / max(travel, 1e-12))
+
+
+def migration(grasps: int) -> list[dict[str, Any]]:
+    rows = []
+    for hand_name, obj_text in CASES:
+        hand = load_hand(hand_name)
+        obj = parse_object(obj_text)
+        rolled, implied, travel = [], [], []
+        for seed in range(grasps):
+            for contacts in ("rolling", "fixed"):
+                rng = np.random.default_rng(seed)
+                sim = SimulatedHand(hand, noise_profile("paper"), rng, obj=obj, contacts=contacts)
+                s = simulate_session(sim, 40, 0.05, rng)
+                if contacts == "rolling":
+                    assert s.contacts is not None
+                    pads = np.array([st.pad_local for st in s.contacts])
+                    centres = np.array([st.object_pose.t for st in s.contacts])
+                    rolled.append(_ratio(pads, centres))
+                    travel.append(
+                        1e3 * float(np.sum(np.linalg.norm(np.diff(centres, axis=0), axis=-1)))
+                    )
+                else:
+                    pads, centres = _fixed_implied(sim, s.truth_config)
+                    implied.append(_ratio(pads, centres))
+        r, i = np.concatenate(rolled), np.concatenate(implied)
+        rows.append(
+            {
+                "hand": hand_name,
+                "object": obj_text,
+                "grasps": grasps,
+                "rolling": (float(np.median(r)), float(np.min(r)), float(np.max(r))),
+                "implied": (float(np.median(i)), float(np.min(i)), float(np.max(i))),
+                "travel_mm": float(np.median(travel)),
+            }
+        )
+        print(rows[-1], flush=True)
+    return rows
+
+
+def _drive(hand_name: str) -> list[np.ndarray]:
+    if hand_name == "t42":
+        return [np.array([0.02, -0.02]), np.array([-0.02, 0.02])]
+    return [np.array([0.02, -0.02, 0.0]), np.array([-0.02, 0.02, 0.0])]
+
+
+def sweep(grasps: int) -> list[dict[str, Any]]:
+    rows = []
+    for hand_name, obj_text in CASES:
+        hand = load_hand(hand_name)
+        obj = parse_object(obj_text)
+        ranges, spans = [], []
+        for seed in range(grasps):
+            positions, centres = [], []
+            for d in _drive(hand_name):
+                rng = np.random.default_rng(100 + seed)
+                sim = SimulatedHand(hand, noise_profile("none"), rng, obj=obj, contacts="rolling")
+                for _ in range(60):
+                    st = sim.contact_state()
+                    assert st is not None
+                    positions.append(
+                        [pad_arc_position(f, st.pad_local[i]) for i, f in enumerate(hand.fingers)]
+                    )
+                    centres.append(st.object_pose.t)
+                    if not sim.execute(d):
+                        break
+            p, c = np.array(positions), np.array(centres)
+            ranges.append(1e3 * (p.max(axis=0) - p.min(axis=0)))
+            spans.append(1e3 * float(np.max(np.linalg.norm(c[:, None] - c[None], axis=-1))))
+        r = np.concatenate(ranges)
+        rows.append(
+            {
+                "hand": hand_name,
+                "object": obj_text,
+                "grasps": grasps,
+                "range_mm": (float(np.median(r)), float(np.min(r)), float(np.max(r))),
+                "object_span_mm": float(np.median(spans)),
+            }
+        )
+        print(rows[-1], flush=True)
+    return rows
+
+
+def _cli(*args: str) -> dict[str, Any]:
+    exe = str(Path(sys.executable).with_name("underhand"))
+    out = subprocess.run([exe, *args, "--json"], capture_output=True, text=True, check=False)
+    lines = out.stdout.strip().splitlines()
+    if not lines:
+        raise RuntimeError(f"underhand {' '.join(args)} printed nothing: {out.stderr}")
+    data: dict[str, Any] = json.loads(lines[-1])
+    return data
+
+
+def estimates(seeds: int) -> list[dict[str, Any]]:
+    rows = []
+    with tempfile.TemporaryDirectory() as tmp:
+        for hand in ("t42", "model_o"):
+            for seed in range(seeds):
+                row: dict[str, Any] = {"hand": hand, "seed": seed}
+                for contacts in ("fixed", "rolling"):
+                    log = f"{tmp}/{hand}_{seed}_{contacts}.mcap"
+                    _cli(
+                        "simulate",
+                        "--hand",
+                        hand,
+                        "--seed",
+                        str(seed),
+                        "--contacts",
+                        contacts,
+                        "-o",
+                        log,
+                    )
+                    est = _cli("estimate", log, "-o", f"{tmp}/est.mcap", "--force")
+                    if "error" in est:
+                        raise RuntimeError(str(est["error"]))
+                    row[contacts] = {
+                        "refined_max_joint_error_rad": est["refined_max_joint_error_rad"],
+                        "max_joint_error_rad": est["max_joint_error_rad"],
+                        "fingertip_error_mm": est["fingertip_error_mm"],
+                        "converged": est["converged"],
+                    }
+                rows.append(row)
+                print(row, flush=True)
+    return rows
+
+
+def _fmt(v: float | None, digits: int = 3) -> str:
+    return "—" if v is None else f"{v:.{digits}f}"
+
+
+def section(
+    args: argparse.Namespace,
+    load: tuple[float, float, float],
+    mig: list[dict[str, Any]],
+    swp: list[dict[str, Any]],
+    est: list[dict[str, Any]],
+) -> str:
+    cmd = "flock /tmp/underhand-bench.lock .venv/bin/python benchmarks/rolling.py " + " ".join(
+        sys.argv[1:]
+    )
+    lines = [
+        "## Rolling contacts (issue 11)",
+        "",
+        f"`{cmd.strip()}` (shipped hands and defaults, every grasp fresh; the rolling hand is",
+        '`simulate --contacts rolling`, `model/rolling.py`, docs/hands.md "Rolling contacts").',
+        f"Load average at the start {load[0]:.2f} / {load[1]:.2f} / {load[2]:.2f} (2 cores shared",
+        "with other work; no figure here is a timing).",
+        "",
+        "**Contact migration per mm of object travel** (twiddle sessions as `simulate` makes them: "
+        "paper noise, 40 twiddles of 0.05 rad; per finger, contact path along the pad over the "
+        "object centre's path; median, min–max over fingers and grasps). *Implied by the fixed "
+        "hand*: on the fixed-contact session of the same seed, how far the point where the pad is "
+        "tangent to the object moves while the model holds the contact still. The issue's "
+        "estimate: 0.6–0.8 mm/mm.",
+        "",
+        "| hand | object | grasps | rolling hand, mm/mm | implied by the fixed hand, mm/mm | "
+        "object path per session, median mm |",
+        "|---|---|---|---|---|---|",
+    ]
+    for r in mig:
+        a, b = r["rolling"], r["implied"]
+        lines.append(
+            f"| {r['hand']} | {r['object']} | {r['grasps']} | {a[0]:.2f} ({a[1]:.2f}–{a[2]:.2f}) | "
+            f"{b[0]:.2f} ({b[1]:.2f}–{b[2]:.2f}) | {r['travel_mm']:.1f} |"
+        )
+    lines += [
+        "",
+        "**Migration along each finger over a sweep** (motors driven apart in 0.02 rad steps, "
+        "both ways, until a step fails or 60 steps; range of each contact's position along the "
+        "finger's surface profile, median and min–max over fingers and grasps; the recording: "
+        "the cylinder rolls 17–22 mm along each finger).",
+        "",
+        "| hand | object | grasps | contact range along the finger, mm | object centre span, "
+        "median mm |",
+        "|---|---|---|---|---|",
+    ]
+    for r in swp:
+        a = r["range_mm"]
+        lines.append(
+            f"| {r['hand']} | {r['object']} | {r['grasps']} | {a[0]:.1f} ({a[1]:.1f}–{a[2]:.1f}) "
+            f"| {r['object_span_mm']:.1f} |"
+        )
+    lines += [
+        "",
+        "**`estimate` (fixed-contact model, shipped defaults) on fixed-hand and rolling-hand "
+        "sessions of the same seeds** (`underhand simulate --hand H --seed S [--contacts "
+        "rolling]`, then `underhand estimate`; the default objects: T42 35 mm cylinder, Model O "
+        "C).",
+        "",
+        "| hand | seed | refined max joint error, fixed / rolling (rad) | fingertip error, "
+        "fixed / rolling (mm) | converged, fixed / rolling |",
+        "|---|---|---|---|---|",
+    ]
+    for r in est:
+        f, o = r["fixed"], r["rolling"]
+        lines.append(
+            f"| {r['hand']} | {r['seed']} | {_fmt(f['refined_max_joint_error_rad'])} / "
+            f"{_fmt(o['refined_max_joint_error_rad'])} | {_fmt(f['fingertip_error_mm'], 1)} / "
+            f"{_fmt(o['fingertip_error_mm'], 1)} | {f['converged']} / {o['converged']} |"
+        )
+    for hand in ("t42", "model_o"):
+        rs = [r for r in est if r["hand"] == hand]
+        if not rs:
+            continue
+
+        def med(model: str, key: str, rows: list[dict[str, Any]] = rs) -> float:
+            vals = [r[model][key] for r in rows if r[model][key] is not None]
+            return float(np.median(vals)) if vals else float("nan")
+
+        lines.append(
+            f"| {hand} | median | {med('fixed', 'refined_max_joint_error_rad'):.3f} / "
+            f"{med('rolling', 'refined_max_joint_error_rad'):.3f} | "
+            f"{med('fixed', 'fingertip_error_mm'):.1f} / {med('rolling', 'fingertip_error_mm'):.1f}"
+            " | |"
+        )
+    return "\n".join(lines) + "\n"
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--grasps", type=int, default=8)
+    parser.add_argument("--sweep-grasps", type=int, default=4)
+    parser.add_argument("--seeds", type=int, default=5)
+    parser.add_argument("--no-write", action="store_true")
+    args = parser.parse_args(argv)
+    load = os.getloadavg()
+    mig = migration(args.grasps)
+    swp = sweep(args.sweep_grasps)
+    est = estimates(args.seeds)
+    text = section(args, load, mig, swp, est)
+    print(text)
+    print(f"load average at the end {os.getloadavg()[0]:.2f}")
+    if not args.no_write:
+        doc = RESULTS.read_text()
+        block = f"{START}\n{text}{END}"
+        if START in doc and END in doc:
+            doc = doc[: doc.index(START)] + block + doc[doc.index(END) + len(END) :]
+        else:
+            doc = doc.rstrip("\n") + "\n\n" + block + "\n"
+        RESULTS.write_text(doc)
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
