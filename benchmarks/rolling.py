@@ -111,11 +111,13 @@ def migration(grasps: int) -> list[dict[str, Any]]:
         hand = load_hand(hand_name)
         obj = parse_object(obj_text)
         rolled, implied, travel = [], [], []
+        failed = {"rolling": 0, "fixed": 0}
         for seed in range(grasps):
             for contacts in ("rolling", "fixed"):
                 rng = np.random.default_rng(seed)
                 sim = SimulatedHand(hand, noise_profile("paper"), rng, obj=obj, contacts=contacts)
                 s = simulate_session(sim, 40, 0.05, rng)
+                failed[contacts] += s.failed_steps
                 if contacts == "rolling":
                     assert s.contacts is not None
                     pads = np.array([st.pad_local for st in s.contacts])
@@ -136,6 +138,7 @@ def migration(grasps: int) -> list[dict[str, Any]]:
                 "rolling": (float(np.median(r)), float(np.min(r)), float(np.max(r))),
                 "implied": (float(np.median(i)), float(np.min(i)), float(np.max(i))),
                 "travel_mm": float(np.median(travel)),
+                "failed": failed,
             }
         )
         print(rows[-1], flush=True)
@@ -148,37 +151,57 @@ def _drive(hand_name: str) -> list[np.ndarray]:
     return [np.array([0.02, -0.02, 0.0]), np.array([-0.02, 0.02, 0.0])]
 
 
+def _sweep_one(hand_name: str, obj_text: str, seed: int, contacts: str) -> dict[str, Any]:
+    """Drive the motors apart both ways from one grasp (see the module docstring)."""
+    hand = load_hand(hand_name)
+    obj = parse_object(obj_text)
+    positions, centres, steps = [], [], 0
+    for d in _drive(hand_name):
+        rng = np.random.default_rng(100 + seed)
+        sim = SimulatedHand(hand, noise_profile("none"), rng, obj=obj, contacts=contacts)
+        x0 = contact_points(sim.model.arrays, sim.config[None])[0]
+        T0 = sim.grasp.object_pose
+        assert T0 is not None
+        for _ in range(60):
+            st = sim.contact_state()
+            if st is None:
+                move = fit_pose(x0, contact_points(sim.model.arrays, sim.config[None])[0])
+                centres.append(move.R @ T0.t + move.t)
+            else:
+                positions.append(
+                    [pad_arc_position(f, st.pad_local[i]) for i, f in enumerate(hand.fingers)]
+                )
+                centres.append(st.object_pose.t)
+            if not sim.execute(d):
+                break
+            steps += 1
+    c = np.array(centres)
+    out: dict[str, Any] = {
+        "span": 1e3 * float(np.max(np.linalg.norm(c[:, None] - c[None], axis=-1))),
+        "steps": steps,
+    }
+    if positions:
+        p = np.array(positions)
+        out["range"] = 1e3 * (p.max(axis=0) - p.min(axis=0))
+    return out
+
+
 def sweep(grasps: int) -> list[dict[str, Any]]:
     rows = []
     for hand_name, obj_text in CASES:
-        hand = load_hand(hand_name)
-        obj = parse_object(obj_text)
-        ranges, spans = [], []
-        for seed in range(grasps):
-            positions, centres = [], []
-            for d in _drive(hand_name):
-                rng = np.random.default_rng(100 + seed)
-                sim = SimulatedHand(hand, noise_profile("none"), rng, obj=obj, contacts="rolling")
-                for _ in range(60):
-                    st = sim.contact_state()
-                    assert st is not None
-                    positions.append(
-                        [pad_arc_position(f, st.pad_local[i]) for i, f in enumerate(hand.fingers)]
-                    )
-                    centres.append(st.object_pose.t)
-                    if not sim.execute(d):
-                        break
-            p, c = np.array(positions), np.array(centres)
-            ranges.append(1e3 * (p.max(axis=0) - p.min(axis=0)))
-            spans.append(1e3 * float(np.max(np.linalg.norm(c[:, None] - c[None], axis=-1))))
-        r = np.concatenate(ranges)
+        rolled = [_sweep_one(hand_name, obj_text, s, "rolling") for s in range(grasps)]
+        fixed = [_sweep_one(hand_name, obj_text, s, "fixed") for s in range(grasps)]
+        r = np.concatenate([x["range"] for x in rolled])
         rows.append(
             {
                 "hand": hand_name,
                 "object": obj_text,
                 "grasps": grasps,
                 "range_mm": (float(np.median(r)), float(np.min(r)), float(np.max(r))),
-                "object_span_mm": float(np.median(spans)),
+                "object_span_mm": float(np.median([x["span"] for x in rolled])),
+                "fixed_span_mm": float(np.median([x["span"] for x in fixed])),
+                "steps": float(np.median([x["steps"] for x in rolled])),
+                "fixed_steps": float(np.median([x["steps"] for x in fixed])),
             }
         )
         print(rows[-1], flush=True)
@@ -258,14 +281,15 @@ def section(
         "estimate: 0.6–0.8 mm/mm.",
         "",
         "| hand | object | grasps | rolling hand, mm/mm | implied by the fixed hand, mm/mm | "
-        "object path per session, median mm |",
-        "|---|---|---|---|---|---|",
+        "object path per session, median mm | failed steps, rolling / fixed |",
+        "|---|---|---|---|---|---|---|",
     ]
     for r in mig:
         a, b = r["rolling"], r["implied"]
         lines.append(
             f"| {r['hand']} | {r['object']} | {r['grasps']} | {a[0]:.2f} ({a[1]:.2f}–{a[2]:.2f}) | "
-            f"{b[0]:.2f} ({b[1]:.2f}–{b[2]:.2f}) | {r['travel_mm']:.1f} |"
+            f"{b[0]:.2f} ({b[1]:.2f}–{b[2]:.2f}) | {r['travel_mm']:.1f} | "
+            f"{r['failed']['rolling']} / {r['failed']['fixed']} of {40 * r['grasps']} |"
         )
     lines += [
         "",
@@ -275,14 +299,15 @@ def section(
         "the cylinder rolls 17–22 mm along each finger).",
         "",
         "| hand | object | grasps | contact range along the finger, mm | object centre span, "
-        "median mm |",
-        "|---|---|---|---|---|",
+        "rolling / fixed hand, median mm | steps before a refused one, rolling / fixed, median |",
+        "|---|---|---|---|---|---|",
     ]
     for r in swp:
         a = r["range_mm"]
         lines.append(
             f"| {r['hand']} | {r['object']} | {r['grasps']} | {a[0]:.1f} ({a[1]:.1f}–{a[2]:.1f}) "
-            f"| {r['object_span_mm']:.1f} |"
+            f"| {r['object_span_mm']:.1f} / {r['fixed_span_mm']:.1f} | "
+            f"{r['steps']:.0f} / {r['fixed_steps']:.0f} |"
         )
     lines += [
         "",
