@@ -112,10 +112,17 @@ def migration(grasps: int) -> list[dict[str, Any]]:
         obj = parse_object(obj_text)
         rolled, implied, travel = [], [], []
         failed = {"rolling": 0, "fixed": 0}
+        lateral, shift = [], []
         for seed in range(grasps):
+            start = {}
             for contacts in ("rolling", "fixed"):
                 rng = np.random.default_rng(seed)
                 sim = SimulatedHand(hand, noise_profile("paper"), rng, obj=obj, contacts=contacts)
+                start[contacts] = sim.config.copy()
+                if contacts == "rolling":
+                    st0 = sim.contact_state()
+                    assert st0 is not None
+                    lateral.append(1e3 * float(np.max(np.abs(st0.pad_local[:, 2]))))
                 s = simulate_session(sim, 40, 0.05, rng)
                 failed[contacts] += s.failed_steps
                 if contacts == "rolling":
@@ -129,6 +136,7 @@ def migration(grasps: int) -> list[dict[str, Any]]:
                 else:
                     pads, centres = _fixed_implied(sim, s.truth_config)
                     implied.append(_ratio(pads, centres))
+            shift.append(float(np.max(np.abs(start["rolling"] - start["fixed"]))))
         r, i = np.concatenate(rolled), np.concatenate(implied)
         rows.append(
             {
@@ -139,6 +147,8 @@ def migration(grasps: int) -> list[dict[str, Any]]:
                 "implied": (float(np.median(i)), float(np.min(i)), float(np.max(i))),
                 "travel_mm": float(np.median(travel)),
                 "failed": failed,
+                "lateral_mm": (float(np.median(lateral)), float(np.max(lateral))),
+                "shift_rad": (float(np.median(shift)), float(np.max(shift))),
             }
         )
         print(rows[-1], flush=True)
@@ -290,6 +300,23 @@ def section(
             f"| {r['hand']} | {r['object']} | {r['grasps']} | {a[0]:.2f} ({a[1]:.2f}–{a[2]:.2f}) | "
             f"{b[0]:.2f} ({b[1]:.2f}–{b[2]:.2f}) | {r['travel_mm']:.1f} | "
             f"{r['failed']['rolling']} / {r['failed']['fixed']} of {40 * r['grasps']} |"
+        )
+    lines += [
+        "",
+        "**The rolling grasp's start** (same seeds): `closing.py` touches in each finger's plane; "
+        "the rolling hand first settles onto the true touching points. Largest distance of a "
+        "contact from its finger plane, and largest joint difference from the fixed hand's grasp "
+        "of the same seed (median, max over grasps).",
+        "",
+        "| hand | object | contact off the finger plane, mm | joint difference to the fixed "
+        "grasp, rad |",
+        "|---|---|---|---|",
+    ]
+    for r in mig:
+        lat, sh = r["lateral_mm"], r["shift_rad"]
+        lines.append(
+            f"| {r['hand']} | {r['object']} | {lat[0]:.1f} (max {lat[1]:.1f}) | "
+            f"{sh[0]:.3f} (max {sh[1]:.3f}) |"
         )
     lines += [
         "",
