@@ -220,6 +220,7 @@ def simulate(
     def body() -> dict[str, Any]:
         from underhand_cli.logio import make_metadata
         from underhand_cli.model import (
+            CONTACT_MODELS,
             SimulatedHand,
             noise_profile,
             parse_object,
@@ -238,8 +239,10 @@ def simulate(
             raise UsageError("--object closes a physical hand on an object; --ideal has none")
         obj = parse_object(object_text) if object_text is not None else None
         rng = np.random.default_rng(seed)
-        if contacts not in ("fixed", "rolling"):
-            raise UsageError(f"--contacts: expected fixed or rolling, found '{contacts}'")
+        if contacts not in CONTACT_MODELS:
+            raise UsageError(
+                f"--contacts: expected {' or '.join(CONTACT_MODELS)}, found '{contacts}'"
+            )
         if ideal and contacts == "rolling":
             raise UsageError("--contacts rolling is a physical hand's; --ideal has fixed contacts")
         sim = SimulatedHand(

@@ -9,6 +9,7 @@
   :mod:`~underhand_cli.model.grasps`: the simulated "real" hand, its joint stops and slack
   tendons, and its grasps.
 * :mod:`~underhand_cli.model.closing`: grasps made by closing the motors on an object.
+* :mod:`~underhand_cli.model.rolling`: the simulated hand's optional rolling contacts.
 * :mod:`~underhand_cli.model.workspace`: the object's straight-line travel within a grasp.
 * :mod:`~underhand_cli.model.simulate`: simulated sessions, written in the common schema.
 * :mod:`~underhand_cli.model.transforms`, :mod:`~underhand_cli.model.scene`: the links'
@@ -34,6 +35,7 @@ from underhand_cli.model.hand_file import load_hand, resolve_hand
 from underhand_cli.model.jitcache import CompileStart, compile_notice
 from underhand_cli.model.kinematics import fingertip_markers
 from underhand_cli.model.motion import MotionModel
+from underhand_cli.model.rolling import CONTACT_MODELS, ROLLING_SHAPES, ContactState
 from underhand_cli.model.scene import (
     BELIEVED_COLOUR,
     ESTIMATE_COLOUR,
@@ -66,16 +68,19 @@ from underhand_cli.model.workspace import (
 __all__ = [
     "AXES",
     "BELIEVED_COLOUR",
+    "CONTACT_MODELS",
     "ESTIMATE_COLOUR",
     "JOINT_STOP_TOLERANCE_RAD",
     "LINKS",
     "OBJECT_PRESETS",
     "REASONS",
+    "ROLLING_SHAPES",
     "SHAPES",
     "SHIPPED_HANDS",
     "TOPIC_HAND_SCENE",
     "TRUE_COLOUR",
     "CompileStart",
+    "ContactState",
     "Finger",
     "Grasp",
     "GraspObject",
