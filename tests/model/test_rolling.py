@@ -322,3 +322,38 @@ def test_unsupported_shapes_and_models_are_refused() -> None:
         SimulatedHand(hand, noise_profile("none"), rng, contacts="sliding")
     with pytest.raises(UsageError, match="not 'prism'"):
         pad_contact(hand.fingers[0], np.zeros(2), "prism", 0.02, Pose(np.eye(3), np.zeros(3)), 0.0)
+
+
+def test_planar_rolling_law_on_the_arc() -> None:
+    """The T42's cylinder rolls in the finger plane: on the pad arc, circle on circle, the
+    holonomic law ``(rho + R) d(gamma) = rho d(phi) + R d(psi)`` holds (gamma the contact
+    normal's angle, phi the distal link's, psi the object's, all about the joint axis)."""
+    hand = load_hand("t42")
+    sim = _rolling("t42", "cylinder:0.035", 2)
+    rg = _rg(sim)
+    R = 0.0175
+    finger = hand.fingers[0]
+    rho = finger.pad_radius
+
+    def angle(v: FloatArray) -> float:
+        return math.atan2(float(v @ finger.flex_in_palm), float(v[2]))
+
+    def now() -> tuple[float, float, float, bool]:
+        st = rg.state()
+        phi = float(rg.config[0] + rg.config[1])
+        return angle(st.normals[0]), phi, angle(rg.object_pose.R[:, 0]), bool(st.on_arc[0])
+
+    prev = now()
+    checked = 0
+    for _ in range(10):
+        assert rg.step(np.array([0.01, -0.01]))
+        cur = now()
+        if prev[3] and cur[3]:
+            dg, dphi, dpsi = (cur[i] - prev[i] for i in range(3))
+            assert abs(dphi) > 1e-3
+            assert (rho + R) * dg - rho * dphi - R * dpsi == pytest.approx(
+                0.0, abs=1e-3 * rho * abs(dphi)
+            )
+            checked += 1
+        prev = cur
+    assert checked >= 5
