@@ -24,7 +24,9 @@ Three measurements, every grasp fresh (closed on its object, ``model/closing.py`
 * **What ``estimate`` (the fixed-contact model) does on rolling-hand sessions.** ``--seeds``
   seeds per hand: ``underhand simulate --seed S [--contacts rolling]`` then ``underhand
   estimate`` at its shipped defaults; the refined max joint error and ``fingertip_error_mm``
-  of the fixed-hand and rolling-hand session of each seed.
+  of the fixed-hand and rolling-hand session of each seed, and of a diagnostic session: the
+  rolling hand's grasp with its contacts held where it first touches
+  (``RollingGrasp.roll = False``).
 
 The section goes into ``docs/results.md`` between ``<!-- rolling:start -->`` and
 ``<!-- rolling:end -->`` (the rest of the file is left alone); ``--no-write`` only prints.
@@ -48,12 +50,14 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
+from underhand_cli.logio import make_metadata
 from underhand_cli.model import (
     SimulatedHand,
     load_hand,
     noise_profile,
     parse_object,
     simulate_session,
+    write_simulated_session,
 )
 from underhand_cli.model.kinematics import contact_points
 from underhand_cli.model.rolling import fit_pose, pad_arc_position, pad_contact
@@ -228,25 +232,42 @@ def _cli(*args: str) -> dict[str, Any]:
     return data
 
 
+def _tangent_session(hand_name: str, seed: int, path: str) -> None:
+    """The rolling hand's session of ``simulate --hand H --seed S --contacts rolling`` with
+    its contacts held where the grasp first touches (``RollingGrasp.roll`` False)."""
+    nominal = load_hand(hand_name)
+    profile = noise_profile("paper")
+    rng = np.random.default_rng(seed)
+    sim = SimulatedHand(nominal, profile, rng, contacts="rolling")
+    assert sim.rolling is not None
+    sim.rolling.roll = False
+    session = simulate_session(sim, 40, 0.05, rng)
+    meta = make_metadata(
+        f"benchmarks/rolling.py: {hand_name} seed {seed}, contacts held at the touching points",
+        nominal,
+        seed,
+        profile.name,
+        twiddle_rad="0.05",
+        simulated_hand="physical",
+    )
+    write_simulated_session(path, session, nominal, profile, meta)
+
+
 def estimates(seeds: int) -> list[dict[str, Any]]:
     rows = []
     with tempfile.TemporaryDirectory() as tmp:
         for hand in ("t42", "model_o"):
             for seed in range(seeds):
                 row: dict[str, Any] = {"hand": hand, "seed": seed}
-                for contacts in ("fixed", "rolling"):
+                for contacts in ("fixed", "rolling", "tangent"):
                     log = f"{tmp}/{hand}_{seed}_{contacts}.mcap"
-                    _cli(
-                        "simulate",
-                        "--hand",
-                        hand,
-                        "--seed",
-                        str(seed),
-                        "--contacts",
-                        contacts,
-                        "-o",
-                        log,
-                    )
+                    if contacts == "tangent":
+                        _tangent_session(hand, seed, log)
+                    else:
+                        _cli(
+                            "simulate", "--hand", hand, "--seed", str(seed), "--contacts",
+                            contacts, "-o", log,
+                        )  # fmt: skip
                     est = _cli("estimate", log, "-o", f"{tmp}/est.mcap", "--force")
                     if "error" in est:
                         raise RuntimeError(str(est["error"]))
@@ -343,17 +364,21 @@ def section(
         "rolling]`, then `underhand estimate`; the default objects: T42 35 mm cylinder, Model O "
         "C).",
         "",
-        "| hand | seed | refined max joint error, fixed / rolling (rad) | fingertip error, "
-        "fixed / rolling (mm) | converged, fixed / rolling |",
+        "*Held* is a diagnostic: the rolling hand's session of the same seed with its contacts "
+        "held where the grasp first touches (`RollingGrasp.roll = False`: the fixed-contact "
+        "model with the contacts at the true touching points, off the finger planes on Model O), "
+        "which separates where the contacts start from how they migrate.",
+        "",
+        "| hand | seed | refined max joint error, fixed / rolling / held (rad) | fingertip "
+        "error, fixed / rolling / held (mm) | converged, fixed / rolling / held |",
         "|---|---|---|---|---|",
     ]
+    models = ("fixed", "rolling", "tangent")
     for r in est:
-        f, o = r["fixed"], r["rolling"]
-        lines.append(
-            f"| {r['hand']} | {r['seed']} | {_fmt(f['refined_max_joint_error_rad'])} / "
-            f"{_fmt(o['refined_max_joint_error_rad'])} | {_fmt(f['fingertip_error_mm'], 1)} / "
-            f"{_fmt(o['fingertip_error_mm'], 1)} | {f['converged']} / {o['converged']} |"
-        )
+        j = " / ".join(_fmt(r[m]["refined_max_joint_error_rad"]) for m in models)
+        t = " / ".join(_fmt(r[m]["fingertip_error_mm"], 1) for m in models)
+        c = " / ".join(str(r[m]["converged"]) for m in models)
+        lines.append(f"| {r['hand']} | {r['seed']} | {j} | {t} | {c} |")
     for hand in ("t42", "model_o"):
         rs = [r for r in est if r["hand"] == hand]
         if not rs:
@@ -363,12 +388,9 @@ def section(
             vals = [r[model][key] for r in rows if r[model][key] is not None]
             return float(np.median(vals)) if vals else float("nan")
 
-        lines.append(
-            f"| {hand} | median | {med('fixed', 'refined_max_joint_error_rad'):.3f} / "
-            f"{med('rolling', 'refined_max_joint_error_rad'):.3f} | "
-            f"{med('fixed', 'fingertip_error_mm'):.1f} / {med('rolling', 'fingertip_error_mm'):.1f}"
-            " | |"
-        )
+        j = " / ".join(f"{med(m, 'refined_max_joint_error_rad'):.3f}" for m in models)
+        t = " / ".join(f"{med(m, 'fingertip_error_mm'):.1f}" for m in models)
+        lines.append(f"| {hand} | median | {j} | {t} | |")
     return "\n".join(lines) + "\n"
 
 

@@ -357,3 +357,21 @@ def test_planar_rolling_law_on_the_arc() -> None:
             checked += 1
         prev = cur
     assert checked >= 5
+
+
+def test_held_contacts_are_the_fixed_model_at_the_touching_points() -> None:
+    """``roll = False`` (the benchmark's diagnostic): the contacts stay where they first
+    touched, every step is the fixed-contact solve with them, and nothing migrates."""
+    sim = _rolling("model_o", "C", 6)
+    rg = _rg(sim)
+    rg.roll = False
+    model, distances = rg.model, rg.distances
+    c, u = rg.config.copy(), rg.motors.copy()
+    for du in (np.array([0.02, -0.01, 0.0]), np.array([-0.01, 0.0, 0.02])):
+        fixed = solve_with_stops(model, c, u, du, distances=distances)
+        assert fixed.ok
+        assert rg.step(du)
+        c, u = fixed.config, u + du
+        np.testing.assert_allclose(rg.config, c, atol=1e-8)
+    assert rg.model is model
+    np.testing.assert_array_equal(rg.pad_travel, 0.0)

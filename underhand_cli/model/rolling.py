@@ -277,6 +277,12 @@ class RollingGrasp:
         motors: ``(F,) float64, rad``: absolute motor positions.
         settings: The solver settings of the physical hand.
 
+    Attributes:
+        roll: True (the default): the contacts roll. Set False after construction to hold
+            them where the grasp first touches (the fixed-contact model, with the contacts at
+            the true touching points): a diagnostic that separates where the contacts start
+            from how they migrate (``benchmarks/rolling.py``).
+
     Raises:
         UsageError: a shape other than :data:`ROLLING_SHAPES`.
         MotionModelError: a pad does not touch the modelled surface, or the grasp has no
@@ -314,6 +320,7 @@ class RollingGrasp:
         F = hand.n_fingers
         self.pad_travel = np.zeros(F)
         self.object_travel = np.zeros(F)
+        self.roll = True
         self._last: list[PadContact] | None = None
         self._last_object_local: FloatArray | None = None
         self._anchor()
@@ -343,7 +350,10 @@ class RollingGrasp:
     def _anchor(self) -> None:
         """Hold the contacts at the current touching points: the pad points become the
         hand's contact points, the object points the object's material points, and the
-        rigid distances are read from the object's surface."""
+        rigid distances are read from the object's surface (nothing once anchored with
+        ``roll`` False)."""
+        if not self.roll and self._last is not None:
+            return
         found = self.contacts()
         if found is None:
             raise MotionModelError(
@@ -471,8 +481,9 @@ class RollingGrasp:
         return True
 
     def state(self) -> ContactState:
-        """The contacts now (:class:`ContactState`)."""
-        found = self._last if self._last is not None else self.contacts()
+        """The contacts now (:class:`ContactState`; with ``roll`` False the touching points
+        the geometry gives at the current pose, while the travels stay 0)."""
+        found = self._last if self.roll else (self.contacts() or self._last)
         assert found is not None
         return ContactState(
             points=np.array([c.point for c in found]),
