@@ -24,9 +24,9 @@ Three measurements, every grasp fresh (closed on its object, ``model/closing.py`
 * **What ``estimate`` (the fixed-contact model) does on rolling-hand sessions.** ``--seeds``
   seeds per hand: ``underhand simulate --seed S [--contacts rolling]`` then ``underhand
   estimate`` at its shipped defaults; the refined max joint error and ``fingertip_error_mm``
-  of the fixed-hand and rolling-hand session of each seed, and of a diagnostic session: the
-  rolling hand's grasp with its contacts held where it first touches
-  (``RollingGrasp.roll = False``).
+  of the fixed-hand and rolling-hand session of each seed. ``--part held`` runs only a
+  diagnostic (its own block, ``<!-- rolling-held -->``): the rolling hand's session of each
+  seed with its contacts held where the grasp first touches (``RollingGrasp.roll = False``).
 
 The section goes into ``docs/results.md`` between ``<!-- rolling:start -->`` and
 ``<!-- rolling:end -->`` (the rest of the file is left alone); ``--no-write`` only prints.
@@ -253,13 +253,15 @@ def _tangent_session(hand_name: str, seed: int, path: str) -> None:
     write_simulated_session(path, session, nominal, profile, meta)
 
 
-def estimates(seeds: int) -> list[dict[str, Any]]:
+def estimates(
+    seeds: int, models: tuple[str, ...] = ("fixed", "rolling", "tangent")
+) -> list[dict[str, Any]]:
     rows = []
     with tempfile.TemporaryDirectory() as tmp:
         for hand in ("t42", "model_o"):
             for seed in range(seeds):
                 row: dict[str, Any] = {"hand": hand, "seed": seed}
-                for contacts in ("fixed", "rolling", "tangent"):
+                for contacts in models:
                     log = f"{tmp}/{hand}_{seed}_{contacts}.mcap"
                     if contacts == "tangent":
                         _tangent_session(hand, seed, log)
@@ -364,16 +366,11 @@ def section(
         "rolling]`, then `underhand estimate`; the default objects: T42 35 mm cylinder, Model O "
         "C).",
         "",
-        "*Held* is a diagnostic: the rolling hand's session of the same seed with its contacts "
-        "held where the grasp first touches (`RollingGrasp.roll = False`: the fixed-contact "
-        "model with the contacts at the true touching points, off the finger planes on Model O), "
-        "which separates where the contacts start from how they migrate.",
-        "",
-        "| hand | seed | refined max joint error, fixed / rolling / held (rad) | fingertip "
-        "error, fixed / rolling / held (mm) | converged, fixed / rolling / held |",
+        "| hand | seed | refined max joint error, fixed / rolling (rad) | fingertip error, "
+        "fixed / rolling (mm) | converged, fixed / rolling |",
         "|---|---|---|---|---|",
     ]
-    models = ("fixed", "rolling", "tangent")
+    models = ("fixed", "rolling")
     for r in est:
         j = " / ".join(_fmt(r[m]["refined_max_joint_error_rad"]) for m in models)
         t = " / ".join(_fmt(r[m]["fingertip_error_mm"], 1) for m in models)
@@ -394,28 +391,81 @@ def section(
     return "\n".join(lines) + "\n"
 
 
+def held_section(load: tuple[float, float, float], est: list[dict[str, Any]]) -> str:
+    """The diagnostic alone (``--part held``), beside the fixed and rolling columns above."""
+    cmd = "flock /tmp/underhand-bench.lock .venv/bin/python benchmarks/rolling.py " + " ".join(
+        sys.argv[1:]
+    )
+    lines = [
+        f"*Held*, measured separately: `{cmd.strip()}` (load average at the start "
+        f"{load[0]:.2f} / {load[1]:.2f} / {load[2]:.2f}): the rolling hand's session of each "
+        "seed with its contacts held where the grasp first touches (`RollingGrasp.roll = "
+        "False`: the fixed-contact model with the contacts at the true touching points, off the "
+        "finger planes on Model O), which separates where the contacts start from how they "
+        "migrate.",
+        "",
+        "| hand | seed | refined max joint error, held (rad) | fingertip error, held (mm) | "
+        "converged |",
+        "|---|---|---|---|---|",
+    ]
+    for r in est:
+        h = r["tangent"]
+        lines.append(
+            f"| {r['hand']} | {r['seed']} | {_fmt(h['refined_max_joint_error_rad'])} | "
+            f"{_fmt(h['fingertip_error_mm'], 1)} | {h['converged']} |"
+        )
+    for hand in ("t42", "model_o"):
+        rs = [r["tangent"] for r in est if r["hand"] == hand]
+        if rs:
+            j = [r["refined_max_joint_error_rad"] for r in rs if r["refined_max_joint_error_rad"]]
+            t = [r["fingertip_error_mm"] for r in rs if r["fingertip_error_mm"] is not None]
+            lines.append(
+                f"| {hand} | median | {float(np.median(j)):.3f} | {float(np.median(t)):.1f} | |"
+            )
+    return "\n".join(lines) + "\n"
+
+
+def _write(name: str, text: str) -> None:
+    start, end = f"<!-- {name}:start -->", f"<!-- {name}:end -->"
+    doc = RESULTS.read_text()
+    block = f"{start}\n{text}{end}"
+    if start in doc and end in doc:
+        doc = doc[: doc.index(start)] + block + doc[doc.index(end) + len(end) :]
+    else:
+        doc = doc.rstrip("\n") + "\n\n" + block + "\n"
+    RESULTS.write_text(doc)
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--grasps", type=int, default=8)
     parser.add_argument("--sweep-grasps", type=int, default=4)
     parser.add_argument("--seeds", type=int, default=5)
     parser.add_argument("--no-write", action="store_true")
+    parser.add_argument(
+        "--part",
+        choices=("all", "held"),
+        default="all",
+        help="held: only the diagnostic estimates with the contacts held (its own block)",
+    )
     args = parser.parse_args(argv)
     load = os.getloadavg()
+    if args.part == "held":
+        est = estimates(args.seeds, ("tangent",))
+        text = held_section(load, est)
+        print(text)
+        print(f"load average at the end {os.getloadavg()[0]:.2f}")
+        if not args.no_write:
+            _write("rolling-held", text)
+        return 0
     mig = migration(args.grasps)
     swp = sweep(args.sweep_grasps)
-    est = estimates(args.seeds)
+    est = estimates(args.seeds, ("fixed", "rolling"))
     text = section(args, load, mig, swp, est)
     print(text)
     print(f"load average at the end {os.getloadavg()[0]:.2f}")
     if not args.no_write:
-        doc = RESULTS.read_text()
-        block = f"{START}\n{text}{END}"
-        if START in doc and END in doc:
-            doc = doc[: doc.index(START)] + block + doc[doc.index(END) + len(END) :]
-        else:
-            doc = doc.rstrip("\n") + "\n\n" + block + "\n"
-        RESULTS.write_text(doc)
+        _write("rolling", text)
     return 0
 
 

@@ -89,12 +89,14 @@ def contacts(
     normals: FloatArray,
     pad_points: FloatArray,
     on_pad_arc: npt.NDArray[np.bool_],
+    pad_angles: FloatArray,
     pad_travel: FloatArray,
     object_travel: FloatArray,
     object_pose: Pose,
 ) -> dict[str, Any]:
     """An ``underhand.Contacts`` message: where each pad touches the object (rolling contacts;
-    ``(F, 3) m`` points, normals and distal-frame pad points, ``(F,) m`` travels)."""
+    ``(F, 3) m`` points, normals and distal-frame pad points, ``(F,) rad`` pad angles,
+    ``(F,) m`` travels)."""
     q = quat_xyzw_from_matrix(np.asarray(object_pose.R))
     return {
         "timestamp": stamp(ns),
@@ -105,6 +107,7 @@ def contacts(
         "normals": np.asarray(normals, dtype=float).tolist(),
         "pad_points": np.asarray(pad_points, dtype=float).tolist(),
         "on_pad_arc": [bool(v) for v in on_pad_arc],
+        "pad_angles": [float(v) for v in pad_angles],
         "pad_travel_m": [float(v) for v in pad_travel],
         "object_travel_m": [float(v) for v in object_travel],
         "object_pose": {

@@ -247,6 +247,7 @@ class ContactState:
         normals: ``(F, 3) float64``: unit contact normals, palm frame, pad into object.
         pad_local: ``(F, 3) float64, m``: the touching points in the distal-link frames.
         on_arc: ``(F,) bool``: the point is on the pad arc (False: the flat of the link).
+        angles: ``(F,) float64, rad``: the pad angle of each point (:class:`PadContact`).
         pad_travel: ``(F,) float64, m``: the path length each contact has migrated along
             its pad since the first state (sum of the sub-steps' chords).
         object_travel: ``(F,) float64, m``: the same along the object's surface.
@@ -257,6 +258,7 @@ class ContactState:
     normals: FloatArray
     pad_local: FloatArray
     on_arc: npt.NDArray[np.bool_]
+    angles: FloatArray
     pad_travel: FloatArray
     object_travel: FloatArray
     object_pose: Pose
@@ -490,6 +492,7 @@ class RollingGrasp:
             normals=np.array([c.normal for c in found]),
             pad_local=np.array([c.local for c in found]),
             on_arc=np.array([c.on_arc for c in found], dtype=bool),
+            angles=np.array([c.angle for c in found]),
             pad_travel=self.pad_travel.copy(),
             object_travel=self.object_travel.copy(),
             object_pose=self.object_pose,

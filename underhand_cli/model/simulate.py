@@ -269,6 +269,7 @@ def write_simulated_session(
                         normals=st.normals,
                         pad_points=st.pad_local,
                         on_pad_arc=st.on_arc,
+                        pad_angles=st.angles,
                         pad_travel=st.pad_travel,
                         object_travel=st.object_travel,
                         object_pose=st.object_pose,
