@@ -179,6 +179,30 @@ def test_repairs_normalise_and_sort() -> None:
             r"line 1, field 't': expected a number",
         ),
         ("xml", "", r"unknown pose-log format 'xml'; known formats: tum, csv, jsonl"),
+        (
+            "csv",
+            "t,x,y,z,qx,qy,qz,qw,fingertip1_x,fingertip1_y,fingertip1_z\n"
+            "0,0,0,0,0,0,0,1,0.01,NaN,0.1\n",
+            r"line 2, field 'fingertip1_y': expected a finite number, found 'NaN'",
+        ),
+        (
+            "csv",
+            "t,x,y,z,qx,qy,qz,qw,fingertip1_x,fingertip1_y\n0,0,0,0,0,0,0,1,0.01,0\n",
+            r"line 1: fingertip-marker column\(s\) fingertip1_x, fingertip1_y without "
+            r"fingertip1_z: a marker needs fingertipN_x, fingertipN_y and fingertipN_z",
+        ),
+        (
+            "csv",
+            "t,x,y,z,qx,qy,qz,qw,fingertip1_x,fingertip1_y,fingertip1_z,"
+            "fingertip3_x,fingertip3_y,fingertip3_z\n0,0,0,0,0,0,0,1,0,0,0,0,0,0\n",
+            r"line 1: fingertip-marker columns for fingers 1, 3: the fingers are numbered "
+            r"1 \.\. F in the hand's finger order, with no gap",
+        ),
+        (
+            "csv",
+            "t,x,y,z,qx,qy,qz,qw,fingertip1_x,fingertip1_y,fingertip1_z\n0,0,0,0,0,0,0,1,0,0\n",
+            r"line 2: expected 11 comma-separated fields",
+        ),
     ],
 )
 def test_refusals_name_line_and_field(tmp_path: Path, fmt: str, text: str, match: str) -> None:
@@ -188,6 +212,21 @@ def test_refusals_name_line_and_field(tmp_path: Path, fmt: str, text: str, match
         read_pose_log(path, fmt)
     if fmt != "xml":
         assert info.value.path == str(path)
+
+
+def test_fingertip_columns_are_read_in_finger_order_and_sorted_with_their_poses() -> None:
+    text = (
+        "fingertip2_z,t,x,y,z,qx,qy,qz,qw,fingertip1_x,fingertip1_y,fingertip1_z,"
+        "fingertip2_x,fingertip2_y\n"
+        "0.6,0.2,0,0,0.15,0,0,0,1,0.1,0.2,0.3,0.4,0.5\n"
+        "0.06,0.1,0,0,0.15,0,0,0,1,0.01,0.02,0.03,0.04,0.05\n"
+    )
+    series = read_pose_log_text(text, "csv")
+    assert series.fingertips is not None
+    assert series.fingertips.shape == (2, 2, 3)
+    assert np.array_equal(series.fingertips[0], [[0.01, 0.02, 0.03], [0.04, 0.05, 0.06]])
+    assert np.array_equal(series.fingertips[1], [[0.1, 0.2, 0.3], [0.4, 0.5, 0.6]])
+    assert read_pose_log_text("t,x,y,z,qx,qy,qz,qw\n0,0,0,0,0,0,0,1\n", "csv").fingertips is None
 
 
 def test_missing_and_binary_files(tmp_path: Path) -> None:

@@ -138,10 +138,11 @@ def _write_log(
     return counts
 
 
-def _metadata(c: Ctx, **extra: Any) -> dict[str, str]:
+def _metadata(c: Ctx, hand: Any = None, **extra: Any) -> dict[str, str]:
+    """The output's metadata; ``hand`` (a HandModel) when the command was given one."""
     from underhand_cli.logio import make_metadata
 
-    return make_metadata(c.command, None, None, None, **{k: v for k, v in extra.items() if v})
+    return make_metadata(c.command, hand, None, None, **{k: v for k, v in extra.items() if v})
 
 
 def _relay(
@@ -205,6 +206,8 @@ def _merge_rows(summary: dict[str, Any]) -> list[tuple[str, str]]:
             ),
             ("poses observing no motor state", str(summary["poses_unpaired"])),
         ]
+    if summary.get("fingertip_markers"):
+        rows.append(("fingertip markers per pose", str(summary["fingertip_markers"])))
     return rows
 
 
@@ -424,26 +427,53 @@ def poses(
         str,
         typer.Option(
             "--format",
-            help="tum (t tx ty tz qx qy qz qw) | csv (header t,x,y,z,qx,qy,qz,qw) | jsonl.",
+            help="tum (t tx ty tz qx qy qz qw) | csv (header t,x,y,z,qx,qy,qz,qw; optional "
+            "fingertip-marker columns fingertipN_x,fingertipN_y,fingertipN_z in m, N = 1..F "
+            "in the hand's finger order, written to /truth/fingertips) | jsonl.",
         ),
     ],
     motors: MotorsOpt = None,
     motor_unit: MotorUnitOpt = "rad",
+    hand: Annotated[
+        str | None,
+        typer.Option(
+            "--hand",
+            help="Hand (model_o | t42 | PATH.toml) the log was recorded on: the fingertip-marker "
+            "columns must give one marker per finger; recorded in the output's metadata.",
+        ),
+    ] = None,
     output: OutputOpt = None,
     json_mode: JsonOpt = False,
     force: ForceOpt = False,
 ) -> None:
-    """Convert a POM pose log (TUM, CSV or JSON lines) and a motor CSV into a session log."""
+    """Convert a POM pose log (TUM, CSV or JSON lines) and a motor CSV into a session log.
+
+    A CSV may carry fingertip-marker columns (fingertip1_x, fingertip1_y, fingertip1_z,
+    fingertip2_x, ...: the marker on the back of each fingertip, m, in the poses' frame);
+    they become /truth/fingertips, against which estimate reports fingertip_error_mm.
+    """
     c = _ctx(ctx, json_mode)
 
     def body() -> dict[str, Any]:
         from underhand_cli.atomic import check_output_path
+        from underhand_cli.errors import InputFormatError
         from underhand_cli.ingest import read_pose_log
+        from underhand_cli.model import load_hand
 
         inputs = [p for p in (file, motors) if p is not None]
         if output is not None:
             check_output_path(output, inputs, force=force)
+        hand_model = None if hand is None else load_hand(hand)
         series = read_pose_log(file, fmt)
+        tips = series.fingertips
+        if hand_model is not None and tips is not None and tips.shape[1] != hand_model.n_fingers:
+            k = tips.shape[1]
+            raise InputFormatError(
+                f"fingertip-marker columns: {k} marker(s) (fingertip1 .. fingertip{k}), but "
+                f"hand '{hand_model.name}' has {hand_model.n_fingers} fingers: one marker per "
+                "finger, in the hand's finger order",
+                file,
+            )
         motor_series = _read_motors(motors, motor_unit)
         result = _merge(series, motor_series, motors if motors is not None else file)
         summary: dict[str, Any] = {
@@ -461,6 +491,7 @@ def poses(
         if output is not None:
             meta = _metadata(
                 c,
+                hand_model,
                 input=str(file),
                 pose_format=fmt.lower(),
                 motors="" if motors is None else str(motors),

@@ -14,7 +14,12 @@ Formats
     ``timestamp`` (seconds) or ``timestamp_ns`` (integer nanoseconds); the pose columns are
     ``x, y, z`` (m) and ``qx, qy, qz, qw``. Column names are matched after stripping spaces
     and lower-casing; other columns are ignored; the order is free. Lines starting with ``#``
-    and blank lines are skipped.
+    and blank lines are skipped. Optional **fingertip-marker columns** (the ground truth of
+    a recording without joint encoders, ``docs/schema.md``): ``fingertipN_x``,
+    ``fingertipN_y``, ``fingertipN_z`` (m, in the same frame as the poses) for ``N = 1 .. F``,
+    one marker per finger in the hand's finger order, on the back of the fingertip where the
+    hand file's ``marker`` puts it. Each marker needs all three columns, the fingers are
+    numbered from 1 with no gap, and every row gives every marker.
 ``jsonl``
     One JSON object per line with the same keys as the CSV columns, numbers as JSON
     numbers. Blank lines are skipped.
@@ -31,12 +36,14 @@ Repairs and refusals
 * Refused with :class:`~underhand_cli.errors.InputFormatError` naming the file, the line and
   the field: a value that is not a number, NaN or Inf, a zero-norm quaternion, two samples
   with the same time and different values, a missing column, a short line, and a file
-  without poses.
+  without poses; a fingertip-marker column without its partners (``fingertip2_x`` without
+  ``fingertip2_z``) or fingers not numbered ``1 .. F``.
 """
 
 from __future__ import annotations
 
 import json
+import re
 from dataclasses import dataclass
 from decimal import Decimal
 from enum import Enum
@@ -60,6 +67,8 @@ FloatArray = npt.NDArray[np.float64]
 IntArray = npt.NDArray[np.int64]
 
 _POSE_FIELDS = ("x", "y", "z", "qx", "qy", "qz", "qw")
+#: A fingertip-marker column of a pose CSV: ``fingertipN_x`` (module docstring).
+_FINGERTIP_COLUMN = re.compile(r"fingertip(\d+)_([xyz])")
 _UNIT_TOLERANCE = 1e-6
 _ZERO_NORM = 1e-12
 
@@ -83,6 +92,9 @@ class PoseSeries:
         repairs: One line per repair applied while reading (normalised quaternions, sorted
             samples); empty if none.
         lines: ``(N,) int64``: the 1-based source line of each sample (0 if not from text).
+        fingertips: ``(N, F, 3) float64``, m: the fingertip markers of each sample, one per
+            finger in the hand's finger order, in the frame of ``position``; None when the
+            log has no fingertip-marker columns.
 
     The arrays are made read-only.
     """
@@ -92,6 +104,7 @@ class PoseSeries:
     quat_xyzw: FloatArray
     repairs: tuple[str, ...] = ()
     lines: IntArray | None = None
+    fingertips: FloatArray | None = None
 
     def __post_init__(self) -> None:
         t = np.array(self.t_ns, dtype=np.int64).reshape(-1)
@@ -108,6 +121,12 @@ class PoseSeries:
         for name, arr in (("t_ns", t), ("position", p), ("quat_xyzw", q), ("lines", lines)):
             arr.setflags(write=False)
             object.__setattr__(self, name, arr)
+        if self.fingertips is not None:
+            tips = np.array(self.fingertips, dtype=np.float64)
+            if tips.ndim != 3 or tips.shape[0] != n or tips.shape[2] != 3:
+                raise ValueError(f"PoseSeries.fingertips must have shape ({n}, F, 3)")
+            tips.setflags(write=False)
+            object.__setattr__(self, "fingertips", tips)
         object.__setattr__(self, "repairs", tuple(self.repairs))
 
     def __len__(self) -> int:
@@ -172,6 +191,7 @@ def _rows_csv(text: str) -> list[_Row]:
     header_line = 0
     rows: list[_Row] = []
     columns: list[int] = []
+    tip_columns: list[str] = []
     t_index = 0
     t_is_ns = False
     for line, content in lines:
@@ -191,6 +211,8 @@ def _rows_csv(text: str) -> list[_Row]:
                     f"qz, qw; found {', '.join(repr(h) for h in header)}"
                 )
             columns = [header.index(f) for f in _POSE_FIELDS]
+            tip_columns = _fingertip_columns(header, line)
+            columns += [header.index(f) for f in tip_columns]
             continue
         if len(fields) != len(header):
             raise InputFormatError(
@@ -201,7 +223,7 @@ def _rows_csv(text: str) -> list[_Row]:
         t = (_text.parse_ns if t_is_ns else _text.seconds_to_ns)(fields[t_index], line, name)
         values = [
             _text.parse_float(fields[c], line, f)
-            for c, f in zip(columns, _POSE_FIELDS, strict=True)
+            for c, f in zip(columns, _POSE_FIELDS + tuple(tip_columns), strict=True)
         ]
         rows.append((line, t, values))
     if header is None:
@@ -209,6 +231,31 @@ def _rows_csv(text: str) -> list[_Row]:
             "no header row; pose CSVs start with a header such as t,x,y,z,qx,qy,qz,qw"
         )
     return rows
+
+
+def _fingertip_columns(header: list[str], line: int) -> list[str]:
+    """The fingertip-marker columns of a CSV header in finger order (``fingertip1_x,
+    fingertip1_y, fingertip1_z, fingertip2_x, ...``), [] without any (module docstring)."""
+    found: dict[int, set[str]] = {}
+    for name in header:
+        m = _FINGERTIP_COLUMN.fullmatch(name)
+        if m:
+            found.setdefault(int(m.group(1)), set()).add(m.group(2))
+    for finger, axes in sorted(found.items()):
+        if axes != {"x", "y", "z"}:
+            have = ", ".join(f"fingertip{finger}_{a}" for a in sorted(axes))
+            lack = ", ".join(f"fingertip{finger}_{a}" for a in "xyz" if a not in axes)
+            raise InputFormatError(
+                f"line {line}: fingertip-marker column(s) {have} without {lack}: a marker "
+                "needs fingertipN_x, fingertipN_y and fingertipN_z"
+            )
+    fingers = sorted(found)
+    if fingers and fingers != list(range(1, len(fingers) + 1)):
+        raise InputFormatError(
+            f"line {line}: fingertip-marker columns for fingers {', '.join(map(str, fingers))}: "
+            "the fingers are numbered 1 .. F in the hand's finger order, with no gap"
+        )
+    return [f"fingertip{k}_{a}" for k in fingers for a in "xyz"]
 
 
 def _rows_jsonl(text: str) -> list[_Row]:
@@ -270,7 +317,8 @@ def _series(rows: list[_Row]) -> PoseSeries:
     lines = np.array([r[0] for r in rows], dtype=np.int64)
     t = np.array([r[1] for r in rows], dtype=np.int64)
     values = np.array([r[2] for r in rows], dtype=np.float64)
-    position, quat = values[:, :3], values[:, 3:]
+    position, quat = values[:, :3], values[:, 3:7]
+    tips = values[:, 7:].reshape(len(rows), -1, 3) if values.shape[1] > 7 else None
     quat, repairs = normalise_quaternions(quat, lines)
     order, order_repairs = _text.order_by_time(t, lines, "poses", values=values)
     return PoseSeries(
@@ -279,6 +327,7 @@ def _series(rows: list[_Row]) -> PoseSeries:
         quat_xyzw=quat[order],
         repairs=tuple(repairs + order_repairs),
         lines=lines[order],
+        fingertips=None if tips is None else tips[order],
     )
 
 

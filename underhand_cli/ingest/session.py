@@ -20,6 +20,9 @@ topic                    schema                          what
 ``/camera/calibration``  ``foxglove.CameraCalibration``  once, at the first frame
 ``/camera/image``        ``foxglove.CompressedImage``    with ``embed_images``: JPEG per frame
                                                          with the detections drawn
+``/truth/fingertips``    ``foxglove.PosesInFrame``       per pose-log line with fingertip-marker
+                                                         columns: one marker per finger, frame
+                                                         ``palm``, as ``simulate`` writes them
 =======================  ==============================  ======================================
 
 Frames to POM poses
@@ -82,6 +85,8 @@ from underhand_cli.ingest.merge import (
 )
 from underhand_cli.ingest.motors import MotorSeries
 from underhand_cli.ingest.poselogs import PoseSeries
+from underhand_cli.logio.messages import poses_in_frame
+from underhand_cli.logio.session import TOPIC_TRUTH_FINGERTIPS
 from underhand_cli.logio.stamps import ns_to_stamp
 from underhand_cli.se3 import Pose, compose, quat_xyzw_from_matrix
 
@@ -410,6 +415,24 @@ def _warn_on_pairing(merged: MergeResult, window_ns: int, warnings: list[str]) -
         )
 
 
+#: Schema of ``/truth/fingertips`` (``docs/schema.md``).
+SCHEMA_FINGERTIPS = "foxglove.PosesInFrame"
+
+
+def fingertip_records(poses: PoseSeries) -> list[tuple[int, Record]]:
+    """``(rank, record)`` pairs of ``/truth/fingertips``: one ``foxglove.PosesInFrame`` per
+    pose with fingertip markers, at the pose's time, frame ``palm`` (orientation identity),
+    exactly as ``simulate`` writes them; [] for a log without markers."""
+    if poses.fingertips is None:
+        return []
+    out = []
+    for t, tips in zip(poses.t_ns.tolist(), poses.fingertips, strict=True):
+        eye = np.broadcast_to(np.eye(3), (len(tips), 3, 3))
+        message = poses_in_frame(int(t), "palm", Pose(eye, tips))
+        out.append((_RANK_POSE, Record(TOPIC_TRUTH_FINGERTIPS, SCHEMA_FINGERTIPS, int(t), message)))
+    return out
+
+
 def build_pose_log_records(
     poses: PoseSeries,
     motors: MotorSeries | None = None,
@@ -433,12 +456,21 @@ def build_pose_log_records(
     if T_palm_source is not None:
         from underhand_cli.se3 import matrix_from_quat_xyzw
 
-        R = np.asarray(T_palm_source.R) @ matrix_from_quat_xyzw(np.asarray(poses.quat_xyzw))
-        p = np.einsum("ij,nj->ni", np.asarray(T_palm_source.R), poses.position) + np.asarray(
-            T_palm_source.t
+        R_ps = np.asarray(T_palm_source.R)
+        t_ps = np.asarray(T_palm_source.t)
+        R = R_ps @ matrix_from_quat_xyzw(np.asarray(poses.quat_xyzw))
+        p = np.einsum("ij,nj->ni", R_ps, poses.position) + t_ps
+        tips = (
+            None
+            if poses.fingertips is None
+            else np.einsum("ij,nfj->nfi", R_ps, poses.fingertips) + t_ps
         )
-        poses = PoseSeries(poses.t_ns, p, quat_xyzw_from_matrix(R), poses.repairs, poses.lines)
-    merged = merge_motors_and_poses(poses, motors, window_ns=window_ns)
+        poses = PoseSeries(
+            poses.t_ns, p, quat_xyzw_from_matrix(R), poses.repairs, poses.lines, tips
+        )
+    merged = merge_motors_and_poses(
+        poses, motors, window_ns=window_ns, extra=fingertip_records(poses)
+    )
     if motors is not None and merged.actuations and merged.motor_gaps == merged.actuations:
         pose_times = (
             f"poses at {poses.t_ns[0] / 1e9:.3f}..{poses.t_ns[-1] / 1e9:.3f} s"
@@ -462,6 +494,7 @@ def build_pose_log_records(
         "pair_window_s": window_ns / 1e9,
         "gaps": merged.motor_gaps,
         "motor_samples_without_pose": merged.motor_gaps,
+        "fingertip_markers": 0 if poses.fingertips is None else int(poses.fingertips.shape[1]),
         "time_range_ns": [int(poses.t_ns[0]), int(poses.t_ns[-1])] if len(poses) else None,
         "repairs": list(poses.repairs) + (list(motors.repairs) if motors is not None else []),
         "warnings": warnings,
