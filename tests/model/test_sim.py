@@ -421,6 +421,33 @@ def test_stops_solver_is_the_motion_model_where_no_limit_is_met(
     assert compared >= 5
 
 
+def _stop_near(hand: HandModel, joint: int, value: float) -> HandModel:
+    """``hand`` with the lower stop of ``joint`` moved to ``value`` rad. The shipped extension
+    stops (-0.6 rad) lie 0.25 rad or more from the grasps, where a few twiddles do not reach
+    them; these tests put a stop next to the grasp so that they exercise it."""
+    f, j = divmod(joint, 2)
+    fingers = list(hand.fingers)
+    limits = fingers[f].limits.copy()
+    limits[j, 0] = value
+    fingers[f] = dataclasses.replace(fingers[f], limits=limits)
+    return dataclasses.replace(hand, fingers=tuple(fingers))
+
+
+def _springs_neutral_at_zero(hand: HandModel) -> HandModel:
+    """``hand`` with its rest angles at 0, where the motion model has them: the physical hand
+    then differs from the ideal one only by its stops and one-sided tendons (the shipped
+    hands preload the springs, which would move a grasp sampled on the ideal hand)."""
+    fingers = tuple(dataclasses.replace(f, rest=np.zeros(2)) for f in hand.fingers)
+    return dataclasses.replace(hand, fingers=fingers)
+
+
+def _proximal_stops_at(hand: HandModel, value: float) -> HandModel:
+    """``hand`` with every proximal extension stop at ``value`` rad."""
+    for f in range(hand.n_fingers):
+        hand = _stop_near(hand, 2 * f, value)
+    return hand
+
+
 def _pushing_step(sim: SimulatedHand, joint: int, sign: float) -> FloatArray:
     """A motor step along which the motion model drives ``joint`` towards its ``sign``
     limit (``-1``: lower): ``-sign`` times a direction that decreases / increases it."""
@@ -436,31 +463,26 @@ def _pushing_step(sim: SimulatedHand, joint: int, sign: float) -> FloatArray:
     return np.asarray(sign * grad / np.linalg.norm(grad), dtype=np.float64)
 
 
-@pytest.mark.xfail(
-    reason="issue 11: written for the old stops (proximal -0.1, next to the sampled grasps); "
-    "with the -0.6 rad extension stops the ideal hand's twiddles no longer reach a limit, so "
-    "the setup's premise fails; the physical hand's stops are tested in test_closing.py",
-    strict=False,
-)
 def test_a_joint_pushed_into_its_stop_stays_there_and_the_object_moves_on() -> None:
-    hand = load_hand("model_o")
-    lim = hand.joint_limits
+    shipped = _springs_neutral_at_zero(load_hand("model_o"))
     rng = np.random.default_rng(0)
-    grasp = sample_grasps(MotionModel(hand), 1, rng)[0]
+    grasp = sample_grasps(MotionModel(shipped), 1, rng)[0]
+    joint = 4  # the thumb's proximal joint; its stop put 0.02 rad below it in this grasp
+    hand = _stop_near(shipped, joint, float(grasp.config[joint]) - 0.02)
+    lim = hand.joint_limits
     free = SimulatedHand(hand, noise_profile("none"), rng, grasp=grasp, joint_stops=False)
     stopped = SimulatedHand(hand, noise_profile("none"), rng, grasp=grasp, joint_stops=True)
-    joint = 4  # the thumb's proximal joint, 0.2 rad from its lower limit in this grasp
     direction = _pushing_step(free, joint, -1.0)
     poms = []
-    for _ in range(20):
+    for _ in range(40):
         assert free.execute(0.02 * direction)
-        assert stopped.execute(0.02 * direction)
+        stopped.execute(0.02 * direction)  # a refused step (snap-through) leaves it in place
         assert _inside(hand, stopped.config, JOINT_STOP_TOLERANCE_RAD)
         if stopped.config[joint] <= lim[joint, 0] + JOINT_STOP_TOLERANCE_RAD:
             poms.append(stopped.pom().t)
-    # Without stops the motion model takes the joint far past its limit; with them it stays
+    # Without stops the motion model takes the joint past its limit; with them it stays
     # on the stop, while the rest of the hand and the object move on, rigidly held.
-    assert free.config[joint] < lim[joint, 0] - 0.1
+    assert free.config[joint] < lim[joint, 0] - 0.02
     assert stopped.config[joint] == pytest.approx(lim[joint, 0], abs=JOINT_STOP_TOLERANCE_RAD)
     assert len(poms) >= 10
     assert float(np.linalg.norm(poms[-1] - poms[0])) > 1e-3
@@ -469,32 +491,24 @@ def test_a_joint_pushed_into_its_stop_stays_there_and_the_object_moves_on() -> N
     np.testing.assert_allclose(end, start, rtol=0, atol=1e-9)
 
 
-@pytest.mark.xfail(
-    reason="issue 11: written for the old stops (proximal -0.1, next to the sampled grasps); "
-    "with the -0.6 rad extension stops the ideal hand's twiddles no longer reach a limit, so "
-    "the setup's premise fails; the physical hand's stops are tested in test_closing.py",
-    strict=False,
-)
 @pytest.mark.parametrize("name", ["model_o", "t42"])
 def test_a_session_with_stops_never_passes_a_limit(name: str) -> None:
     from underhand_cli.model.simulate import simulate_session
 
-    hand = load_hand(name)
+    # The extension stops at the prior box's lower edge, next to the grasps, so that the
+    # twiddles reach them (the shipped -0.6 rad stops are 0.25 rad or more away).
+    shipped = load_hand(name)
+    hand = _proximal_stops_at(shipped, float(shipped.prior_box[0, 0]))
     rng = np.random.default_rng(8)
-    passed_without = 0
+    lim = hand.joint_limits
+    on_stop = 0
     for _ in range(3):
         sim = SimulatedHand(hand, noise_profile("paper"), rng, joint_stops=True)
         session = simulate_session(sim, 30, 0.05, rng)
         for c in session.truth_config:
             assert _inside(hand, c, JOINT_STOP_TOLERANCE_RAD)
-        free = SimulatedHand(
-            hand, noise_profile("paper"), np.random.default_rng(8), joint_stops=False
-        )
-        passed_without += not all(
-            _inside(hand, c, JOINT_STOP_TOLERANCE_RAD)
-            for c in simulate_session(free, 30, 0.05, np.random.default_rng(9)).truth_config
-        )
-    assert passed_without >= 1  # the same twiddles take the hand without stops past a limit
+            on_stop += bool(np.any(c <= lim[:, 0] + JOINT_STOP_TOLERANCE_RAD))
+    assert on_stop >= 1  # the twiddles did drive joints onto their stops
 
 
 def test_a_slack_tendon_carries_no_load() -> None:
@@ -515,19 +529,14 @@ def test_a_slack_tendon_carries_no_load() -> None:
     np.testing.assert_allclose(more.config, sim.config, rtol=0, atol=1e-12)
 
 
-@pytest.mark.xfail(
-    reason="issue 11: written for the old stops (proximal -0.1, next to the sampled grasps); "
-    "with the -0.6 rad extension stops the ideal hand's twiddles no longer reach a limit, so "
-    "the setup's premise fails; the physical hand's stops are tested in test_closing.py",
-    strict=False,
-)
 def test_a_grasp_past_a_limit_is_settled_onto_the_stop() -> None:
-    hand = load_hand("model_o")
-    lim = hand.joint_limits
+    shipped = _springs_neutral_at_zero(load_hand("model_o"))
     rng = np.random.default_rng(0)
-    grasp = sample_grasps(MotionModel(hand), 1, rng)[0]
-    free = SimulatedHand(hand, noise_profile("none"), rng, grasp=grasp, joint_stops=False)
+    grasp = sample_grasps(MotionModel(shipped), 1, rng)[0]
     joint = 4  # as in the test above
+    hand = _stop_near(shipped, joint, float(grasp.config[joint]) - 0.02)
+    lim = hand.joint_limits
+    free = SimulatedHand(hand, noise_profile("none"), rng, grasp=grasp, joint_stops=False)
     direction = _pushing_step(free, joint, -1.0)
     while free.config[joint] > lim[joint, 0] - 0.03:
         assert free.execute(0.01 * direction)
@@ -535,7 +544,10 @@ def test_a_grasp_past_a_limit_is_settled_onto_the_stop() -> None:
     held = SimulatedHand(hand, noise_profile("none"), rng, grasp=past, joint_stops=True)
     assert held.config[joint] == pytest.approx(lim[joint, 0], abs=JOINT_STOP_TOLERANCE_RAD)
     assert _inside(hand, held.config, JOINT_STOP_TOLERANCE_RAD)
-    # The default hand keeps the grasp as given.
-    np.testing.assert_array_equal(
-        SimulatedHand(hand, noise_profile("none"), rng, grasp=past).config, past.config
+    # The default hand is the physical one: it settles the grasp onto the stop the same way.
+    np.testing.assert_allclose(
+        SimulatedHand(hand, noise_profile("none"), rng, grasp=past).config,
+        held.config,
+        rtol=0,
+        atol=1e-9,
     )

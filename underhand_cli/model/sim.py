@@ -100,11 +100,13 @@ class NoiseProfile:
 
 
 #: The tendon tension closed grasps are squeezed to, N. Not published: the Dynamixel drivers
-#: of OpenHand command positions, not forces. 6 N is above the tension with which a free
-#: finger of the shipped hands (springs preloaded to the rest angle -1.5 rad) reaches a
-#: fingertip grasp of a 35-60 mm object (about 3.8 N), so every pad presses on the object;
-#: the spans of benchmarks/workspace.py change by at most a millimetre between 6 and 12 N.
-SQUEEZE_TENSION_N = 6.0
+#: of OpenHand command positions, not forces. A free finger of the shipped hands (springs
+#: preloaded to the rest angle -2.5 rad) touches an object with the tendon tension
+#: k_p (theta_p - rest_p) / r_p = 0.02 (theta_p + 2.5) / 0.008 N, 5.5-6.25 N for the closed
+#: grasps' proximal angles -0.3 ... 0 rad, so the squeeze must be above that for every pad to
+#: press on the object: 10 N. The sweep of benchmarks/workspace.py reports the spans at 6 N
+#: beside it.
+SQUEEZE_TENSION_N = 10.0
 
 #: The object each hand closes on when none is given: the T42 recording's 35 mm cylinder,
 #: and the paper's Model O cylinder (C, a plausible guess of its size).

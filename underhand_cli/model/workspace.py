@@ -18,6 +18,7 @@ it, and the reason is what blocks it then:
 
 from __future__ import annotations
 
+import itertools
 from dataclasses import dataclass
 from typing import Any
 
@@ -41,6 +42,8 @@ __all__ = [
     "letter_fits",
     "line_travel",
     "measure_workspace",
+    "trace_letters",
+    "trace_path",
 ]
 
 FloatArray = npt.NDArray[np.float64]
@@ -122,24 +125,19 @@ def _reason(model: MotionModel, c: FloatArray, motors: FloatArray, solved: bool)
     return "fold"
 
 
-def line_travel(
+def _follow(
     model: MotionModel,
     grasp: Grasp,
     config: FloatArray,
     motors: FloatArray,
-    axis: str,
-    sign: int,
-    *,
-    step_m: float = 1e-3,
-    max_travel_m: float = 0.06,
-) -> LineTravel:
-    """Push the POM of ``grasp`` along palm ``axis`` (``sign`` +1/-1) from ``config`` and
-    ``motors`` (an equilibrium of the physical hand) until it cannot follow the line
-    (module docstring)."""
-    a = AXES.index(axis)
+    offsets: FloatArray,
+) -> tuple[int, str]:
+    """Steer the POM of ``grasp`` through the targets ``start + offsets[k]`` ``(K, 3) m``
+    in order, from ``config`` and ``motors`` (an equilibrium of the physical hand), by
+    resolved-rate control on the finite-difference Jacobian (module docstring). Returns how
+    many targets were reached before the first the hand could not follow, and what stopped
+    it there (``"limit"``: all reached)."""
     ctrl = _controlled(model)
-    if a not in ctrl:
-        return LineTravel(axis, sign, 0.0, "out of plane")
     F = model.hand.n_fingers
     centres = contact_centres(model.arrays, np.asarray(config)[None])[0]
     pairs = model.arrays.pairs
@@ -147,12 +145,8 @@ def line_travel(
     c = np.asarray(config, dtype=np.float64).copy()
     u = np.asarray(motors, dtype=np.float64).copy()
     start = _pom_position(model, grasp, c)
-    direction = np.zeros(3)
-    direction[a] = float(sign)
-    reached = 0.0
-    n_steps = round(max_travel_m / step_m)
-    for k in range(1, n_steps + 1):
-        target = start + direction * (k * step_m)
+    for k, offset in enumerate(np.asarray(offsets, dtype=np.float64)):
+        target = start + offset
         on_line = False
         last_ok = True
         for _ in range(_CORRECTIONS):
@@ -183,9 +177,58 @@ def line_travel(
             here = _pom_position(model, grasp, c)
             on_line = float(np.max(np.abs((target - here)[ctrl]))) < _ON_LINE_M
         if not on_line:
-            return LineTravel(axis, sign, reached, _reason(model, c, u, last_ok))
-        reached = k * step_m
-    return LineTravel(axis, sign, reached, "limit")
+            return k, _reason(model, c, u, last_ok)
+    return len(offsets), "limit"
+
+
+def line_travel(
+    model: MotionModel,
+    grasp: Grasp,
+    config: FloatArray,
+    motors: FloatArray,
+    axis: str,
+    sign: int,
+    *,
+    step_m: float = 1e-3,
+    max_travel_m: float = 0.06,
+) -> LineTravel:
+    """Push the POM of ``grasp`` along palm ``axis`` (``sign`` +1/-1) from ``config`` and
+    ``motors`` (an equilibrium of the physical hand) until it cannot follow the line
+    (module docstring)."""
+    a = AXES.index(axis)
+    if a not in _controlled(model):
+        return LineTravel(axis, sign, 0.0, "out of plane")
+    direction = np.zeros(3)
+    direction[a] = float(sign)
+    n_steps = round(max_travel_m / step_m)
+    offsets = direction[None, :] * (np.arange(1, n_steps + 1) * step_m)[:, None]
+    reached, reason = _follow(model, grasp, config, motors, offsets)
+    return LineTravel(axis, sign, reached * step_m, reason)
+
+
+def trace_path(
+    model: MotionModel,
+    grasp: Grasp,
+    config: FloatArray,
+    motors: FloatArray,
+    points: FloatArray,
+    *,
+    step_m: float = 1e-3,
+) -> tuple[float, str]:
+    """Trace the polyline through waypoints ``points`` ``(K, 3) m`` (relative to the POM's
+    start position, the first normally the origin) with the POM of ``grasp`` on the physical
+    hand, in steps of at most ``step_m`` along each segment, as :func:`line_travel` follows
+    a line. Returns the fraction of the path's length traced and what stopped it
+    (``"limit"``: the whole path). This is the sufficient test of whether a letter fits;
+    :func:`letter_fits` is the necessary one."""
+    pts = np.asarray(points, dtype=np.float64).reshape(-1, 3)
+    targets = [pts[0]]
+    for a, b in itertools.pairwise(pts):
+        n = max(1, int(np.ceil(np.linalg.norm(b - a) / step_m - 1e-9)))
+        targets += [a + (b - a) * (j / n) for j in range(1, n + 1)]
+    offsets = np.stack(targets)
+    reached, reason = _follow(model, grasp, config, motors, offsets)
+    return reached / len(offsets), reason
 
 
 def grasp_workspace(
@@ -220,6 +263,26 @@ def letter_fits(ws: GraspWorkspace, points: FloatArray, plane: tuple[int, int] =
         if np.any(pts[:, k] > hi + 1e-9) or np.any(pts[:, k] < -lo - 1e-9):
             return False
     return True
+
+
+def trace_letters(
+    hand: HandModel, grasps: list[Grasp], paths: list[FloatArray], *, step_m: float = 1e-3
+) -> list[bool]:
+    """For each closed grasp of ``hand`` (:func:`close_grasps`), whether the physical hand
+    traces every path of ``paths`` (each ``(K, 3) m`` from the POM's start, as ``plan``
+    writes a letter) in full, each from the grasp itself (:func:`trace_path`)."""
+    out = []
+    for g in grasps:
+        assert g.motors is not None
+        assert g.contacts is not None
+        real = MotionModel(hand.with_contacts(np.asarray(g.contacts)), backend="numpy")
+        out.append(
+            all(
+                trace_path(real, g, g.config, g.motors, p, step_m=step_m)[1] == "limit"
+                for p in paths
+            )
+        )
+    return out
 
 
 def measure_workspace(
