@@ -24,7 +24,7 @@ import pytest
 from scipy.optimize import minimize
 
 from underhand_cli.errors import MotionModelError
-from underhand_cli.model.grasps import Grasp
+from underhand_cli.model.grasps import Grasp, sample_grasps
 from underhand_cli.model.hand import HandModel
 from underhand_cli.model.hand_file import load_hand, parse_hand
 from underhand_cli.model.kinematics import HandArrays, contact_centres, contact_points
@@ -35,21 +35,40 @@ from underhand_cli.se3 import Pose, compose, invert
 FloatArray = npt.NDArray[np.float64]
 
 N_STEPS = 50
+N_GRASPS, GRASP_SEED = 1000, 2020  # as tests/conftest.py samples them
 SIGMA = 0.03  # rad, per motor
 SMOOTH = SolverSettings(joint_stops=False, one_sided_tendons=False)
 
 
-@pytest.fixture(scope="session")
+# These overrides are module-scoped, with their own grasps: overriding ``hand`` and ``model``
+# at session scope made the session-scoped ``grasps`` of tests/conftest.py, when this module
+# was the first to ask for it, be sampled on this smooth model and then be reused by later
+# modules on the default model (test_sim's spec test failed after this file, passed alone).
+
+
+@pytest.fixture(scope="module")
 def hand(hand: HandModel) -> HandModel:
     """The shipped hand with its springs neutral at 0 (the formulation re-derived here)."""
     fingers = tuple(dataclasses.replace(f, rest=np.zeros(2)) for f in hand.fingers)
     return dataclasses.replace(hand, fingers=fingers)
 
 
-@pytest.fixture(scope="session")
+@pytest.fixture(scope="module")
 def model(hand: HandModel) -> MotionModel:
     """The smooth motion model of ``hand``."""
     return MotionModel(hand, settings=SMOOTH)
+
+
+@pytest.fixture(scope="module")
+def grasps(model: MotionModel) -> list[Grasp]:
+    """``N_GRASPS`` grasps sampled on this module's smooth model (seeded as in conftest)."""
+    return sample_grasps(model, N_GRASPS, np.random.default_rng(GRASP_SEED))
+
+
+@pytest.fixture(scope="module")
+def grasp_configs(grasps: list[Grasp]) -> FloatArray:
+    """``(N_GRASPS, n_joints)``: the configurations of ``grasps``; do not modify in place."""
+    return np.stack([g.config for g in grasps])
 
 
 # --------------------------------------------------------------------------------------

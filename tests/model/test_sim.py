@@ -325,12 +325,6 @@ def _check_spec(model: MotionModel, grasps: list[Grasp], spec: GraspSpec) -> Non
     assert np.all(down <= np.sqrt(3) * spec.pom_tilt + 1e-12)
 
 
-@pytest.mark.xfail(
-    reason="order-dependent since the merge of issues 11 and 12: passes alone and after "
-    "every tests/model file but test_motion.py, after which one T42 grasp no longer settles "
-    "onto itself within 1e-12 rad (cause not found; see the session's closing note)",
-    strict=False,
-)
 def test_sampled_grasps_satisfy_the_default_spec(model: MotionModel, grasps: list[Grasp]) -> None:
     assert len(grasps) >= 1000
     _check_spec(model, grasps, GraspSpec())
