@@ -22,6 +22,7 @@ import numpy as np
 from underhand_cli.model.closing import close_grasps, parse_object
 from underhand_cli.model.hand import HandModel
 from underhand_cli.model.hand_file import load_hand, parse_hand
+from underhand_cli.model.kinematics import fingertip_markers
 from underhand_cli.model.motion import MotionModel
 from underhand_cli.model.sim import SQUEEZE_TENSION_N, SimulatedHand, noise_profile
 from underhand_cli.model.simulate import simulate_session
@@ -192,6 +193,14 @@ def prior(seed: int = 5) -> None:
             for o in objs
         ]
         c = np.concatenate(configs)
+        if name == "t42":  # the recording's fingertip markers are about 65 mm apart
+            k = objs.index("cylinder:0.035")
+            tips = fingertip_markers(model.hand, configs[k])
+            gap = np.linalg.norm(tips[:, 1] - tips[:, 0], axis=-1) * 1e3
+            print(
+                f"t42, 35 mm cylinder: fingertip markers {np.median(gap):.1f} mm apart "
+                f"(median of {len(gap)}; min {gap.min():.1f}, max {gap.max():.1f})"
+            )
         print(
             f"{name}: proximal {c[:, 0::2].min():.3f} ... {c[:, 0::2].max():.3f}, "
             f"distal {c[:, 1::2].min():.3f} ... {c[:, 1::2].max():.3f} rad "

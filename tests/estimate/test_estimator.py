@@ -73,12 +73,6 @@ def test_model_o_converges_and_refines_without_noise(model_o: MotionModel) -> No
         assert 0.0 <= r.beta <= 1.0
 
 
-@pytest.mark.xfail(
-    reason="issue 11: on the ideal hand's grasps in the prior box re-derived from closed "
-    "grasps this seed's refined estimate ends 0.065 rad off (goal 0.05); the estimator is "
-    "being reworked for the physical hand in the next issue",
-    strict=False,
-)
 def test_model_o_paper_noise_refined_error(model_o: MotionModel) -> None:
     session = make_session("model_o", "paper", seed=0, steps=40)
     settings = EstimatorSettings(particles=2000)

@@ -79,7 +79,10 @@ def test_a_slack_tendon_carries_no_tension(
     for sim in sims:
         model = MotionModel(sim.real_hand, backend="numpy")
         c, s = _start(sim, 100)
-        result = model.step(c, -np.abs(_big_steps(model, rng, len(c))), s)
+        # Releases of up to about 0.3 rad: with the springs preloaded to -2.5 rad a released
+        # finger opens with its tendon taut until a joint meets its extension stop, and only
+        # then does the tendon go slack (0.1 rad releases slacken no T42 tendon).
+        result = model.step(c, -np.abs(3.0 * _big_steps(model, rng, len(c))), s)
         slack = (result.tension < 0) & result.ok[:, None]
         slack_seen += int(np.count_nonzero(slack))
         # Energy gradient with the slack tendons' force removed is balanced by A^T lambda:

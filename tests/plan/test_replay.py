@@ -17,6 +17,7 @@ from underhand_cli.model.motion import MotionModel
 from underhand_cli.model.sim import noise_profile
 from underhand_cli.model.simulate import real_hand_parameters
 from underhand_cli.model.stops import JOINT_STOP_TOLERANCE_RAD
+from underhand_cli.model.types import SolverSettings
 from underhand_cli.plan.figures import plot_replay
 from underhand_cli.plan.font import letter_path
 from underhand_cli.plan.paths import WaypointKind, Waypoints
@@ -154,18 +155,38 @@ def test_closed_loop_under_paper_noise_is_bounded(model_o: MotionModel, start: P
     assert [x.position_error_m for x in a.results] == [x.position_error_m for x in b.results]
 
 
-@pytest.mark.xfail(
-    reason="issue 11: with the -0.6 rad extension stops and the prior box re-derived from "
-    "closed grasps, the fixture's grasp is 0.25 rad or more from every stop and no single "
-    "planned step tried (+-0.3, 0.75 rad) both passes a limit on the model and is reached; "
-    "the stops themselves are tested in tests/model/test_closing.py and test_sim.py",
-    strict=False,
-)
+def _near_stops(model_o: MotionModel, start: PlanStart) -> tuple[MotionModel, PlanStart]:
+    """The fixture's hand and grasp with the springs neutral at 0 (where the ideal model that
+    sampled the grasp has them) and every proximal extension stop 0.03 rad below the grasp's
+    lowest proximal joint. The shipped -0.6 rad stops lie 0.25 rad or more from the grasp,
+    where no single planned step both passes a limit on the model and is reached."""
+    import dataclasses
+
+    low = float(np.min(start.config[0::2])) - 0.03
+    fingers = []
+    for f in model_o.hand.fingers:
+        limits = f.limits.copy()
+        limits[0, 0] = low
+        fingers.append(dataclasses.replace(f, limits=limits, rest=np.zeros(2)))
+    hand = dataclasses.replace(model_o.hand, fingers=tuple(fingers))
+    truth = start.truth
+    assert truth is not None
+    near = dataclasses.replace(
+        start,
+        hand=hand,
+        truth=dataclasses.replace(truth, real_hand_parameters=real_hand_parameters(hand, hand)),
+    )
+    # The planner's model without stops (as the motion model was when this test was written),
+    # so that a plan can be made past the limits.
+    return MotionModel(hand, settings=SolverSettings(joint_stops=False)), near
+
+
 def test_the_true_hand_stops_at_its_joint_limits(model_o: MotionModel, start: PlanStart) -> None:
     """A plan made past the limits (allowance 1 rad): the hand without stops follows it past
     them; the default replay hand stops there, and says so in its statistics."""
+    model_o, start = _near_stops(model_o, start)
     lim = model_o.hand.joint_limits
-    du = np.array([0.3, 0.0, 0.0])  # took a joint 0.08 rad past its lower limit on the model
+    du = np.array([0.3, 0.0, 0.0])  # takes a joint past its lower limit on the model
     result, pred = model_o.motion(start.config[None], du[None], start.pom)
     assert result.ok[0]
     assert float(np.min(result.c[0] - lim[:, 0])) < -0.05
@@ -176,7 +197,8 @@ def test_the_true_hand_stops_at_its_joint_limits(model_o: MotionModel, start: Pl
         labels=("", ""),
         kind=WaypointKind.TRANSLATION,
     )
-    plan = plan_path(model_o, start, path, PlannerSettings(limit_allowance_rad=1.0))
+    settings = PlannerSettings(limit_allowance_rad=1.0, tolerance_m=5e-4)
+    plan = plan_path(model_o, start, path, settings)
     assert plan.results[1].reached
     free = replay_plan(
         as_loaded(plan), ReplaySettings(joint_stops=False), np.random.default_rng(0), noise="none"

@@ -24,8 +24,11 @@ __all__ = ["register"]
 #: The letters the paper wrote (Fig. 10) and their size: 30 mm cap height, 6 mm spacing.
 LETTERS = ("I", "J", "R")
 PAPER_LETTER_SIZE_M = 0.03
-#: Letter heights checked besides the paper's, m.
+#: Letter heights checked besides the paper's, m (inside the travel box: necessary).
 LETTER_SIZES_M = (0.006, 0.012, 0.018, 0.024, 0.03)
+#: Letter heights traced in full on the physical hand (sufficient): the paper's size and the
+#: smallest its 12 mm "J" step allows (plan/font.py).
+TRACED_SIZES_M = (0.015, 0.03)
 
 
 def register(app: typer.Typer) -> None:
@@ -55,7 +58,13 @@ def workspace(
     c = _ctx(ctx, json_mode)
 
     def body() -> dict[str, Any]:
-        from underhand_cli.model import letter_fits, load_hand, measure_workspace, parse_object
+        from underhand_cli.model import (
+            letter_fits,
+            load_hand,
+            measure_workspace,
+            parse_object,
+            trace_letters,
+        )
         from underhand_cli.model.sim import SQUEEZE_TENSION_N
         from underhand_cli.plan import letter_path
 
@@ -70,7 +79,7 @@ def workspace(
         obj = parse_object(object_text)
         model = load_hand(hand)
         rng = np.random.default_rng(seed)
-        _, spaces, summary = measure_workspace(
+        closed, spaces, summary = measure_workspace(
             model, obj, grasps, rng, squeeze_tension=SQUEEZE_TENSION_N, step_m=step
         )
         # The letter plane: the palm xy plane (Model O, as in Fig. 10), or a planar hand's
@@ -90,8 +99,24 @@ def workspace(
                 fits[key][letter] = sum(
                     all(letter_fits(ws, p, plane) for p in paths) for ws in spaces
                 )
+        # The sufficient test at the paper's size and the smallest size its spacing allows:
+        # each letter traced in full by the physical hand from the grasp (6 mm spacing).
+        traced: dict[str, dict[str, int]] = {}
+        for size in TRACED_SIZES_M:
+            by_letter = {
+                ch: letter_path(ch, size_m=size, spacing_m=0.006, plane=plane_name).positions
+                for ch in LETTERS
+            }
+            per_grasp = [
+                {ch: trace_letters(model, [g], [p])[0] for ch, p in by_letter.items()}
+                for g in closed
+            ]
+            row = {ch: sum(d[ch] for d in per_grasp) for ch in LETTERS}
+            row["IJR"] = sum(all(d.values()) for d in per_grasp)
+            traced[f"{size * 1e3:g}mm"] = row
         summary["letter_plane"] = plane_name
         summary["letters_fit"] = fits
+        summary["letters_traced"] = traced
         summary["seed"] = seed
         if not c.json:
             table = Table(title=f"{model.name}, {obj.name}: {grasps} grasps (mm)")
@@ -113,6 +138,13 @@ def workspace(
                     f"{k} " + " ".join(f"{ch} {n}" for ch, n in v.items()) for k, v in fits.items()
                 )
                 + f" (the paper's 30 mm I+J+R: {paper['IJR']})"
+            )
+            console.print(
+                "letters traced in full by the physical hand (6 mm spacing): "
+                + "; ".join(
+                    f"{k} " + " ".join(f"{ch} {n}" for ch, n in v.items())
+                    for k, v in traced.items()
+                )
             )
         if plot is not None:
             from underhand_cli.model.workspace_figure import plot_workspace

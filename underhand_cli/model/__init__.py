@@ -61,6 +61,7 @@ from underhand_cli.model.workspace import (
     LineTravel,
     letter_fits,
     measure_workspace,
+    trace_letters,
 )
 
 __all__ = [
@@ -110,5 +111,6 @@ __all__ = [
     "session_in_memory",
     "simulate_session",
     "solve_with_stops",
+    "trace_letters",
     "write_simulated_session",
 ]
