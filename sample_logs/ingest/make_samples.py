@@ -29,6 +29,11 @@ after each command; each POM pose rendered as a 1280x720 camera frame, f = 900 p
 ``truth_pom.tum``
     The noise-free POM poses at the frame times (the simulated log's ``/truth/pom``), what
     the poses ingested from ``frames/`` are compared with.
+``poses_fingertips.csv``
+    The observed POM poses as a CSV (``timestamp_ns,x,y,z,qx,qy,qz,qw``) with the true
+    fingertip markers (``/truth/fingertips``) in the columns ``fingertipN_x, fingertipN_y,
+    fingertipN_z`` (m, palm frame, N = 1 .. 3 in the hand's finger order): a recording
+    without joint encoders, evaluated by its markers (``docs/schema.md``).
 ``truth_config.csv``
     The true joint angles per motor state (``/truth/config``), header
     ``timestamp_ns,<joint names>``, radians.
@@ -50,6 +55,8 @@ Try them (see also the README)::
         --motors sample_logs/ingest/motors.csv -o tum_session.mcap
     underhand ingest rosbag sample_logs/ingest/session_ros2.mcap --pose-topic /tag_pose \\
         --motor-topic /joint_states -o ros_session.mcap
+    underhand ingest poses sample_logs/ingest/poses_fingertips.csv --format csv \\
+        --motors sample_logs/ingest/motors.csv --hand model_o -o tips_session.mcap
 """
 
 from __future__ import annotations
@@ -203,6 +210,17 @@ def main() -> None:
         (HERE / "poses.tum").write_text(
             _tum(observed, "observed POM in the palm frame: underhand " + " ".join(SIMULATE))
         )
+        tips = rows("/truth/fingertips")
+        n_tips = len(tips[0][1]["poses"])
+        header = ["timestamp_ns", "x", "y", "z", "qx", "qy", "qz", "qw"]
+        header += [f"fingertip{f + 1}_{a}" for f in range(n_tips) for a in "xyz"]
+        lines = [",".join(header)]
+        for (t, pose), (t_tip, tip) in zip(observed, tips, strict=True):
+            assert t == t_tip
+            p, q = _pose(pose)
+            marks = [m["position"][k] for m in tip["poses"] for k in "xyz"]
+            lines.append(",".join([str(t), *(repr(float(v)) for v in [*p, *q, *marks])]))
+        (HERE / "poses_fingertips.csv").write_text("\n".join(lines) + "\n")
         (HERE / "truth_pom.tum").write_text(
             _tum(truth, "true POM in the palm frame: underhand " + " ".join(SIMULATE))
         )
