@@ -174,3 +174,31 @@ def test_letter_fits_inside_the_travel_box() -> None:
     )
     assert letter_fits(ws, np.array([[0.0, 0.0, 0.0], [0.01, -0.01, 0.0]]))
     assert not letter_fits(ws, np.array([[0.0, 0.011, 0.0]]))
+
+
+def test_trace_path_follows_a_path_inside_the_travel_and_stops_where_a_line_stops() -> None:
+    """A path along one axis is traced exactly as far as line_travel goes along it; a short
+    square in the finger plane is traced in full, one far beyond the travel is not."""
+    from underhand_cli.model.workspace import trace_letters, trace_path
+
+    hand = load_hand("t42")
+    grasp = close_on_object(  # a grasp with 10 mm of travel each way in x and z (seed 2)
+        MotionModel(hand, backend="numpy"),
+        parse_object("cylinder:0.035"),
+        np.random.default_rng(2),
+        squeeze_tension=10.0,
+    )
+    assert grasp.motors is not None
+    model = MotionModel(hand.with_contacts(grasp.contacts), backend="numpy")
+    line = line_travel(model, grasp, grasp.config, grasp.motors, "x", 1, max_travel_m=0.08)
+    far = np.array([[0.0, 0.0, 0.0], [0.08, 0.0, 0.0]])
+    fraction, reason = trace_path(model, grasp, grasp.config, grasp.motors, far)
+    assert reason == line.reason
+    # the path's 1 mm targets start at the origin: 81 targets, of which line.travel_m / 1 mm
+    # + 1 were reached
+    assert fraction == pytest.approx((round(line.travel_m * 1e3) + 1) / 81)
+    # a 4 mm square in the finger plane
+    square = 0.004 * np.array([[0, 0, 0], [1, 0, 0], [1, 0, 1], [0, 0, 1], [0, 0, 0]], float)
+    assert trace_path(model, grasp, grasp.config, grasp.motors, square) == (1.0, "limit")
+    assert trace_letters(hand, [grasp], [square]) == [True]
+    assert trace_letters(hand, [grasp], [far]) == [line.reason == "limit"]
