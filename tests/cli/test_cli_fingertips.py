@@ -10,6 +10,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+from log_csv import write_motor_csv
 from typer.testing import CliRunner
 
 from underhand_cli.cli import app
@@ -49,15 +50,7 @@ def export_csv(log: LogFile, tmp_path: Path) -> tuple[Path, Path]:
         rows.append(",".join([str(pose.log_time_ns), *map(repr, values)]))
     pose_csv = tmp_path / "poses.csv"
     pose_csv.write_text("\n".join(rows) + "\n")
-    act = log.messages["/hand/actuation"]
-    names = act[0].data["motor_names"]  # type: ignore[index]
-    motors = tmp_path / "motors.csv"
-    motors.write_text(
-        "timestamp_ns," + ",".join(names) + "\n"
-        + "".join(f"{m.log_time_ns}," + ",".join(map(repr, m.data["positions"])) + "\n"  # type: ignore[index]
-                  for m in act)
-    )  # fmt: skip
-    return pose_csv, motors
+    return pose_csv, write_motor_csv(log, tmp_path / "motors.csv")
 
 
 def _estimate(path: Path) -> dict[str, Any]:

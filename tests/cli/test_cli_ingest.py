@@ -11,6 +11,7 @@ from typing import Any
 
 import numpy as np
 import pytest
+from log_csv import write_motor_csv
 from typer.testing import CliRunner
 
 from underhand_cli.cli import app
@@ -437,14 +438,7 @@ def test_simulate_render_ingest_estimate(tmp_path: Path) -> None:
     )  # fmt: skip
     assert code == 0, stderr
     log = read_log(sim)
-    act = log.messages["/hand/actuation"]
-    names = act[0].data["motor_names"]  # type: ignore[index]
-    motors = tmp_path / "motors.csv"
-    motors.write_text(
-        "timestamp_ns," + ",".join(names) + "\n"
-        + "".join(f"{m.log_time_ns}," + ",".join(map(repr, m.data["positions"])) + "\n"  # type: ignore[index]
-                  for m in act)
-    )  # fmt: skip
+    motors = write_motor_csv(log, tmp_path / "motors.csv")
     ingested = tmp_path / "ingested.mcap"
     s = invoke_json(
         "ingest", "frames", frames, "--calib", frames / "camera.yaml", "--tag-size", "0.025",
