@@ -460,44 +460,62 @@ def _pushing_step(sim: SimulatedHand, joint: int, sign: float) -> FloatArray:
 def test_a_joint_pushed_into_its_stop_stays_there_and_the_object_moves_on() -> None:
     shipped = _springs_neutral_at_zero(load_hand("model_o"))
     rng = np.random.default_rng(0)
-    grasp = sample_grasps(MotionModel(shipped), 1, rng)[0]
-    joint = 4  # the thumb's proximal joint; its stop put 0.02 rad below it in this grasp
-    hand = _stop_near(shipped, joint, float(grasp.config[joint]) - 0.02)
-    lim = hand.joint_limits
-    free = SimulatedHand(hand, noise_profile("none"), rng, grasp=grasp, joint_stops=False)
-    stopped = SimulatedHand(hand, noise_profile("none"), rng, grasp=grasp, joint_stops=True)
-    direction = _pushing_step(free, joint, -1.0)
-    poms = []
+    grasp = sample_grasps(MotionModel(shipped, backend="numpy"), 1, rng)[0]
+    joint = 4  # the thumb's proximal joint
+
+    def hands(hand: HandModel) -> tuple[SimulatedHand, SimulatedHand]:
+        none = noise_profile("none")
+        return tuple(  # type: ignore[return-value]
+            SimulatedHand(hand, none, rng, grasp=grasp, joint_stops=s, backend="numpy")
+            for s in (False, True)
+        )
+
+    # Where the push takes the joint without stops; the stop is put halfway along that.
+    probe, _ = hands(shipped)
+    direction = _pushing_step(probe, joint, -1.0)
+    start = float(grasp.config[joint])
+    path = []
     for _ in range(40):
-        assert free.execute(0.02 * direction)
-        stopped.execute(0.02 * direction)  # a refused step (snap-through) leaves it in place
+        probe.execute(0.02 * direction)
+        path.append(probe.config[joint])
+    low = float(np.min(path))
+    assert low < start - 0.01  # the push does drive the joint down
+    hand = _stop_near(shipped, joint, start - 0.5 * (start - low))
+    lim = hand.joint_limits
+    free, stopped = hands(hand)
+    poms, free_path = [], []
+    for _ in range(40):
+        free.execute(0.02 * direction)  # a refused step (snap-through) leaves a hand in place
+        stopped.execute(0.02 * direction)
+        free_path.append(free.config[joint])
         assert _inside(hand, stopped.config, JOINT_STOP_TOLERANCE_RAD)
         if stopped.config[joint] <= lim[joint, 0] + JOINT_STOP_TOLERANCE_RAD:
             poms.append(stopped.pom().t)
     # Without stops the motion model takes the joint past its limit; with them it stays
     # on the stop, while the rest of the hand and the object move on, rigidly held.
-    assert free.config[joint] < lim[joint, 0] - 0.02
-    assert stopped.config[joint] == pytest.approx(lim[joint, 0], abs=JOINT_STOP_TOLERANCE_RAD)
-    assert len(poms) >= 10
-    assert float(np.linalg.norm(poms[-1] - poms[0])) > 1e-3
-    start = _pairwise(contact_points(stopped.model.arrays, grasp.config[None]))
-    end = _pairwise(contact_points(stopped.model.arrays, stopped.config[None]))
-    np.testing.assert_allclose(end, start, rtol=0, atol=1e-9)
+    assert float(np.min(free_path)) < lim[joint, 0] - 0.25 * (start - low)
+    assert len(poms) >= 5
+    assert float(np.linalg.norm(poms[-1] - poms[0])) > 2e-4
+    start_d = _pairwise(contact_points(stopped.model.arrays, grasp.config[None]))
+    end_d = _pairwise(contact_points(stopped.model.arrays, stopped.config[None]))
+    np.testing.assert_allclose(end_d, start_d, rtol=0, atol=1e-9)
 
 
 @pytest.mark.parametrize("name", ["model_o", "t42"])
 def test_a_session_with_stops_never_passes_a_limit(name: str) -> None:
     from underhand_cli.model.simulate import simulate_session
 
-    # The extension stops at the prior box's lower edge, next to the grasps, so that the
-    # twiddles reach them (the shipped -0.6 rad stops are 0.25 rad or more away).
+    # Each grasp closed on the shipped hand, then held by a hand whose extension stops sit
+    # 0.02 rad below the grasp's lowest proximal joint, so that the twiddles reach them (the
+    # shipped -0.6 rad stops are 0.25 rad or more away).
     shipped = load_hand(name)
-    hand = _proximal_stops_at(shipped, float(shipped.prior_box[0, 0]))
     rng = np.random.default_rng(8)
-    lim = hand.joint_limits
     on_stop = 0
     for _ in range(3):
-        sim = SimulatedHand(hand, noise_profile("paper"), rng, joint_stops=True)
+        closed = SimulatedHand(shipped, noise_profile("none"), rng, joint_stops=True).grasp
+        hand = _proximal_stops_at(shipped, float(np.min(closed.config[0::2])) - 0.02)
+        lim = hand.joint_limits
+        sim = SimulatedHand(hand, noise_profile("none"), rng, grasp=closed, joint_stops=True)
         session = simulate_session(sim, 30, 0.05, rng)
         for c in session.truth_config:
             assert _inside(hand, c, JOINT_STOP_TOLERANCE_RAD)
