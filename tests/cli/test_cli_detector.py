@@ -44,6 +44,22 @@ def test_both_detectors_give_the_same_poses_of_the_sample_frames(tmp_path: Path)
     assert default["median_reprojection_error_px"] < 0.05
 
 
+def test_full_search_gives_the_coarse_first_poses_of_the_sample_frames(tmp_path: Path) -> None:
+    """The default searches each frame at half resolution first (the sample's tag is found
+    there in every frame); --full-search at full resolution: the same tags, poses within
+    0.1 mm, and the choice recorded in the metadata."""
+    coarse, out_coarse = _ingest(tmp_path)
+    full, out_full = _ingest(tmp_path, "--full-search")
+    assert coarse["detections"] == full["detections"] == coarse["frames"]
+    assert read_log(out_coarse).metadata["underhand"]["search"] == "coarse-first"
+    assert read_log(out_full).metadata["underhand"]["search"] == "full"
+    poses = []
+    for path in (out_coarse, out_full):
+        msgs = read_log(path).messages["/pom/pose"]
+        poses.append(np.array([[m.data["pose"]["position"][k] for k in "xyz"] for m in msgs]))
+    assert np.max(np.linalg.norm(poses[0] - poses[1], axis=1)) < 1e-4
+
+
 @pytest.mark.parametrize("name", ["aruco", ""])
 def test_unknown_detector_is_one_line_exit_2(name: str) -> None:
     result = runner.invoke(

@@ -365,3 +365,34 @@ def test_the_c_library_leaves_the_image_alone(blur: float) -> None:
     first = [d.tag_id for d in detector.detect(image)]
     assert np.array_equal(image, before)
     assert [d.tag_id for d in detector.detect(image)] == first
+
+
+@pytest.mark.parametrize("name", sorted(DUCKIETOWN_TAGS))
+def test_the_frame_search_finds_every_wanted_tag_of_the_duckietown_photos(name: str) -> None:
+    """detect_tag (the frame pipeline's coarse-to-fine search) finds each tag of the full
+    search when that tag is the wanted one, at sub-pixel distance from its full-search
+    corners; the half-resolution search alone misses some of these tags, so the retry at
+    full resolution is what finds them."""
+    image = _gray(PHOTOS / "duckietown" / name)
+    detector = TagDetector()
+    full = {d.tag_id: d for d in detector.detect(image)}
+    coarse = {d.tag_id for d in TagDetector(DetectorParams(decimate=2.0)).detect(image)}
+    for tag_id in DUCKIETOWN_TAGS[name]:
+        found = {d.tag_id: d for d in detector.detect_tag(image, tag_id)}
+        assert tag_id in found, tag_id
+        error = np.linalg.norm(found[tag_id].corners_px - full[tag_id].corners_px, axis=1)
+        assert error.max() < 0.5, (tag_id, error)
+        if tag_id not in coarse:  # found by the retry: the full search's own detections
+            assert found.keys() == full.keys()
+    assert detector.detect_tag(image)  # any tag: the first search's
+
+
+def test_the_frame_search_is_the_full_search_without_coarse_first() -> None:
+    image = _gray(PHOTOS / "duckietown" / "test_image_multiple_01.png")
+    detector = TagDetector(DetectorParams(coarse_first=False))
+    assert [d.tag_id for d in detector.detect_tag(image, 22)] == DUCKIETOWN_TAGS[
+        "test_image_multiple_01.png"
+    ]
+    # A missing tag is searched for at full resolution, which finds every tag there is.
+    everything = [d.tag_id for d in TagDetector().detect_tag(image, 999)]
+    assert everything == DUCKIETOWN_TAGS["test_image_multiple_01.png"]

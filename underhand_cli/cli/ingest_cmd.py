@@ -259,6 +259,15 @@ def frames(
         int | None,
         typer.Option("--tag-id", help="Id of the POM tag (default: the lowest id in each frame)."),
     ] = None,
+    full_search: Annotated[
+        bool,
+        typer.Option(
+            "--full-search",
+            help="apriltag: search every frame at full resolution (default: at half "
+            "resolution first, at full only when the POM tag is not found there; faster, "
+            "but a frame's smaller other tags may be missing from /tag/detections).",
+        ),
+    ] = False,
     camera_in_palm: Annotated[
         str | None,
         typer.Option(
@@ -350,7 +359,9 @@ def frames(
                 frame_source,
                 intrinsics,
                 tag_size,
-                detector_params=DetectorParams(family=family, detector=detector_kind),
+                detector_params=DetectorParams(
+                    family=family, detector=detector_kind, coarse_first=not full_search
+                ),
                 tag_id=tag_id,
                 T_palm_camera=T_palm_camera,
                 T_tag_pom=T_tag_pom,
@@ -390,6 +401,7 @@ def frames(
                 tag_to_pom=tag_to_pom,
                 tag_family=family.value,
                 detector=detector_kind.value,
+                search="full" if full_search else "coarse-first",
                 tag_size_m=repr(tag_size),
                 tag_id="" if tag_id is None else str(tag_id),
                 motors="" if motors is None else str(motors),

@@ -175,6 +175,10 @@ class CornerRefinement(str, Enum):
     APRILTAG = "apriltag"
 
 
+#: ``quad_decimate`` of the first, half-resolution search of ``coarse_first``.
+_COARSE_DECIMATE = 2.0
+
+
 @dataclass(frozen=True)
 class DetectorParams:
     """Parameters of :class:`TagDetector`.
@@ -185,6 +189,10 @@ class DetectorParams:
         decimate: ``apriltag`` only: the C library's ``quad_decimate`` (1: full image).
         blur: ``apriltag`` only: the C library's ``quad_sigma``, px (0: no blur).
         refine_edges: ``apriltag`` only: the C library's edge refinement.
+        coarse_first: ``apriltag`` with ``decimate`` 1 only, and only in
+            :meth:`TagDetector.detect_tag` (the frame pipeline): search each frame at half
+            resolution first (``quad_decimate`` 2, the quads refined on the full image) and
+            at full resolution only when that finds no tag or not the wanted one.
         refinement: ``opencv`` only (so are the parameters below): corner refinement method.
         edge_search_px: Half-width of the first edge search, px (the coarse corners are
             within about 1.5 px of the edge).
@@ -211,6 +219,7 @@ class DetectorParams:
     decimate: float = 1.0
     blur: float = 0.0
     refine_edges: bool = True
+    coarse_first: bool = True
     refinement: CornerRefinement = CornerRefinement.EDGES
     edge_search_px: float = 2.5
     max_refine_shift_px: float = 4.0
@@ -334,18 +343,53 @@ class TagDetector:
     def __init__(self, params: DetectorParams | None = None) -> None:
         self.params = params or DetectorParams()
         self._apriltag: AprilTag3Detector | None = None
+        self._coarse: AprilTag3Detector | None = None
         if self.params.detector is DetectorKind.APRILTAG:
-            self._apriltag = AprilTag3Detector(
-                self.params.family.value,
-                decimate=self.params.decimate,
-                blur=self.params.blur,
-                refine_edges=self.params.refine_edges,
-                # tag16h5's codes are 5 bits apart: one corrected bit already lets noise and
-                # texture decode as tags (a render shows one); the others correct one bit.
-                max_hamming=0 if self.params.family is TagFamily.TAG16H5 else 1,
-            )
+            self._apriltag = self._c_library(self.params.decimate)
+            if self.params.coarse_first and self.params.decimate == 1.0:
+                self._coarse = self._c_library(_COARSE_DECIMATE)
             return
         self._init_opencv()
+
+    def _c_library(self, decimate: float) -> AprilTag3Detector:
+        return AprilTag3Detector(
+            self.params.family.value,
+            decimate=decimate,
+            blur=self.params.blur,
+            refine_edges=self.params.refine_edges,
+            # tag16h5's codes are 5 bits apart: one corrected bit already lets noise and
+            # texture decode as tags (a render shows one); the others correct one bit.
+            max_hamming=0 if self.params.family is TagFamily.TAG16H5 else 1,
+        )
+
+    def detect_tag(self, image: npt.NDArray[Any], tag_id: int | None = None) -> list[TagDetection]:
+        """Detect tags in a frame in which one tag is wanted: ``tag_id``, or (None) any.
+
+        With :attr:`DetectorParams.coarse_first` the C library searches the frame at half
+        resolution first and returns what it found there if that includes the wanted tag
+        (its corners are refined on the full image, so they stay sub-pixel); else, and with
+        every other setting, this is :meth:`detect`. A frame's smaller other tags may then be
+        missing from the result: the full search finds every tag of a real photo here, the
+        half-resolution search 21 of 29 (``docs/results.md``).
+        """
+        if self._coarse is not None:
+            gray = _as_gray(image)
+            found = self._c_library_detections(self._coarse, gray)
+            if (found and tag_id is None) or any(d.tag_id == tag_id for d in found):
+                return found
+            return self._c_library_detections(self._apriltag, gray)
+        return self.detect(image)
+
+    def _c_library_detections(
+        self, detector: AprilTag3Detector | None, gray: npt.NDArray[np.uint8]
+    ) -> list[TagDetection]:
+        assert detector is not None
+        return _sorted(
+            [
+                TagDetection(tag_id, corners, margin, self.params.refine_edges)
+                for tag_id, corners, margin in detector.detect(gray)
+            ]
+        )
 
     def _init_opencv(self) -> None:
         import cv2
@@ -376,12 +420,7 @@ class TagDetector:
         """
         gray = _as_gray(image)
         if self._apriltag is not None:
-            return _sorted(
-                [
-                    TagDetection(tag_id, corners, margin, self.params.refine_edges)
-                    for tag_id, corners, margin in self._apriltag.detect(gray)
-                ]
-            )
+            return self._c_library_detections(self._apriltag, gray)
         corners, ids, _ = self._detector.detectMarkers(gray)
         id_list = np.asarray(ids if ids is not None else [], dtype=np.int64).reshape(-1)
         if id_list.size == 0:

@@ -321,6 +321,7 @@ def detect_frames(
     workers: int = 2,
     on_frame: ProgressCallback | None = None,
     keep_images: bool = False,
+    tag_id: int | None = None,
 ) -> Iterator[FrameResult]:
     """Detect tags and their poses in every frame of ``source``, in frame order.
 
@@ -331,6 +332,8 @@ def detect_frames(
         workers: Worker threads (>= 1).
         on_frame: Progress callback ``(frames done, total or 0)``.
         keep_images: Keep each frame's image in :attr:`FrameResult.image`.
+        tag_id: The tag wanted in each frame (None: any), for
+            :meth:`~underhand_cli.ingest.apriltag.TagDetector.detect_tag`'s coarse search.
 
     Raises:
         DetectionError: A frame cannot be read.
@@ -343,7 +346,7 @@ def detect_frames(
 
     def work(ref: FrameRef, load: Callable[[], UInt8Array]) -> FrameResult:
         image = load()
-        detections = tuple(detectors.get().detect(image))
+        detections = tuple(detectors.get().detect_tag(image, tag_id))
         poses = tuple(estimator.estimate(d) for d in detections)
         return FrameResult(
             frame=ref,

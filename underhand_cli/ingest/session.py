@@ -267,7 +267,13 @@ def build_session_records(
     first_t: int | None = None
     last_t: int | None = None
     results = detect_frames(
-        source, estimator, params, workers=workers, on_frame=on_frame, keep_images=embed_images
+        source,
+        estimator,
+        params,
+        workers=workers,
+        on_frame=on_frame,
+        keep_images=embed_images,
+        tag_id=tag_id,
     )
     for result in results:
         frames += 1
