@@ -187,6 +187,20 @@ def bench_speed(n_frames: int, repeats: int, photos: Path, markdown: bool) -> No
                     [name, f"{len(real)} real photos, detect only", "1", f"{tags // repeats} tags",
                      f"{n / elapsed:.0f}"]
                 )  # fmt: skip
+                # The frame pipeline's search for one wanted tag: each photo's lowest id
+                # (coarse first, then full resolution if it is missing; see detect_tag).
+                wanted = [min((d.tag_id for d in detector.detect(g)), default=None) for g in real]
+                start = time.perf_counter()
+                hits = sum(
+                    any(d.tag_id == w for d in detector.detect_tag(g, w))
+                    for _ in range(repeats)
+                    for g, w in zip(real, wanted, strict=True)
+                )
+                elapsed = time.perf_counter() - start
+                rows.append(
+                    [name, f"{len(real)} real photos, the lowest id wanted", "1",
+                     f"{hits // repeats}/{len(real)}", f"{n / elapsed:.0f}"]
+                )  # fmt: skip
     _table(
         "Speed: 640x480 frames; renders with one tag36h11: decode + detect + refine + pose",
         ["detector", "input", "workers", "found", "frames/s"],
