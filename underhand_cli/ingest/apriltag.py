@@ -377,13 +377,13 @@ class TagDetector:
             found = self._c_library_detections(self._coarse, gray)
             if (found and tag_id is None) or any(d.tag_id == tag_id for d in found):
                 return found
+            assert self._apriltag is not None  # made beside the coarse one
             return self._c_library_detections(self._apriltag, gray)
         return self.detect(image)
 
     def _c_library_detections(
-        self, detector: AprilTag3Detector | None, gray: npt.NDArray[np.uint8]
+        self, detector: AprilTag3Detector, gray: npt.NDArray[np.uint8]
     ) -> list[TagDetection]:
-        assert detector is not None
         return _sorted(
             [
                 TagDetection(tag_id, corners, margin, self.params.refine_edges)

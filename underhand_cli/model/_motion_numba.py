@@ -227,13 +227,11 @@ def _kink_limit(c, c0, dc, s0, du, frac, jlo, jhi, par, fac):  # type: ignore[no
 
 
 @numba.njit(**_JIT_INLINE)
-def _carve(region, F, P):  # type: ignore[no-untyped-def]
-    """The views of one thread's scratch ``region``: ``(c0, du, s_in)``, the state and
-    term arrays ``ws1``, the linear-algebra arrays ``ws2``, and the length used (which
-    :func:`_scratch_size` must match)."""
+def _io_views(region, F, P):  # type: ignore[no-untyped-def]
+    """The first views of one thread's scratch ``region``, a hypothesis's input and output:
+    ``c0`` (2F), ``du`` (F), ``s_in`` (F), the result ``c`` (2F) and its tensions ``tens``
+    (F), and the offset after them. :func:`_carve` lays out the rest after these."""
     n = 2 * F
-    m = n + P
-    nu = F + P
     off = 0
     c0 = numba.carray(_address(region, off), n)  # type: ignore[call-arg]
     off += n
@@ -243,13 +241,25 @@ def _carve(region, F, P):  # type: ignore[no-untyped-def]
     off += F
     c = numba.carray(_address(region, off), n)  # type: ignore[call-arg]
     off += n
+    tens = numba.carray(_address(region, off), F)  # type: ignore[call-arg]
+    off += F
+    return c0, du, s_in, c, tens, off
+
+
+@numba.njit(**_JIT_INLINE)
+def _carve(region, F, P):  # type: ignore[no-untyped-def]
+    """The views of one thread's scratch ``region``: ``(c0, du, s_in)``, the state and
+    term arrays ``ws1``, the linear-algebra arrays ``ws2``, and the length used (which
+    :func:`_scratch_size` must match)."""
+    n = 2 * F
+    m = n + P
+    nu = F + P
+    c0, du, s_in, c, tens, off = _io_views(region, F, P)
     lam = numba.carray(_address(region, off), P)  # type: ignore[call-arg]
     off += P
     lam0 = numba.carray(_address(region, off), P)  # type: ignore[call-arg]
     off += P
     s0 = numba.carray(_address(region, off), F)  # type: ignore[call-arg]
-    off += F
-    tens = numba.carray(_address(region, off), F)  # type: ignore[call-arg]
     off += F
     d = numba.carray(_address(region, off), 2 * P)  # type: ignore[call-arg]
     off += 2 * P
@@ -552,13 +562,8 @@ def _solve_chunks(  # type: ignore[no-untyped-def]
     if off + size > buf.shape[0]:
         raise AssertionError("scratch buffer too small")
     region, _ = _view(buf, off, size)
-    # The input and output views of _carve's layout (c0, du, s_in, c, ..., tens): only
-    # these five here, as carving all thirty cost a second of compilation.
-    c0 = numba.carray(_address(region, 0), n)  # type: ignore[call-arg]
-    du = numba.carray(_address(region, n), F)  # type: ignore[call-arg]
-    s_in = numba.carray(_address(region, n + F), F)  # type: ignore[call-arg]
-    c = numba.carray(_address(region, n + 2 * F), n)  # type: ignore[call-arg]
-    tens = numba.carray(_address(region, 2 * n + 3 * F + 2 * P), F)  # type: ignore[call-arg]
+    # Only the input and output views here: carving all thirty cost a second of compilation.
+    c0, du, s_in, c, tens, _ = _io_views(region, F, P)
     while True:
         chunk: int = _claim(counter)  # type: ignore[call-arg]
         if chunk >= n_chunks:
@@ -656,7 +661,8 @@ def solve_numba(
         _floats(limits[:, 1]),
         _floats(np.zeros(n) if rest is None else rest),
     )
-    buf = np.empty(n_workers * _scratch_stride(F, len(arrays.pairs)))  # per-thread scratch
+    stride = _scratch_stride(F, len(arrays.pairs))
+    buf = np.empty(n_workers * stride)  # per-thread scratch
     out = (out_c, out_ok, out_it, out_t)
     shape = (F, len(arrays.pairs))
     if n_workers == 1 or shape not in _COMPILED:
@@ -669,7 +675,6 @@ def solve_numba(
     else:
         counter = np.zeros(1, dtype=np.int64)  # chunks claimed so far
         n_chunks = max(n_workers, -(-N // _CHUNK))
-        stride = _scratch_stride(F, len(arrays.pairs))
 
         def work(w: int) -> None:
             _solve_chunks(c0, du, s_in, geom, par, ipar, *out, buf, w * stride, counter, n_chunks)
