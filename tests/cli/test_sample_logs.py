@@ -26,7 +26,7 @@ SAMPLES = Path(__file__).resolve().parents[2] / "sample_logs"
 
 @pytest.mark.parametrize(
     ("name", "hand", "seed", "joints", "failed"),
-    [("model_o_paper.mcap", "model_o", "7", 6, "1"), ("t42_paper.mcap", "t42", "3", 4, "2")],
+    [("model_o_paper.mcap", "model_o", "7", 6, "0"), ("t42_paper.mcap", "t42", "3", 4, "0")],
 )
 def test_simulated_sample(name: str, hand: str, seed: str, joints: int, failed: str) -> None:
     summary = summarize(SAMPLES / name)
@@ -46,7 +46,7 @@ def test_simulated_sample(name: str, hand: str, seed: str, joints: int, failed: 
     assert meta["hand_name"] == hand
     assert meta["seed"] == seed
     assert meta["noise_profile"] == "paper"
-    # The physical hand refuses a twiddle that snaps through (Model O 1, T42 2 here).
+    # Every twiddle of the physical hand solved (folds snap through, docs/hands.md).
     assert meta["failed_steps"] == failed
     assert meta["simulated_hand"] == "physical"
     session = load_session(SAMPLES / name)
@@ -75,13 +75,13 @@ def test_estimate_sample() -> None:
     assert log.metadata["input.underhand"]["seed"] == "7"
     # Golden figures of the run that wrote the sample (the README's command, seed 0).
     # On the physical hand's sample (closed grasp, springs preloaded to -2.5 rad, stops),
-    # estimated with the motion model's stops and one-sided tendons, the filter converges
-    # after 36 iterations; the estimate (the refinement, kept for its lower fit cost) ends
-    # 0.231 rad off (filter alone 0.129 rad): the estimator is reworked in the next issue.
+    # estimated with the motion model's stops and one-sided tendons, the filter does not
+    # converge (its spread stays above 0.01 rad); the estimate (the refinement, kept for its
+    # lower fit cost) ends 0.079 rad off (filter alone 0.050 rad).
     assert log.metadata["underhand.estimate"] == {
         "failed_solves": "60",
-        "converged": "true",
-        "iterations_to_converge": "36",
+        "converged": "false",
+        "iterations_to_converge": "null",
     }
     summary = log.messages["/estimate/summary"][0].data
     assert summary is not None
@@ -91,4 +91,4 @@ def test_estimate_sample() -> None:
     error = max(
         abs(a - b) for a, b in zip(summary["final_config"], truth["positions"], strict=True)
     )
-    assert error < 0.24
+    assert 0.07 < error < 0.09

@@ -563,3 +563,54 @@ def test_a_grasp_past_a_limit_is_settled_onto_the_stop() -> None:
         rtol=0,
         atol=1e-9,
     )
+
+
+def test_a_fold_snaps_through_to_a_minimum_downhill() -> None:
+    """Where the equilibrium the physical hand follows vanishes (a fold), the hand snaps
+    through to a constrained energy minimum below where it was, and its motors move as
+    commanded, so the log and the hand keep agreeing. The session (Table 1's object C, seed
+    0, no noise) crosses a fold at its 7th twiddle, where the path follower alone fails."""
+    from underhand_cli.model.stops import _equilibrium_with_stops, _tendon_stretch
+
+    hand = load_hand("model_o")
+    rng = np.random.default_rng([0, 11])
+    spec = GraspSpec(width_range=(0.045, 0.055), pom_offset_range=(0.025, 0.04), pom_tilt=0.2)
+    sim = SimulatedHand(hand, noise_profile("none"), rng, spec=spec, joint_stops=True)
+    model, arrays = sim.model, sim.model.arrays
+    kdiag = np.tile(arrays.stiffness, hand.n_fingers)
+
+    def energy(c: FloatArray, motors: FloatArray) -> float:
+        s = np.maximum(_tendon_stretch(arrays, c, motors), 0.0)
+        rest = c - hand.rest_angles
+        return 0.5 * float(kdiag @ rest**2) + 0.5 * arrays.k_tendon * float(s @ s)
+
+    u0, commanded, folds = sim.motors.copy(), sim.motors.copy(), 0
+    for _ in range(12):
+        target = u0 + rng.normal(0.0, 0.05, size=u0.shape)
+        du = target - commanded
+        c0, m0 = sim.config.copy(), sim.motors.copy()
+        follower = solve_with_stops(model, c0, m0, du, distances=sim.distances, snap=False)
+        assert sim.execute(du), "a step of the physical hand failed"
+        commanded = target
+        np.testing.assert_allclose(sim.motors, commanded, rtol=0, atol=1e-12)
+        if follower.ok:
+            np.testing.assert_array_equal(sim.config, follower.config)
+            continue
+        folds += 1
+        c1 = sim.config
+        assert float(np.max(np.abs(c1 - c0))) > 0.05  # it did snap
+        assert energy(c1, sim.motors) < energy(c0, sim.motors)
+        polished, ok, _ = _equilibrium_with_stops(
+            arrays,
+            hand.joint_limits,
+            c1,
+            sim.motors,
+            sim.distances,
+            model.settings,
+            hand.rest_angles,
+        )
+        assert ok  # a constrained minimum (positive definite reduced Hessian)
+        np.testing.assert_allclose(polished, c1, rtol=0, atol=1e-9)
+        assert _inside(hand, c1, JOINT_STOP_TOLERANCE_RAD)
+    assert folds >= 1
+    assert sim.failed_steps == 0

@@ -25,8 +25,9 @@ cannot push), the springs are neutral at the description's rest angles, and a st
 as the constrained energy minimum at the *absolute* motor positions (the tendon stretch
 ``s_i = r_m u_i - r_p theta_p - r_d theta_d``, motor zero = no tendon wound). A joint that
 meets its stop stays there (within :data:`JOINT_STOP_TOLERANCE_RAD`) while the rest of the
-hand and the object keep moving, as on the real hand; a step whose equilibrium vanishes on
-the way (a snap-through) is refused. See :func:`solve_with_stops`. Its grasps are closed on
+hand and the object keep moving, as on the real hand; where the equilibrium it follows
+vanishes on the way (a fold), the hand snaps through to the minimum the energy descends to,
+as a real hand does while its motors keep moving. See :func:`solve_with_stops`. Its grasps are closed on
 an object (:mod:`~underhand_cli.model.closing`). ``joint_stops=False`` (``--ideal``) is the
 estimator's own model: ``execute`` is the motion model's step and grasps are sampled.
 

@@ -284,6 +284,7 @@ def solve_with_stops(
     du: FloatArray,
     *,
     distances: FloatArray | None = None,
+    snap: bool = True,
 ) -> StopSolve:
     """The equilibrium of a hand with joint stops after the motor step ``du``.
 
@@ -298,8 +299,12 @@ def solve_with_stops(
     sign of its stretch) around a Newton-KKT solve with the exact Lagrangian Hessian,
     following the motor path in sub-steps of at most 0.05 rad, each warm-started from the
     last. A sub-step that does not converge to a minimum, or moves a joint by more than
-    0.3 rad (the equilibrium it followed vanished: a snap-through), is retried at half the
-    size, up to three times; then the step fails. Where no stop is met and every tendon stays
+    0.3 rad (the equilibrium it followed vanished: a fold), is retried at half the size, up
+    to three times; then the hand snaps through (:func:`_snap`): it descends to the energy
+    minimum downhill of where it was at the end of that sub-step, and follows the rest of
+    the motor path from there. The step fails only if that descent ends at no minimum
+    (``snap=False``: at the fold itself, the behaviour before snap-throughs were modelled).
+    Where no stop is met and every tendon stays
     taut this is the motion model's ``G`` (same energy, same constraints;
     ``tests/model/test_sim.py`` checks it to 1e-9 rad).
 
@@ -310,6 +315,7 @@ def solve_with_stops(
         motors: ``(F,) float64, rad``: the current absolute motor positions.
         du: ``(F,) float64, rad``: the motor step.
         distances: ``(P,) m``: the rigid contact distances (default: those of ``config``).
+        snap: Snap through a fold (see above) instead of failing there.
     """
     arrays = model.arrays
     c0 = np.asarray(config, dtype=np.float64).copy()
@@ -333,7 +339,7 @@ def solve_with_stops(
             )
             total += its
             # A sub-step that moves a joint far has crossed a fold (the equilibrium it
-            # followed vanished, a snap-through): retry finer, then refuse.
+            # followed vanished, a snap-through): retry finer, then snap.
             ok = ok and float(np.max(np.abs(c_new - c))) <= _STOP_MAX_JOINT_STEP_RAD
             if not ok:
                 break
@@ -341,9 +347,77 @@ def solve_with_stops(
         if ok:
             tension = arrays.k_tendon * _tendon_stretch(arrays, c, u0 + step)
             return StopSolve(config=c, ok=True, iterations=total, tension=tension)
-        pieces *= 2
+        if _ < 3:
+            pieces *= 2
+    # The equilibrium the hand followed vanishes within the finest sub-step (a fold): the
+    # hand snaps through to the minimum that the energy descends to from where it was, at
+    # the end of that sub-step, and follows the rest of the motor path from there.
+    frac = done + (1.0 - done) / pieces
+    ok = False
+    if snap:
+        c_snap, ok, its = _snap(arrays, limits, c, u0 + frac * step, d, model.settings, rest)
+        total += its
+    if ok and frac < 1.0 - 1e-12:
+        after = solve_with_stops(model, c_snap, u0 + frac * step, (1.0 - frac) * step, distances=d)
+        c_snap, ok, total = after.config, after.ok, total + after.iterations
+    if ok:
+        tension = arrays.k_tendon * _tendon_stretch(arrays, c_snap, u0 + step)
+        return StopSolve(config=c_snap, ok=True, iterations=total, tension=tension)
     tension = arrays.k_tendon * _tendon_stretch(arrays, c0, u0)
     return StopSolve(config=c0, ok=False, iterations=total, tension=tension)
+
+
+def _snap(
+    arrays: HandArrays,
+    limits: FloatArray,
+    c_start: FloatArray,
+    motors: FloatArray,
+    distances: FloatArray,
+    settings: SolverSettings,
+    rest: FloatArray,
+) -> tuple[FloatArray, bool, int]:
+    """A snap-through: the constrained energy minimum reached by descending from
+    ``c_start`` ``(n,) rad`` at the absolute ``motors`` ``(F,) rad``, when the equilibrium
+    the hand was on no longer exists there.
+
+    Quasi-static: the hand's dynamics dissipate into the minimum downhill of where it was.
+    The descent is SLSQP on the spring and one-sided tendon energy, with the rigid-grasp
+    distances as equality constraints and the joint limits as bounds (``c_start`` satisfies
+    both); its end is polished by :func:`_equilibrium_with_stops`, which also checks that
+    it is a minimum (a positive definite reduced Hessian). Returns ``(c, ok, iterations)``.
+    """
+    from scipy.optimize import minimize
+
+    F = len(motors)
+    r = arrays.radii
+    kdiag = np.tile(arrays.stiffness, F)
+    rvec = np.tile(r, F)
+    finger = np.repeat(np.arange(F), 2)
+    d = distances[None, :]
+
+    def energy(c: FloatArray) -> tuple[float, FloatArray]:
+        s = np.maximum(_tendon_stretch(arrays, c, motors), 0.0)
+        e = 0.5 * float(kdiag @ (c - rest) ** 2) + 0.5 * arrays.k_tendon * float(s @ s)
+        return e, np.asarray(kdiag * (c - rest) - arrays.k_tendon * s[finger] * rvec)
+
+    def rigidity(c: FloatArray) -> FloatArray:
+        return np.asarray(_constraint_terms(arrays, c[None], d).h[0], dtype=np.float64)
+
+    def rigidity_jac(c: FloatArray) -> FloatArray:
+        return np.asarray(_constraint_terms(arrays, c[None], d).A[0], dtype=np.float64)
+
+    res = minimize(
+        energy,
+        c_start,
+        jac=True,
+        method="SLSQP",
+        bounds=list(map(tuple, limits)),
+        constraints=[{"type": "eq", "fun": rigidity, "jac": rigidity_jac}],
+        options={"maxiter": 500, "ftol": 1e-14},
+    )
+    c = np.clip(np.asarray(res.x, dtype=np.float64), limits[:, 0], limits[:, 1])
+    c_new, ok, its = _equilibrium_with_stops(arrays, limits, c, motors, distances, settings, rest)
+    return c_new, ok, int(res.nit) + its
 
 
 def physical_tension(model: MotionModel, config: FloatArray) -> FloatArray:
