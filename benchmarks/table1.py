@@ -119,6 +119,8 @@ class Run:
     worst_past_limit: float = 0.0
     filter_spread: float | None = None  # max per-joint std the filter reported at convergence
     calibrated: bool | None = None  # filter error at convergence <= 3x its per-joint std
+    # A run that did not converge: the same test at its last estimation step.
+    calibrated_unconverged: bool | None = None
     refinement_kept: bool = True
 
 
@@ -165,6 +167,12 @@ def run_one(
         report = result.reports[k - 1]
         spread = float(np.max(report.spread))
         calibrated = bool(np.all(np.abs(report.mean - truth[k]) <= 3.0 * report.spread))
+    calibrated_unconverged = None
+    if k is None:
+        last = [r for r in result.reports if r.phase == "estimate" and r.observed][-1]
+        calibrated_unconverged = bool(
+            np.all(np.abs(last.mean - truth[last.state]) <= 3.0 * last.spread)
+        )
     refined = result.final_config
     # The simulated hand has no joint stops by default (underhand_cli/model/sim.py): count the true
     # states that are past a joint limit of the hand description, and by how much.
@@ -186,6 +194,7 @@ def run_one(
         worst_past_limit=float(np.max(excess)),
         filter_spread=spread,
         calibrated=calibrated,
+        calibrated_unconverged=calibrated_unconverged,
         refinement_kept=result.refinement_kept,
     )
 
@@ -231,6 +240,7 @@ class Totals:
     worst_past_limit: float
     mean_filter_at_convergence: float | None = None
     calibrated: int = 0
+    calibrated_unconverged: int = 0
     refinement_kept: int = 0
 
     @property
@@ -257,6 +267,7 @@ def totals(runs: list[Run]) -> Totals:
         if (fe := [r.filter_error for r in runs if r.filter_error is not None])
         else None,
         calibrated=sum(bool(r.calibrated) for r in runs),
+        calibrated_unconverged=sum(bool(r.calibrated_unconverged) for r in runs),
         refinement_kept=sum(r.refinement_kept for r in runs),
     )
 
@@ -312,7 +323,9 @@ def table(runs: list[Run], args: argparse.Namespace, command: str) -> str:
         f"* Calibration: runs whose filter error at convergence is within 3× the per-joint "
         f"std it reported (every joint): **{t.calibrated}/{t.runs} "
         f"({100 * t.calibrated / t.runs:.0f}%)**; goal ≥ 80%: "
-        f"{_verdict(t.calibrated >= 0.8 * t.runs)}.",
+        f"{_verdict(t.calibrated >= 0.8 * t.runs)}. Of the {t.runs - t.converged} runs that "
+        f"did not converge, {t.calibrated_unconverged} report a spread that covers their error "
+        "(3×, every joint) at their last estimation step.",
         f"* Mean max joint error of the 100-particle tracker at the final state: "
         f"**{t.mean_filter_final:.3f} rad**; goal ≤ 0.10 rad: "
         f"{_verdict(t.mean_filter_final <= 0.10)}.",
@@ -406,6 +419,13 @@ def main() -> None:
         default=None,
         help="comma-separated amplitudes: run the protocol at each and compare them",
     )
+    parser.add_argument(
+        "--seed-offset",
+        type=int,
+        default=0,
+        help="added to every trial's seed: sessions Table 1 does not use (e.g. to choose a "
+        "setting on them)",
+    )
     parser.add_argument("--noise", default="paper")
     parser.add_argument("--hands", default="model_o,t42")
     parser.add_argument("--section", default=None, help="results.md section (default table1-NOISE)")
@@ -441,7 +461,7 @@ def main() -> None:
         for hand in args.hands.split(","):
             for obj, spec in OBJECTS[hand].items():
                 for g in range(args.grasps):
-                    seed = 1000 * list(OBJECTS[hand]).index(obj) + g
+                    seed = 1000 * list(OBJECTS[hand]).index(obj) + g + args.seed_offset
                     # The first run of each hand at the headline amplitude is also drawn.
                     first = g == 0 and obj == next(iter(OBJECTS[hand])) and tw == args.twiddle
                     fig = figure_path(section, hand) if first and not args.no_write else None

@@ -213,3 +213,29 @@ def test_a_session_of_one_motor_state_is_refused(model_o: MotionModel) -> None:
     with pytest.raises(LogSchemaError, match=r"/hand/actuation: 1 motor state; estimation needs"):
         ParticleFilter(model_o, one, EstimatorSettings(particles=50), np.random.default_rng(0))
     assert LogSchemaError.exit_code == 2
+
+
+@pytest.mark.parametrize(
+    ("hand_name", "particles", "seed"),
+    [("model_o", 10_000, 1), ("model_o", 10_000, 2), ("t42", 1000, 2)],
+)
+def test_the_reported_spread_covers_the_error_on_a_noiseless_session(
+    hand_name: str, particles: int, seed: int
+) -> None:
+    """When the filter converges on a noiseless session of its own model, its true error is
+    within 3x the per-joint std it reports, on every joint (the calibration that
+    ``benchmarks/table1.py`` measures). Measured on seeds 0-5 of each hand: the error is at
+    most 0.77x the std at the default stage move (0.2); at 0.05 it was up to 15.7x (5 of
+    12 sessions outside 3x, these three among them)."""
+    model = MotionModel(load_hand(hand_name))
+    session = make_session(hand_name, "none", seed=seed, steps=40)
+    settings = EstimatorSettings(
+        particles=particles, sigma_position=1e-4, sigma_rotation=2e-3, refine=False
+    )
+    pf = ParticleFilter(model, session, settings, np.random.default_rng(0))
+    at_convergence = next((r for r in pf if r.converged), None)
+    assert at_convergence is not None, "the filter did not converge"
+    assert session.truth_config is not None
+    error = np.abs(at_convergence.mean - session.truth_config[at_convergence.state])
+    assert np.max(at_convergence.spread) < settings.convergence_spread
+    assert np.all(error <= 3.0 * at_convergence.spread), (error, at_convergence.spread)

@@ -254,27 +254,21 @@ class ParticleFilter(Iterator[StepReport]):
     def _obs(self, k: int) -> Pose:
         return Pose(self.session.pom_R[k], self.session.pom_t[k])
 
-    def _set_anchor(self, k: int, obs: Pose) -> None:
+    def _set_anchor(self, k: int, obs: Pose, c: FloatArray | None = None) -> None:
         """Anchor the POM predictions at the observation ``obs`` of state ``k``.
 
         Each hypothesis keeps the POM pose the observation implies in its grasp frame,
-        ``T_grasp_pom = inv(G(c_a)) f_a`` (eq. 8 with ``a`` the anchor state).
+        ``T_grasp_pom = inv(G(c_a)) f_a`` (eq. 8 with ``a`` the anchor state); ``c``
+        ``(N, n) rad`` are the hypotheses at that state (default: the current ones).
+
+        Between tempering stages the set is resampled and roughened at the anchor state
+        itself; every hypothesis predicted ``f_a`` there (``G(c_a) T_grasp_pom = f_a``), so
+        a roughened hypothesis is anchored afresh the same way, in its own grasp frame.
         """
-        g = self.model.grasp_frames(self.c)
+        g = self.model.grasp_frames(self.c if c is None else c)
         self.anchor = compose(invert(g), Pose(obs.R[None], obs.t[None]))
         self.anchor_obs = obs
         self.anchor_state = k
-
-    def _carry(self, idx: npt.NDArray[np.int64], c_from: FloatArray, c_to: FloatArray) -> None:
-        """Resampling and roughening at the anchor state, between tempering stages:
-        hypothesis ``i`` takes its ancestor's POM at that state,
-        ``G(c_from[i]) T_grasp_pom[idx[i]]`` (the anchor observation, up to rounding), and
-        re-expresses it in its own (roughened) grasp frame ``G(c_to[i])``."""
-        if self.anchor is None:
-            return
-        M = Pose(self.anchor.R[idx], self.anchor.t[idx])
-        P = compose(self.model.grasp_frames(c_from), M)
-        self.anchor = compose(invert(self.model.grasp_frames(c_to)), P)
 
     def _log_likelihood(
         self, obs: Pose, ok: npt.NDArray[np.bool_]
@@ -377,10 +371,10 @@ class ParticleFilter(Iterator[StepReport]):
             if beta >= 1.0 - 1e-12 or stages >= s.max_stages or gap:
                 return min(beta, 1.0), stages, extra_failed
             idx = systematic(normalise(self.lw), self.rng, len(self.lw))
-            ancestors = c_prev[idx]
-            c_prev, s_prev = self._roughened(ancestors, s_prev[idx], s.stage_move)
+            c_prev, s_prev = self._roughened(c_prev[idx], s_prev[idx], s.stage_move)
             self.lw = np.zeros(len(idx))
-            self._carry(idx, ancestors, c_prev)
+            assert self.anchor_obs is not None
+            self._set_anchor(k - 1, self.anchor_obs, c_prev)
             result = self.model.step(c_prev, du, s_prev)
             extra_failed += result.failed
             self.c = result.c

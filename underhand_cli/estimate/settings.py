@@ -38,7 +38,10 @@ class EstimatorSettings:
         respread_after: Re-spread the particles after this many rejected observations.
         max_stages: Most tempering stages per observation (each costs one G step).
         stage_move: Roughening between tempering stages, as a fraction of each joint's
-            std (the annealed particle filter's diffusion).
+            std (the annealed particle filter's diffusion). 0.2: the smallest at which the
+            filter's reported spread covered its error on every noiseless session of its
+            own model measured (``docs/estimator.md``, "The stage move"); at 0.05 the cloud
+            collapsed onto a few ancestors and "converged" while far off.
         prior_low: ``(n,)`` lower bounds of the uniform prior, rad (None: the hand's).
         prior_high: ``(n,)`` upper bounds of the uniform prior, rad (None: the hand's).
         refine: Run the batch least-squares refinement after the filter.
@@ -62,7 +65,7 @@ class EstimatorSettings:
     outlier_sigma: float = 200.0
     respread_after: int = 3
     max_stages: int = 12
-    stage_move: float = 0.05
+    stage_move: float = 0.2
     prior_low: tuple[float, ...] | None = None
     prior_high: tuple[float, ...] | None = None
     refine: bool = True

@@ -27,9 +27,10 @@ as the constrained energy minimum at the *absolute* motor positions (the tendon 
 meets its stop stays there (within :data:`JOINT_STOP_TOLERANCE_RAD`) while the rest of the
 hand and the object keep moving, as on the real hand; where the equilibrium it follows
 vanishes on the way (a fold), the hand snaps through to the minimum the energy descends to,
-as a real hand does while its motors keep moving. See :func:`solve_with_stops`. Its grasps are closed on
-an object (:mod:`~underhand_cli.model.closing`). ``joint_stops=False`` (``--ideal``) is the
-estimator's own model: ``execute`` is the motion model's step and grasps are sampled.
+as a real hand does while its motors keep moving. See :func:`solve_with_stops`. Its grasps
+are closed on an object (:mod:`~underhand_cli.model.closing`). ``joint_stops=False``
+(``--ideal``) is the estimator's own model: ``execute`` is the motion model's step and grasps
+are sampled.
 
 Every random number comes from the injected :class:`numpy.random.Generator`.
 """
