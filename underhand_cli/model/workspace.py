@@ -159,7 +159,7 @@ def _follow(
             for i in range(F):
                 du = np.zeros(F)
                 du[i] = _FD_RAD
-                fd = solve_with_stops(model, c, u, du, distances=distances)
+                fd = solve_with_stops(model, c, u, du, distances=distances, snap=False)
                 if not fd.ok:
                     J[:, i] = 0.0
                     continue
@@ -168,7 +168,9 @@ def _follow(
             big = float(np.max(np.abs(step)))
             if big > _MAX_DU_RAD:
                 step *= _MAX_DU_RAD / big
-            solved = solve_with_stops(model, c, u, step, distances=distances)
+            # No snap-through: a jump off the equilibrium is not travel along the line, so
+            # the line ends at the fold (the reason "fold").
+            solved = solve_with_stops(model, c, u, step, distances=distances, snap=False)
             last_ok = solved.ok
             if not solved.ok:
                 break
