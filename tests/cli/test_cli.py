@@ -227,6 +227,28 @@ def test_estimate_json_summary(sim_log: Path, tmp_path: Path) -> None:
             validator.validate(m.data)
 
 
+def test_estimate_fits_the_contacts_unless_told_not_to(sim_log: Path) -> None:
+    """By default the refinement fits each finger's contact shift, which ``--json`` reports
+    in mm and the table prints; ``--fixed-contacts`` keeps the hand file's (null)."""
+    code, stdout, stderr = invoke("estimate", str(sim_log), "--particles", "300", "--json")
+    assert code == 0, stderr
+    shifts = json.loads(stdout)["contact_shifts_mm"]
+    assert len(shifts) == 3
+    assert all(v >= -20.0 for v in shifts)
+    code, _, stderr = invoke("estimate", str(sim_log), "--particles", "300")
+    line = stderr.split("refined contact points, moved along each distal link (mm")[1]
+    for name, value in zip(("finger_left", "finger_right", "thumb"), shifts, strict=True):
+        assert f"{name} {value:+.1f}" in line.splitlines()[0]
+    code, stdout, stderr = invoke(
+        "estimate", str(sim_log), "--particles", "300", "--fixed-contacts", "--json"
+    )
+    assert code == 0, stderr
+    assert json.loads(stdout)["contact_shifts_mm"] is None
+    code, _, stderr = invoke("estimate", str(sim_log), "--particles", "300", "--fixed-contacts")
+    assert code == 0
+    assert "refined contact points" not in stderr
+
+
 def test_estimate_table(sim_log: Path) -> None:
     code, _, stderr = invoke("estimate", str(sim_log), "--particles", "300", "--no-refine")
     assert code == 0

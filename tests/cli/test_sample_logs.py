@@ -77,7 +77,7 @@ def test_estimate_sample() -> None:
     # On the physical hand's sample (closed grasp, springs preloaded to -2.5 rad, stops),
     # estimated with the motion model's stops and one-sided tendons, the filter does not
     # converge (its spread stays above 0.01 rad); the estimate (the refinement, kept for its
-    # lower fit cost) ends 0.079 rad off (filter alone 0.101 rad).
+    # lower fit cost, with the contacts it fitted) ends 0.088 rad off (filter alone 0.101 rad).
     assert log.metadata["underhand.estimate"] == {
         "failed_solves": "60",
         "converged": "false",
@@ -91,4 +91,4 @@ def test_estimate_sample() -> None:
     error = max(
         abs(a - b) for a, b in zip(summary["final_config"], truth["positions"], strict=True)
     )
-    assert 0.07 < error < 0.09
+    assert 0.08 < error < 0.095

@@ -92,6 +92,7 @@ def estimate_file(
         sigma_rotation=max(sr, 1e-4),
         refine=options.refine,
         estimate_stiffness=options.estimate_stiffness,
+        estimate_contacts=options.estimate_contacts,
     )
     settings.validate()
     model = MotionModel(model_hand)

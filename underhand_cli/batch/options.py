@@ -79,6 +79,7 @@ class EstimateOptions:
     sigma_rotation: float | None = None
     refine: bool = True
     estimate_stiffness: bool = False
+    estimate_contacts: bool = True
     pair_tolerance: float = 1.0
     strict: bool = False
 
@@ -110,6 +111,7 @@ class EstimateOptions:
             *_flag("--sigma-rotation", self.sigma_rotation),
             "--refine" if self.refine else "--no-refine",
             *(["--estimate-stiffness"] if self.estimate_stiffness else []),
+            "--estimate-contacts" if self.estimate_contacts else "--fixed-contacts",
             "--pair-tolerance",
             str(self.pair_tolerance),
             *(["--strict"] if self.strict else []),

@@ -414,6 +414,14 @@ def estimate(
             "--estimate-stiffness", help="Also estimate the spring ratio k_d/k_p (refinement)."
         ),
     ] = False,
+    estimate_contacts: Annotated[
+        bool,
+        typer.Option(
+            "--estimate-contacts/--fixed-contacts",
+            help="Refinement: also fit where each finger touches the object (a shift of its "
+            "contact point along its distal link); --fixed-contacts keeps the hand file's.",
+        ),
+    ] = True,
     pair_tolerance: PairToleranceOpt = 1.0,
     plot: Annotated[Path | None, typer.Option("--plot", help="Write a Fig. 8-style PNG.")] = None,
     strict: StrictOpt = False,
@@ -524,6 +532,12 @@ def _print_estimate(summary: dict[str, Any], hand: HandModel) -> None:
                 if kept
                 else "the refinement fits no better, so the filter's estimate is kept"
             )
+        )
+    shifts = summary["contact_shifts_mm"]
+    if has_refined and shifts is not None:
+        console.print(
+            "refined contact points, moved along each distal link (mm, + towards the tip): "
+            + ", ".join(f"{f.name} {v:+.1f}" for f, v in zip(hand.fingers, shifts, strict=True))
         )
     fit = summary["model_fit"]
     if fit is not None:

@@ -260,6 +260,13 @@ def batch_estimate(
     estimate_stiffness: Annotated[
         bool, typer.Option("--estimate-stiffness", help="Also estimate k_d/k_p (refinement).")
     ] = False,
+    estimate_contacts: Annotated[
+        bool,
+        typer.Option(
+            "--estimate-contacts/--fixed-contacts",
+            help="Also fit each finger's contact point along its distal link (refinement).",
+        ),
+    ] = True,
     pair_tolerance: PairToleranceOpt = 1.0,
     strict: StrictOpt = False,
     require_converged: RequireConvergedOpt = False,

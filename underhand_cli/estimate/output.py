@@ -165,6 +165,9 @@ def estimate_summary(
         "refined_fit_cost": result.refined_fit_cost,
         "model_fit": None if result.fit is None else result.fit.as_dict(),
         "stiffness_ratio": result.stiffness_ratio,
+        "contact_shifts_mm": None
+        if result.contact_shifts is None
+        else [1e3 * float(v) for v in result.contact_shifts],
         "failed_solves": result.failed_solves,
         "seconds_per_iteration": result.seconds_per_iteration,
         "seconds_per_tracking_step": result.seconds_per_tracking_step,

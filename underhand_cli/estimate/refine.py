@@ -15,6 +15,14 @@ minimised by ``scipy.optimize.least_squares`` (trust-region reflective, bounded 
 limits and the widened prior box) with a forward-difference Jacobian whose ``n + 1``
 rollouts run as one batch. It is
 started from several distinct filter modes; the best fit wins.
+
+**Where the fingers touch.** A hand grasps an object where its pads meet it, not at the
+hand description's contact points (on the physical simulated hand a median 0.7 mm away on
+Model O, 8.6 mm on the T42: ``benchmarks/contact_offsets.py``). With
+``settings.estimate_contacts`` (the default) each finger's contact point is also an unknown:
+one shift along its distal link (a finger's contacts move together), bounded to stay on the
+link (:func:`contact_shift_bounds`). The refined trajectory, its fit and ``model_fit`` then
+use the hand with the fitted contacts (:attr:`RefineResult.model`).
 """
 
 from __future__ import annotations
@@ -43,6 +51,14 @@ REFINE_MARGIN = 0.15
 #: Residual given to every component of a rollout whose motion solve failed.
 FAILED_RESIDUAL = 1e3
 
+#: Farthest a contact may move towards the distal pivot, m (the T42's objects touch up to
+#: 20 mm short of its hand file's point, ``benchmarks/contact_offsets.py``).
+CONTACT_SHIFT_MAX_M = 0.02
+
+#: Start values of the contact shifts, m: the second pass starts from each (the cost has
+#: local minima when the truth is far from 0) and the lowest cost wins.
+CONTACT_SHIFT_STARTS_M = (0.0, -0.01)
+
 
 @dataclass(frozen=True)
 class RefineResult:
@@ -55,6 +71,10 @@ class RefineResult:
         start: ``(n,) rad``: the initial-state configuration the winning fit started from.
         pom_in_grasp: the fitted ``T_grasp_pom``.
         stiffness_ratio: the fitted ``k_d / k_p`` (None unless estimated).
+        contact_shifts: ``(F,) float64, m``: each finger's fitted contact shift along its
+            distal link, towards the tip positive (None unless estimated).
+        model: The motion model of the fitted hand (the input model unless contacts or
+            stiffness were estimated): the one :attr:`trajectory` follows.
     """
 
     trajectory: FloatArray
@@ -63,6 +83,34 @@ class RefineResult:
     start: FloatArray
     pom_in_grasp: Pose
     stiffness_ratio: float | None = None
+    contact_shifts: FloatArray | None = None
+    model: MotionModel | None = None
+
+
+def contact_shift_bounds(model: MotionModel) -> tuple[FloatArray, FloatArray]:
+    """``(F,)`` lower and upper bounds of each finger's contact shift along its distal link,
+    m: at most :data:`CONTACT_SHIFT_MAX_M` towards the pivot, and no farther out than the
+    fingertip."""
+    fingers = model.hand.fingers
+    along = np.array([float(np.max(f.contacts_local[:, 0])) for f in fingers])
+    tip = np.array([f.fingertip_length for f in fingers])
+    lo = -np.minimum(CONTACT_SHIFT_MAX_M, np.maximum(along, 0.0))
+    return lo, np.maximum(tip - along, 0.0)
+
+
+def shifted_contacts(model: MotionModel, shifts: FloatArray) -> MotionModel:
+    """The motion model of the hand whose contacts are moved by ``shifts`` ``(F,) m`` along
+    each finger's distal link (same settings and backend)."""
+    hand = model.hand
+    offsets = np.zeros((hand.n_contacts, 3))
+    k = 0
+    for f, finger in enumerate(hand.fingers):
+        count = len(finger.contacts_local)
+        offsets[k : k + count, 0] = shifts[f]
+        k += count
+    return MotionModel(
+        hand.with_contact_offsets(offsets), backend=model.backend, settings=model.settings
+    )
 
 
 def rollout_backward(
@@ -243,34 +291,44 @@ def refine_configuration(
     motors = session.motors
     fit_ratio = settings.estimate_stiffness
     hand = model.hand
+    F = hand.n_fingers
     ratio0 = hand.k_distal / hand.k_proximal
-    models: dict[float, MotionModel] = {}
+    # x: c (n), T_grasp_pom (6), [log ratio], [contact shifts (F), in the second pass only]
+    i_ratio = n + 6
+    i_shift = i_ratio + int(fit_ratio)
+    models: dict[tuple[float, ...], MotionModel] = {}
+    shift_lo, shift_hi = contact_shift_bounds(model)
 
     def model_for(x: FloatArray) -> MotionModel:
-        if not fit_ratio:
+        key = tuple(float(v) for v in x[i_ratio:])
+        if not key:
             return model
-        key = float(x[n + 6])
         if key not in models:
             if len(models) > 64:
                 models.clear()
-            ratio = ratio0 * float(np.exp(key))
-            models[key] = MotionModel(
-                hand.with_parameters(k_distal=hand.k_proximal * ratio),
-                backend=model.backend,
-                settings=model.settings,
-            )
+            m = model
+            if fit_ratio:
+                ratio = ratio0 * float(np.exp(x[i_ratio]))
+                m = MotionModel(
+                    hand.with_parameters(k_distal=hand.k_proximal * ratio),
+                    backend=model.backend,
+                    settings=model.settings,
+                )
+            if len(x) > i_shift:
+                m = shifted_contacts(m, x[i_shift : i_shift + F])
+            models[key] = m
         return models[key]
 
     def unpack(x: FloatArray, base: Pose) -> Pose:
         return Pose(base.R @ matrix_from_rotvec(x[n : n + 3]), base.t + x[n + 3 : n + 6])
 
-    def fun_with(x: FloatArray, base: Pose) -> FloatArray:
+    def fun_with(x: FloatArray, base: Pose, hi_x: FloatArray) -> FloatArray:
         m = model_for(x)
         traj, ok = rollout_forward(m, x[None, :n], motors)
         frames = _grasp_frames(m, traj)
         return _residuals(session, frames, unpack(x, base), ok, sp, sr)[0]
 
-    def jac_with(x: FloatArray, base: Pose) -> FloatArray:
+    def jac_with(x: FloatArray, base: Pose, hi_x: FloatArray) -> FloatArray:
         m = model_for(x)
         h = np.where(x[:n] + step <= hi, step, -step)
         X = np.vstack([x[:n], x[:n] + np.diag(h)])
@@ -284,16 +342,51 @@ def refine_configuration(
             xi[n + i] += step
             ri = _residuals(session, f0, unpack(xi, base), ok[:1], sp, sr)
             cols.append((ri - r[:1]) / step)
-        if fit_ratio:
+        # One rollout per model parameter (each is another hand): the spring ratio, each
+        # finger's contact shift (a step of 1e-6 m moves it well above the solver's tolerance).
+        for i in range(i_ratio, len(x)):
+            h_i = 1e-4 if i < i_shift else 1e-6
             xi = x.copy()
-            xi[n + 6] += 1e-4
-            cols.append((fun_with(xi, base)[None] - r[:1]) / 1e-4)
+            xi[i] += h_i if xi[i] + h_i <= hi_x[i] else -h_i
+            cols.append((fun_with(xi, base, hi_x)[None] - r[:1]) / (xi[i] - x[i]))
         return np.asarray(np.concatenate(cols, axis=0).T, dtype=np.float64)
 
-    extra = 7 if fit_ratio else 6
-    lo_x = np.concatenate([lo, np.full(6, -np.inf), [-np.log(3.0)] if fit_ratio else []])
-    hi_x = np.concatenate([hi, np.full(6, np.inf), [np.log(3.0)] if fit_ratio else []])
+    def fit_from(x0: FloatArray, base: Pose, c0: FloatArray) -> RefineResult | None:
+        """One least-squares fit from ``x0``; None if its rollout fails."""
+        contacts = len(x0) > i_shift
+        lo_x = np.concatenate(
+            [lo, np.full(6, -np.inf), [-np.log(3.0)] * fit_ratio, shift_lo if contacts else []]
+        )
+        hi_x = np.concatenate(
+            [hi, np.full(6, np.inf), [np.log(3.0)] * fit_ratio, shift_hi if contacts else []]
+        )
+        fit = least_squares(
+            fun_with,
+            np.clip(x0, lo_x, hi_x),
+            jac=jac_with,
+            bounds=(lo_x, hi_x),
+            method="trf",
+            max_nfev=max_nfev,
+            args=(base, hi_x),
+        )
+        m = model_for(fit.x)
+        traj, ok = rollout_forward(m, fit.x[None, :n], motors)
+        if not ok[0]:
+            return None
+        r = _residuals(session, _grasp_frames(m, traj), unpack(fit.x, base), ok, sp, sr)[0]
+        return RefineResult(
+            trajectory=traj[0],
+            cost=float(r @ r),
+            rms=float(np.sqrt(np.mean(r * r))),
+            start=c0,
+            pom_in_grasp=unpack(fit.x, base),
+            stiffness_ratio=ratio0 * float(np.exp(fit.x[i_ratio])) if fit_ratio else None,
+            contact_shifts=fit.x[i_shift : i_shift + F].copy() if contacts else None,
+            model=m,
+        )
+
     best: RefineResult | None = None
+    best_x: tuple[FloatArray, Pose] | None = None
     # Starts are final-state configurations; the unknown is the initial one, reached by a
     # backward rollout (then fitted with forward rollouts).
     states = (
@@ -308,34 +401,29 @@ def refine_configuration(
         initial.extend(back[back_ok, 0])
     if initial_starts is not None:
         initial.extend(initial_starts)
+    # First pass: the hand file's contacts, from every start.
     for c0 in np.clip(np.array(initial).reshape(-1, n), lo + 1e-9, hi - 1e-9):
         traj, ok = rollout_forward(model, c0[None], motors)
         if not ok[0]:
             continue
         base = _offset_guess(session, _grasp_frames(model, traj))
-        x0 = np.concatenate([c0, np.zeros(extra)])
-        fit = least_squares(
-            fun_with,
-            x0,
-            jac=jac_with,
-            bounds=(lo_x, hi_x),
-            method="trf",
-            max_nfev=max_nfev,
-            args=(base,),
-        )
-        m = model_for(fit.x)
-        traj, ok = rollout_forward(m, fit.x[None, :n], motors)
-        if not ok[0]:
-            continue
-        r = _residuals(session, _grasp_frames(m, traj), unpack(fit.x, base), ok, sp, sr)[0]
-        cost = float(r @ r)
-        if best is None or cost < best.cost:
-            best = RefineResult(
-                trajectory=traj[0],
-                cost=cost,
-                rms=float(np.sqrt(np.mean(r * r))),
-                start=c0,
-                pom_in_grasp=unpack(fit.x, base),
-                stiffness_ratio=ratio0 * float(np.exp(fit.x[n + 6])) if fit_ratio else None,
-            )
+        result = fit_from(np.concatenate([c0, np.zeros(6 + int(fit_ratio))]), base, c0)
+        if result is not None and (best is None or result.cost < best.cost):
+            best = result
+            best_x = (np.concatenate([c0, np.zeros(6 + int(fit_ratio))]), base)
+    # Second pass: where the fingers touch, from the best first-pass fit (its start and
+    # offset guess), each contact shift started at each of CONTACT_SHIFT_STARTS_M.
+    if settings.estimate_contacts and best is not None and best_x is not None:
+        x_first, base = best_x
+        c0 = best.trajectory[0]
+        first = np.concatenate([c0, x_first[n:]])
+        if fit_ratio and best.stiffness_ratio is not None:
+            first[i_ratio] = np.log(best.stiffness_ratio / ratio0)
+        rot = rotvec_from_matrix(base.R.T @ best.pom_in_grasp.R)
+        first[n : n + 6] = np.concatenate([rot, best.pom_in_grasp.t - base.t])
+        for v in CONTACT_SHIFT_STARTS_M:
+            shifts = np.clip(np.full(F, v), shift_lo, shift_hi)
+            result = fit_from(np.concatenate([first, shifts]), base, best.start)
+            if result is not None and result.cost < best.cost:
+                best = result
     return best

@@ -51,6 +51,8 @@ class EstimateResult:
         refinement_kept: The refinement fits better than the filter and is the estimate;
             False: it was no better and the filter's estimate is kept.
         fit: The model-fit report of the final estimate (:mod:`underhand_cli.estimate.fit`).
+        contact_shifts: ``(F,) m`` or None: each finger's contact shift along its distal link
+            that the refinement fitted (``estimate_contacts``).
     """
 
     reports: list[StepReport]
@@ -74,6 +76,7 @@ class EstimateResult:
     refined_fit_cost: float | None = None
     refinement_kept: bool = False
     fit: ModelFit | None = None
+    contact_shifts: FloatArray | None = None
 
     @property
     def final_config(self) -> FloatArray:
@@ -131,6 +134,8 @@ def run_estimator(
     mean, spread = pf.estimate()
     refined_config = refined_traj = cost = rms = None
     stiffness_ratio: float | None = None
+    contact_shifts: FloatArray | None = None
+    refined_model = model  # the hand the refined trajectory follows (fitted contacts)
     if settings.refine and session.n_observed >= 2:
         from underhand_cli.estimate.refine import refine_configuration, screen_starts
 
@@ -163,6 +168,8 @@ def run_estimator(
             refined_traj, cost, rms = fit.trajectory, fit.cost, fit.rms
             refined_config = refined_traj[-1]
             stiffness_ratio = fit.stiffness_ratio
+            contact_shifts = fit.contact_shifts
+            refined_model = fit.model or model
     # The filter's own fit: its final estimate rolled back over the log.
     sp, sr = settings.sigma_position, settings.sigma_rotation
     filter_traj: FloatArray | None = None
@@ -175,11 +182,12 @@ def run_estimator(
             filter_traj = back[0]
             filter_cost = trajectory_cost(model, filter_traj, session, sp, sr)
     if refined_traj is not None:
-        refined_cost = trajectory_cost(model, refined_traj, session, sp, sr)
+        refined_cost = trajectory_cost(refined_model, refined_traj, session, sp, sr)
     kept = refined_cost is not None and (filter_cost is None or refined_cost < filter_cost)
     final_traj = refined_traj if kept else filter_traj
+    final_model = refined_model if kept else model
     fit_report = (
-        model_fit(model, model.hand, final_traj, session, sp, sr)
+        model_fit(final_model, model.hand, final_traj, session, sp, sr)
         if final_traj is not None
         else None
     )
@@ -205,4 +213,5 @@ def run_estimator(
         refined_fit_cost=refined_cost,
         refinement_kept=bool(kept),
         fit=fit_report,
+        contact_shifts=contact_shifts,
     )

@@ -51,6 +51,9 @@ class EstimatorSettings:
         refine_screen_states: The screen scores its samples over the first this many
             states of the session (its memory is bounded whatever the log's length).
         estimate_stiffness: Also estimate the spring ratio ``k_d / k_p`` in the refinement.
+        estimate_contacts: Also estimate, in the refinement, where each finger touches the
+            object: a shift of its contact point along its distal link
+            (``docs/estimator.md``, "Refinement").
     """
 
     particles: int = 10_000
@@ -73,6 +76,7 @@ class EstimatorSettings:
     refine_screen: int = 2000
     refine_screen_states: int = 100
     estimate_stiffness: bool = False
+    estimate_contacts: bool = True
 
     def validate(self) -> None:
         """Raise :class:`UsageError` for settings that cannot work."""
