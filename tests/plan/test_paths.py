@@ -25,6 +25,8 @@ from underhand_cli.plan.font import (
 from underhand_cli.plan.paths import (
     DEFAULT_SIZE_M,
     DEFAULT_SPACING_M,
+    PAPER_SIZE_M,
+    PAPER_SPACING_M,
     PLANES,
     WaypointKind,
     Waypoints,
@@ -172,18 +174,28 @@ def test_letter_is_one_connected_path_obeying_the_spacing_rule(
     assert np.ptp(wp.positions[:, 1]) == pytest.approx(size_m, abs=TOL)
 
 
-def test_default_sizes_of_i_j_r() -> None:
-    assert DEFAULT_SIZE_M == 0.030
-    assert DEFAULT_SPACING_M == 0.006
-    i = letter_path("I")
+def test_default_size_is_the_paper_letters_at_one_fifth_scale() -> None:
+    assert PAPER_SIZE_M == 0.030
+    assert PAPER_SPACING_M == 0.006
+    assert DEFAULT_SIZE_M == pytest.approx(PAPER_SIZE_M / 5, abs=1e-15)
+    assert DEFAULT_SPACING_M == pytest.approx(PAPER_SPACING_M / 5, abs=1e-15)
+    for char in "IJR":
+        small = letter_path(char)
+        paper = letter_path(char, size_m=PAPER_SIZE_M, spacing_m=PAPER_SPACING_M)
+        assert len(small) == len(paper)
+        np.testing.assert_allclose(small.positions * 5, paper.positions, atol=TOL, rtol=0)
+
+
+def test_paper_sizes_of_i_j_r() -> None:
+    i = letter_path("I", size_m=PAPER_SIZE_M, spacing_m=PAPER_SPACING_M)
     assert len(i) == 6
     np.testing.assert_allclose(np.diff(i.positions[:, 1]), -0.006, atol=TOL, rtol=0)
-    assert len(letter_path("J")) == 8
-    assert len(letter_path("R")) == 19
+    assert len(letter_path("J", size_m=PAPER_SIZE_M, spacing_m=PAPER_SPACING_M)) == 8
+    assert len(letter_path("R", size_m=PAPER_SIZE_M, spacing_m=PAPER_SPACING_M)) == 19
 
 
 def test_j_long_edge_is_at_12_mm() -> None:
-    j = letter_path("J")
+    j = letter_path("J", size_m=PAPER_SIZE_M, spacing_m=PAPER_SPACING_M)
     steps = np.linalg.norm(np.diff(j.positions, axis=0), axis=1)
     # The 24 mm edge from the top: two steps of exactly 12 mm, straight down.
     np.testing.assert_allclose(steps[:2], 0.012, atol=TOL, rtol=0)
@@ -192,7 +204,7 @@ def test_j_long_edge_is_at_12_mm() -> None:
     # The hook is at the ordinary spacing.
     assert np.all(steps[2:] <= 0.006 + TOL)
     # The override scales with spacing_m.
-    steps = np.linalg.norm(np.diff(letter_path("J", spacing_m=0.004).positions, axis=0), axis=1)
+    steps = np.linalg.norm(np.diff(letter_path("J", size_m=PAPER_SIZE_M, spacing_m=0.004).positions, axis=0), axis=1)
     np.testing.assert_allclose(steps[:3], 0.008, atol=TOL, rtol=0)
 
 
@@ -207,7 +219,7 @@ def test_plane_selection(plane: str, zero_axis: int) -> None:
     # R's leg goes to the lower right: horizontal grows, vertical falls.
     assert wp.positions[-1, horizontal] > 0
     assert wp.positions[-1, vertical] == pytest.approx(0.0, abs=TOL)
-    assert wp.positions[1:, vertical].max() == pytest.approx(0.030, abs=TOL)
+    assert wp.positions[1:, vertical].max() == pytest.approx(DEFAULT_SIZE_M, abs=TOL)
     assert plane in PLANES
 
 
@@ -230,10 +242,10 @@ def test_bad_letter_parameters() -> None:
         letter_path("I", spacing_m=0.0)
     with pytest.raises(PlanningError, match="size_m must be a positive finite number"):
         letter_path("I", size_m=math.nan)
-    with pytest.raises(PlanningError, match=r"too small for size_m 0\.03: more than 10000"):
+    with pytest.raises(PlanningError, match=r"too small for size_m 0\.006: more than 10000"):
         letter_path("I", spacing_m=1e-9)
     with pytest.raises(PlanningError, match="too small"):
-        text_path("I", spacing_m=6e-7)
+        text_path("I", spacing_m=1e-7)
 
 
 # ---------------------------------------------------------------- text
@@ -266,7 +278,7 @@ def test_text_path_pen_up_flags_and_letters() -> None:
             # A straight pen-up move from the previous waypoint to the next, same rule.
             a, b = wp.positions[start - 1], wp.positions[stop]
             assert_resampled(
-                wp.positions[start - 1 : stop + 1, :2], np.stack([a, b])[:, :2], np.array([0.006])
+                wp.positions[start - 1 : stop + 1, :2], np.stack([a, b])[:, :2], np.array([DEFAULT_SPACING_M])
             )
             assert set(wp.labels[start:stop]) == {wp.labels[stop]}
         start = stop

@@ -109,12 +109,16 @@ def register(app: typer.Typer) -> None:
         ] = None,
         size: Annotated[
             float | None,
-            typer.Option("--size", help="Character height, m (default: the paper's, 0.03)."),
+            typer.Option(
+                "--size",
+                help="Character height, m (default 0.006: the paper's 0.03 at 1/5 scale, "
+                "which fits the simulated grasps).",
+            ),
         ] = None,
         spacing: Annotated[
             float | None,
             typer.Option(
-                "--spacing", help="Waypoint spacing, m (default: 6 mm scaled with --size)."
+                "--spacing", help="Waypoint spacing, m (default: --size / 5, the paper's 6 mm at 30 mm)."
             ),
         ] = None,
         plane: Annotated[

@@ -59,25 +59,27 @@ A well-kept alternative exists on PyPI: ``Hershey-Fonts`` (MIT licence) ships th
 vector fonts, but its glyphs are lists of strokes with pen lifts (e.g. "R" is 3 strokes and
 "E" 4 in ``futural``), so it does not give single strokes and is not used.
 
-Default size
-------------
+Letter size
+-----------
 The paper gives the waypoint spacing of its letters ("The distance between adjacent
 waypoints was set to 6 mm, and set to 12 mm only for the long edge of the 'J'", Fig. 10) but
-not their size. :data:`DEFAULT_SIZE_M` = 30 mm (cap height) is the size at which that
-sentence holds exactly for these glyphs: "I" (1 em) is 6 waypoints, 5 steps of exactly 6 mm;
-the long edge of "J" (0.8 em, 24 mm) is 2 steps of exactly 12 mm, where 6 mm would have
-given 4; "R" is 19 waypoints. It is the smallest such size: "I" needs a multiple of 6 mm and
-the long edge of "J" one of 12 mm, ``H = 6 k`` and ``0.8 H = 12 m``, first met at 30 mm.
-Read with the spacings as upper bounds, the text still rules out letters below 15 mm: the
-long edge of "J" must be at least one 12 mm step (0.8 H >= 12 mm), or its "12 mm" spacing
-would describe a shorter step. At 15 mm "I" becomes 3 steps of 5 mm and "R" 14 waypoints
-(``letter_path("R", size_m=0.015, spacing_m=0.003)``; ``plan --size 0.015`` scales the
-spacing with the size, so pass ``--spacing 0.006`` for the paper's).
+not their size. :data:`~underhand_cli.plan.paths.PAPER_SIZE_M` = 30 mm (cap height) is the
+size at which that sentence holds exactly for these glyphs: "I" (1 em) is 6 waypoints,
+5 steps of exactly 6 mm; the long edge of "J" (0.8 em, 24 mm) is 2 steps of exactly 12 mm,
+where 6 mm would have given 4; "R" is 19 waypoints. It is the smallest such size: "I" needs
+a multiple of 6 mm and the long edge of "J" one of 12 mm, ``H = 6 k`` and ``0.8 H = 12 m``,
+first met at 30 mm. Read with the spacings as upper bounds, the text still rules out letters
+below 15 mm: the long edge of "J" must be at least one 12 mm step (0.8 H >= 12 mm), or its
+"12 mm" spacing would describe a shorter step. At 15 mm "I" becomes 3 steps of 5 mm and "R"
+14 waypoints (``letter_path("R", size_m=0.015, spacing_m=0.003)``; ``plan --size 0.015``
+scales the spacing with the size, so pass ``--spacing 0.006`` for the paper's).
 
-Neither size fits the simulated Model O: ``benchmarks/table2.py`` measures which letters
-Algorithm 3 reaches on the true hand of fresh sampled grasps at 30, 15 and 6 mm in every
-plane (``docs/results.md``, "Paper-size letters and the workspace of the simulated hand").
-The default stays at the paper's reading; ``plan`` reports every waypoint it cannot reach.
+Neither size fits the grasps of the simulated Model O (``docs/results.md``, "Workspace of
+the physical simulated hand": its straight-line span is about 21-22 mm per axis, and the
+three letters need 60 mm of travel at 30 mm). The default, :data:`DEFAULT_SIZE_M` = 6 mm with
+:data:`DEFAULT_SPACING_M` = 1.2 mm, is the paper's letters at 1/5 scale: the same 19
+waypoints of "R", 6 of "I", the long edge of "J" 2 steps of 2.4 mm. ``--size 0.03`` writes
+the paper's size; ``plan`` reports every waypoint it cannot reach.
 """
 
 from __future__ import annotations

@@ -53,6 +53,8 @@ from underhand_cli.errors import PlanningError
 __all__ = [
     "DEFAULT_SIZE_M",
     "DEFAULT_SPACING_M",
+    "PAPER_SIZE_M",
+    "PAPER_SPACING_M",
     "EULER_CONVENTION",
     "PLANES",
     "Plane",
@@ -70,11 +72,19 @@ Plane = Literal["xy", "xz", "yz"]
 PLANES: tuple[Plane, ...] = ("xy", "xz", "yz")
 _PLANE_AXES: dict[str, tuple[int, int]] = {"xy": (0, 1), "xz": (0, 2), "yz": (1, 2)}
 
-#: Cap height of a character, m (the em box is ``DEFAULT_SIZE_M`` tall).
-DEFAULT_SIZE_M = 0.030
+#: The paper's letters: 30 mm cap height, 6 mm between waypoints (12 mm on the long edge of
+#: "J"), the smallest size at which Fig. 10's spacings hold exactly (``plan/font.py``).
+PAPER_SIZE_M = 0.030
+PAPER_SPACING_M = 0.006
 
-#: Largest distance between consecutive waypoints, m (paper, Fig. 10).
-DEFAULT_SPACING_M = 0.006
+#: Default cap height of a character, m (the em box is ``DEFAULT_SIZE_M`` tall): the paper's
+#: letters at 1/5 scale, because the paper's 30 mm do not fit the grasps of the simulated
+#: hand (``docs/planning.md``, "Letter size").
+DEFAULT_SIZE_M = 0.006
+
+#: Largest distance between consecutive waypoints at the default size, m: the paper's
+#: 6 mm at the same 1/5 scale.
+DEFAULT_SPACING_M = 0.0012
 
 #: scipy Euler convention of roll, pitch, yaw: extrinsic rotations about palm x, y, z.
 EULER_CONVENTION = "xyz"

@@ -64,7 +64,7 @@ from __future__ import annotations
 
 import json
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Any
 
 import numpy as np
@@ -114,6 +114,12 @@ class ReplaySettings:
         tracker_spread_rad: Std of the tracker's initial particles around the plan's
             configuration, rad.
         start_frames: Camera frames averaged at rest before the first command.
+        frames_per_step: Camera frames averaged after each command, at rest (the camera's
+            frames between two commands; 30: one second of a 30 fps camera).
+        stop_fraction: The closed loop stops a waypoint when its *believed* error is within
+            this fraction of the planner's tolerance; waypoints are still scored at the
+            tolerance, against the true POM. Below 1 because the belief is itself off by
+            about 0.1 mm under ``paper`` noise (``docs/planning.md``, "Replay").
         pom_filter: Believe the filtered POM (:class:`AnchoredPomFilter`); False: the raw
             frame, as in the paper.
         process_fraction: Model error of a predicted displacement, as a fraction of it.
@@ -125,7 +131,9 @@ class ReplaySettings:
     closed_loop: bool = False
     tracker_particles: int = 100
     tracker_spread_rad: float = 0.01
-    start_frames: int = 30
+    start_frames: int = 150
+    frames_per_step: int = 30
+    stop_fraction: float = 0.5
     pom_filter: bool = True
     process_fraction: float = 0.1
     process_floor_m: float = 5e-5
@@ -136,8 +144,10 @@ class ReplaySettings:
         """Raise :class:`UsageError` for settings that cannot work."""
         if self.tracker_particles < 1:
             raise UsageError(f"tracker_particles must be >= 1, found {self.tracker_particles}")
-        if self.start_frames < 1:
-            raise UsageError(f"start_frames must be >= 1, found {self.start_frames}")
+        for name in ("start_frames", "frames_per_step"):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, int) or value < 1:
+                raise UsageError(f"{name} must be an integer >= 1, found {value!r}")
         for name in (
             "tracker_spread_rad",
             "process_fraction",
@@ -147,6 +157,8 @@ class ReplaySettings:
             value = getattr(self, name)
             if not (math.isfinite(value) and value >= 0):
                 raise UsageError(f"{name} must be a number >= 0, found {value}")
+        if not (math.isfinite(self.stop_fraction) and 0 < self.stop_fraction <= 1):
+            raise UsageError(f"stop_fraction must be in (0, 1], found {self.stop_fraction}")
 
     def to_dict(self) -> dict[str, Any]:
         """Plain JSON-able data."""
@@ -155,6 +167,8 @@ class ReplaySettings:
             "tracker_particles": self.tracker_particles,
             "tracker_spread_rad": self.tracker_spread_rad,
             "start_frames": self.start_frames,
+            "frames_per_step": self.frames_per_step,
+            "stop_fraction": self.stop_fraction,
             "pom_filter": self.pom_filter,
             "process_fraction": self.process_fraction,
             "process_floor_m": self.process_floor_m,
@@ -401,7 +415,8 @@ class _PerceivedHand:
         before = self.believed_now()
         executed = self.sim.execute(step.du)
         self.motors = self.motors + step.du
-        obs = self.sim.observe()
+        k = self.settings.frames_per_step
+        obs = self.sim.observe() if k == 1 else _mean_pose([self.sim.observe() for _ in range(k)])
         report = self.tracker.update(step.du, obs)
         self.failed_solves += report.failed_solves
         self.events.extend(report.events)
@@ -409,7 +424,8 @@ class _PerceivedHand:
         dt = step.pom.t - before.t
         dR = step.pom.R @ before.R.T
         self.filter.predict(dt, dR)
-        self.filter.update(obs, self.sigma_p, self.sigma_r)
+        root = math.sqrt(k)
+        self.filter.update(obs, self.sigma_p / root, self.sigma_r / root)
         self.raw_now = obs
         self.recorder.add(
             self.sim, self.motors, step.pom, obs, self.believed_now(), self.config, executed
@@ -491,12 +507,13 @@ def replay_plan(
     if settings.closed_loop:
         model = MotionModel(start.hand, backend=backend)  # type: ignore[arg-type]
         plant = _PerceivedHand(sim, model, start, settings, rng, recorder)
+        aim = replace(
+            planner_settings, tolerance_m=planner_settings.tolerance_m * settings.stop_fraction
+        )
         for i in range(len(waypoints)):
             first = len(recorder.steps) - 1
             rot = None if waypoints.rotvecs is None else waypoints.rotvecs[i]
-            trace = trace_waypoint(
-                model, plant, waypoints.positions[i], rot, planner_settings, index=i
-            )
+            trace = trace_waypoint(model, plant, waypoints.positions[i], rot, aim, index=i)
             failed_solves += trace.failed_solves
             events.extend(trace.events)
             target = Pose(targets.R[i], targets.t[i])
