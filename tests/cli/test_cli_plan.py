@@ -101,7 +101,7 @@ def test_plan_prints_a_table(app: typer.Typer, estimate: Path) -> None:
     assert code == 0, stderr
     assert stdout == ""
     assert "plan (errors predicted on the model)" in stderr
-    assert "letter I (30 mm high, waypoints 6 mm apart, plane xy)" in stderr
+    assert "letter I (6 mm high, waypoints 1.2 mm apart, plane xy)" in stderr
     assert "predicted: mean" in stderr
     assert "iterations per waypoint" in stderr
 
@@ -292,3 +292,52 @@ def test_size_scales_the_spacing_of_the_planned_waypoints(
     # 1/5 of the paper's size: 1.2 mm apart, 2.4 mm on the long edge of "J" (its first segment).
     assert steps[0] == pytest.approx(0.0024, abs=1e-9)
     assert np.all(steps[2:] <= 0.0012 + 1e-9)
+
+
+def test_readme_plan_and_closed_loop_replay_of_the_shipped_sample(
+    app: typer.Typer, tmp_path: Path
+) -> None:
+    """The README's two lines on the packaged sample estimate, at the shipped defaults:
+    the plan and its closed-loop replay (paper noise, seed 0) reach every waypoint of "R"
+    (docs/results.md, "plan --letter R and its replay on the shipped sample")."""
+    plan, rep, png = tmp_path / "plan.mcap", tmp_path / "replay.mcap", tmp_path / "replay.png"
+    code, stdout, stderr = invoke(app, "plan", "--letter", "R", "-o", plan, "--json")
+    assert code == 0, stderr
+    planned = json.loads(stdout)
+    assert planned["input"] == str(start.default_estimate())
+    assert planned["path"].startswith("letter R (6 mm high, waypoints 1.2 mm apart")
+    assert (planned["scored_waypoints"], planned["reached_waypoints"]) == (19, 19)
+    assert planned["unreachable_waypoints"] == []
+    assert planned["mean_position_error_mm"] < 0.2
+    code, stdout, stderr = invoke(
+        app, "replay", plan, "--closed-loop", "-o", rep, "--plot", png, "--json"
+    )
+    assert code == 0, stderr
+    replayed = json.loads(stdout)
+    assert replayed["mode"] == "closed_loop"
+    assert replayed["noise"] == "paper"
+    assert replayed["real_hand"] == "truth"
+    assert (replayed["scored_waypoints"], replayed["reached_waypoints"]) == (19, 19)
+    assert replayed["unreachable_waypoints"] == []
+    assert replayed["mean_position_error_mm"] <= 0.5
+    assert replayed["max_position_error_mm"] < 0.2
+    assert replayed["mean_iterations_per_waypoint"] <= 4
+    assert png.read_bytes()[:4] == b"\x89PNG"
+
+
+def test_the_paper_size_letter_is_reported_short_on_the_shipped_sample(app: typer.Typer) -> None:
+    """At the paper's 30 mm the letter leaves the sample grasp's workspace: the plan says
+    which waypoints it cannot reach, by index, shortfall and reason."""
+    code, stdout, stderr = invoke(app, "plan", "--letter", "R", "--size", "0.03", "--json")
+    assert code == 0, stderr
+    planned = json.loads(stdout)
+    assert planned["path"].startswith("letter R (30 mm high, waypoints 6 mm apart")
+    assert planned["scored_waypoints"] == 19
+    missed = planned["unreachable_waypoints"]
+    assert planned["reached_waypoints"] == 19 - len(missed) < 19
+    for entry in missed:
+        assert entry["shortfall_mm"] > 0.2
+        assert entry["reason"] in result.REASONS
+    assert [e["index"] for e in missed] == [
+        r["index"] for r in planned["waypoint_results"] if not r["reached"]
+    ]

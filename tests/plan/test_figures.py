@@ -29,7 +29,7 @@ def test_waypoints_are_numbered_and_joined_in_stroke_order() -> None:
 
 
 def test_a_text_plan_whose_path_is_small_gets_a_zoomed_panel() -> None:
-    wp = text_path("UNDERHAND")
+    wp = text_path("UNDERHAND", size_m=0.03)  # the paper's size: 270 mm wide
     small = np.array([[0.0, 0.0, 0.0], [0.01, -0.005, 0.0], [0.015, -0.008, 0.0]])
     limits = _zoom_limits([(small, "r", "path")], (0, 1), wp.positions)
     assert limits is not None

@@ -177,8 +177,8 @@ def test_letter_is_one_connected_path_obeying_the_spacing_rule(
 def test_default_size_is_the_paper_letters_at_one_fifth_scale() -> None:
     assert PAPER_SIZE_M == 0.030
     assert PAPER_SPACING_M == 0.006
-    assert DEFAULT_SIZE_M == pytest.approx(PAPER_SIZE_M / 5, abs=1e-15)
-    assert DEFAULT_SPACING_M == pytest.approx(PAPER_SPACING_M / 5, abs=1e-15)
+    assert pytest.approx(PAPER_SIZE_M / 5, abs=1e-15) == DEFAULT_SIZE_M
+    assert pytest.approx(PAPER_SPACING_M / 5, abs=1e-15) == DEFAULT_SPACING_M
     for char in "IJR":
         small = letter_path(char)
         paper = letter_path(char, size_m=PAPER_SIZE_M, spacing_m=PAPER_SPACING_M)
@@ -204,7 +204,9 @@ def test_j_long_edge_is_at_12_mm() -> None:
     # The hook is at the ordinary spacing.
     assert np.all(steps[2:] <= 0.006 + TOL)
     # The override scales with spacing_m.
-    steps = np.linalg.norm(np.diff(letter_path("J", size_m=PAPER_SIZE_M, spacing_m=0.004).positions, axis=0), axis=1)
+    steps = np.linalg.norm(
+        np.diff(letter_path("J", size_m=PAPER_SIZE_M, spacing_m=0.004).positions, axis=0), axis=1
+    )
     np.testing.assert_allclose(steps[:3], 0.008, atol=TOL, rtol=0)
 
 
@@ -278,7 +280,9 @@ def test_text_path_pen_up_flags_and_letters() -> None:
             # A straight pen-up move from the previous waypoint to the next, same rule.
             a, b = wp.positions[start - 1], wp.positions[stop]
             assert_resampled(
-                wp.positions[start - 1 : stop + 1, :2], np.stack([a, b])[:, :2], np.array([DEFAULT_SPACING_M])
+                wp.positions[start - 1 : stop + 1, :2],
+                np.stack([a, b])[:, :2],
+                np.array([DEFAULT_SPACING_M]),
             )
             assert set(wp.labels[start:stop]) == {wp.labels[stop]}
         start = stop

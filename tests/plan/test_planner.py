@@ -274,6 +274,9 @@ class LinearModel:
     def equilibrium_tension(self, c: np.ndarray) -> np.ndarray:
         return np.ones((len(c), 3))
 
+    def stretch(self, result: _Result) -> np.ndarray:
+        return np.asarray(result.tension, dtype=np.float64)
+
 
 class _Plant:
     def __init__(self) -> None:
@@ -284,6 +287,9 @@ class _Plant:
 
     def belief(self) -> tuple[np.ndarray, Pose, Pose]:
         return self.config, self.pom, self.start
+
+    def stretch(self) -> None:
+        return None
 
     def execute(self, step: Any) -> None:
         self.steps.append(step.du)
@@ -363,7 +369,8 @@ def test_every_letter_target_keeps_the_documented_spacing(start: PlanStart, char
     targets = target_poses(start.pom, path)
     np.testing.assert_allclose(targets.t - start.pom.t, path.positions, atol=1e-12)
     steps = np.linalg.norm(np.diff(targets.t, axis=0), axis=1)
-    # 6 mm apart, except the long edge of "J" (segment 0 of its glyph), 12 mm.
+    # 1.2 mm apart (the paper's 6 mm at 1/5 scale), except the long edge of "J" (segment 0
+    # of its glyph), twice that.
     bound = DEFAULT_SPACING_M * (2.0 if char == "J" else 1.0)
     assert np.all(steps <= bound + 1e-9)
     assert np.all(steps > 0)
@@ -371,7 +378,7 @@ def test_every_letter_target_keeps_the_documented_spacing(start: PlanStart, char
         return
     scale = dict(STROKE_FONT["J"].spacing_scale)
     assert scale == {0: 2.0}
-    assert steps[0] == pytest.approx(0.012)
+    assert steps[0] == pytest.approx(2 * DEFAULT_SPACING_M)
     assert np.all(steps[2:] <= DEFAULT_SPACING_M + 1e-9)
 
 

@@ -27,7 +27,7 @@ from underhand_cli.plan.planner import plan_path
 from underhand_cli.plan.replay import ReplaySettings, replay_plan, simulated_hand
 from underhand_cli.plan.replayfile import write_replay
 from underhand_cli.plan.settings import PlannerSettings
-from underhand_cli.plan.start import PlanStart, PlanTruth
+from underhand_cli.plan.start import PlanStart, PlanTruth, default_estimate, load_plan_start
 from underhand_cli.se3 import Pose, compose, matrix_from_rotvec
 
 
@@ -123,6 +123,35 @@ def test_closed_loop_replay_reaches_a_reachable_waypoint_under_no_noise(
     stats = replay.statistics()
     assert stats["max_position_error_mm"] < 0.05
     assert stats["unreachable_waypoints"] == []
+
+
+def test_closed_loop_on_the_physical_sample_hand_reaches_its_waypoints_without_noise() -> None:
+    """The shipped sample: its real hand differs from the planner's model (the session's
+    drawn springs, tendon and contacts; the estimate is off the true configuration) and has
+    stops and slack tendons. With perfect perception the closed loop still ends every
+    waypoint of the default "R" within 0.05 mm of the TRUE target."""
+    sample = load_plan_start(default_estimate())
+    model = MotionModel(sample.hand)
+    assert model.settings.joint_stops
+    assert model.settings.one_sided_tendons
+    planner = PlannerSettings(tolerance_m=5e-5)
+    plan = plan_path(model, sample, letter_path("R"), planner)
+    assert all(r.reached for r in plan.results)
+    replay = replay_plan(
+        as_loaded(plan),
+        ReplaySettings(closed_loop=True),
+        np.random.default_rng(0),
+        noise="none",
+        planner=planner,
+    )
+    assert replay.origin == "truth"
+    assert replay.settings.joint_stops
+    errors = [r.position_error_m for r in replay.results if r.scored]
+    assert len(errors) == 19
+    assert max(errors) < 5e-5
+    assert all(r.reached and r.reason is None for r in replay.results)
+    # The model mismatch is real: the first command alone leaves the truth off its target.
+    assert replay.results[1].iterations >= 2
 
 
 def test_open_loop_replay_on_the_exact_model_matches_the_plan(
@@ -271,6 +300,13 @@ def test_replay_file_is_a_session(model_o: MotionModel, start: PlanStart, tmp_pa
 def test_replay_settings_and_noise_are_validated(model_o: MotionModel, start: PlanStart) -> None:
     with pytest.raises(UsageError, match="tracker_particles must be >= 1"):
         ReplaySettings(tracker_particles=0).validate()
+    with pytest.raises(UsageError, match="start_frames must be an integer >= 1, found 0"):
+        ReplaySettings(start_frames=0).validate()
+    with pytest.raises(UsageError, match=r"frames_per_step must be an integer >= 1, found 2\.5"):
+        ReplaySettings(frames_per_step=2.5).validate()  # type: ignore[arg-type]
+    for bad in (0.0, 1.5, float("nan")):
+        with pytest.raises(UsageError, match="stop_fraction must be in"):
+            ReplaySettings(stop_fraction=bad).validate()
     plan = plan_path(model_o, start, reachable(model_o, start, np.array([0.01, 0.0, 0.0])))
     with pytest.raises(UsageError, match="unknown noise profile 'loud'"):
         replay_plan(as_loaded(plan), ReplaySettings(), np.random.default_rng(0), noise="loud")

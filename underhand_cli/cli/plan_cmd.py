@@ -118,7 +118,8 @@ def register(app: typer.Typer) -> None:
         spacing: Annotated[
             float | None,
             typer.Option(
-                "--spacing", help="Waypoint spacing, m (default: --size / 5, the paper's 6 mm at 30 mm)."
+                "--spacing",
+                help="Waypoint spacing, m (default: --size / 5, the paper's 6 mm at 30 mm).",
             ),
         ] = None,
         plane: Annotated[

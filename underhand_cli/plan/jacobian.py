@@ -14,6 +14,7 @@ import numpy as np
 import numpy.typing as npt
 
 from underhand_cli.model.motion import MotionModel
+from underhand_cli.model.types import MotionResult
 from underhand_cli.plan.paths import Waypoints
 from underhand_cli.plan.settings import StepMethod
 from underhand_cli.se3 import Pose, matrix_from_rotvec, rotvec_from_matrix
@@ -89,6 +90,7 @@ def numeric_jacobian(
     *,
     step_rad: float = 1e-3,
     central: bool = True,
+    stretch: FloatArray | None = None,
 ) -> Jacobian:
     """The Jacobian of ``L(c, u, f)`` w.r.t. ``u`` at ``(config, pom)``, in ONE batched call.
 
@@ -96,6 +98,10 @@ def numeric_jacobian(
     differences by ``+step_rad`` only (``F`` rows, the base being ``L(c, 0, f) = (c, f)`` for
     an equilibrium ``c``). See the module docstring for the row layout. The same solves
     give ``dc/du`` and the tendon tensions' derivative, which the limit-aware step uses.
+
+    ``stretch`` ``(F,) m``: the signed tendon stretch the hand carries at ``config`` (the
+    previous step's, :meth:`MotionModel.stretch`); None: the equilibrium stretch of
+    ``config``, exact while no joint is held by its stop (:meth:`MotionModel.step`).
     """
     F = model.hand.n_fingers
     h = float(step_rad)
@@ -103,8 +109,11 @@ def numeric_jacobian(
     eye = np.eye(F) * h
     du = np.vstack([eye, -eye]) if central else eye
     rows = du.shape[0]
-    result, pred = model.motion(np.tile(c0, (rows, 1)), du, pom)
+    result, pred = _motion(model, np.tile(c0, (rows, 1)), du, pom, stretch)
     tension0 = np.asarray(model.equilibrium_tension(c0[None])[0], dtype=np.float64)
+    if stretch is not None:
+        carried = np.asarray(stretch, dtype=np.float64) * model.arrays.k_tendon
+        tension0 = np.where(np.isnan(carried), tension0, carried)
     dt = pred.t - pom.t
     dr = rotvec_from_matrix(pred.R @ pom.R.T)
     # (rows, 6 + n + F): pose, configuration and tension changes of every perturbed solve.
@@ -132,6 +141,15 @@ def numeric_jacobian(
         tension=tension0,
         dtension=D[6 + n :],
     )
+
+
+def _motion(
+    model: MotionModel, c: FloatArray, du: FloatArray, pom: Pose, stretch: FloatArray | None
+) -> tuple[MotionResult, Pose]:
+    """``L`` for a batch from one state, carrying ``stretch (F,) m`` when it is known."""
+    if stretch is None:
+        return model.motion(c, du, pom)
+    return model.motion(c, du, pom, np.tile(np.asarray(stretch, dtype=np.float64), (len(c), 1)))
 
 
 def step_direction(J: FloatArray, e: FloatArray, method: StepMethod, damping: float) -> FloatArray:
@@ -175,8 +193,10 @@ class StepPrediction:
         du: ``(F,) rad``: the step to execute.
         config: ``(n,) rad``: predicted configuration after it.
         pom: predicted POM pose after it.
+        stretch: ``(F,) m``: predicted signed tendon stretch after it (None: not carried).
     """
 
     du: FloatArray
     config: FloatArray
     pom: Pose
+    stretch: FloatArray | None = None

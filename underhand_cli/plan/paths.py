@@ -53,9 +53,9 @@ from underhand_cli.errors import PlanningError
 __all__ = [
     "DEFAULT_SIZE_M",
     "DEFAULT_SPACING_M",
+    "EULER_CONVENTION",
     "PAPER_SIZE_M",
     "PAPER_SPACING_M",
-    "EULER_CONVENTION",
     "PLANES",
     "Plane",
     "WaypointKind",

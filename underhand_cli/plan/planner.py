@@ -92,6 +92,7 @@ from underhand_cli.plan.jacobian import (
     Jacobian,
     StepPrediction,
     _condition,
+    _motion,
     numeric_jacobian,
     pose_error,
     step_direction,
@@ -128,6 +129,11 @@ class Plant(Protocol):
 
     def execute(self, step: StepPrediction) -> None:
         """Execute a motor step (Algorithm 3 line 10) and update the belief."""
+        ...
+
+    def stretch(self) -> FloatArray | None:
+        """``(F,) m``: the signed tendon stretch the belief carries, or None (the
+        equilibrium stretch of the believed configuration)."""
         ...
 
 
@@ -209,12 +215,14 @@ def trace_waypoint(
             orientation=orientation,
             weight_m_per_rad=settings.orientation_weight_m_per_rad,
         )
+        stretch = plant.stretch()
         jac = numeric_jacobian(
             model,
             config,
             pom,
             step_rad=settings.jacobian_step_rad,
             central=settings.central_differences,
+            stretch=stretch,
         )
         failed += jac.failed_solves
         if not jac.ok:
@@ -251,7 +259,17 @@ def trace_waypoint(
             break
         error_now = float(np.linalg.norm(e))
         choice, why, n_failed = _choose_step(
-            model, config, pom, target, du, orientation, settings, lim, error_now, jac.tension
+            model,
+            config,
+            pom,
+            target,
+            du,
+            orientation,
+            settings,
+            lim,
+            error_now,
+            jac.tension,
+            stretch,
         )
         failed += n_failed
         if choice is None:
@@ -270,6 +288,7 @@ def trace_waypoint(
                     lim,
                     error_now,
                     jac.tension,
+                    stretch,
                 )
                 failed += n_failed
         if choice is None:
@@ -360,6 +379,7 @@ def _choose_step(
     lim: FloatArray,
     error_now: float,
     tension_now: FloatArray,
+    stretch: FloatArray | None,
 ) -> tuple[StepPrediction | None, str, int]:
     """Predict ``du`` and its halves in one call; pick the feasible one with least error.
 
@@ -369,7 +389,7 @@ def _choose_step(
     """
     fractions = np.asarray(_BACKTRACK)
     steps = fractions[:, None] * du[None, :]
-    result, pred = model.motion(np.tile(config, (len(fractions), 1)), steps, pom)
+    result, pred = _motion(model, np.tile(config, (len(fractions), 1)), steps, pom, stretch)
     lo = np.minimum(lim[:, 0], config)
     hi = np.maximum(lim[:, 1], config)
     inside = np.all((result.c >= lo) & (result.c <= hi), axis=1)
@@ -398,7 +418,10 @@ def _choose_step(
         return None, "stalled", result.failed
     return (
         StepPrediction(
-            du=steps[k].copy(), config=result.c[k].copy(), pom=Pose(pred.R[k], pred.t[k])
+            du=steps[k].copy(),
+            config=result.c[k].copy(),
+            pom=Pose(pred.R[k], pred.t[k]),
+            stretch=np.asarray(model.stretch(result)[k], dtype=np.float64),
         ),
         "",
         result.failed,
@@ -406,19 +429,26 @@ def _choose_step(
 
 
 class _ModelPlant:
-    """The motion model as the plant: the belief is the model's own prediction."""
+    """The motion model as the plant: the belief is the model's own prediction, and the
+    tendon stretch of each predicted step is carried to the next (a joint the plan pushed
+    onto its stop keeps the stretch that holds it there)."""
 
     def __init__(self, config: FloatArray, pom: Pose, start: Pose) -> None:
         self.config = np.array(config, dtype=np.float64)
         self.pom = pom
         self.start = start
+        self._stretch: FloatArray | None = None
 
     def belief(self) -> tuple[FloatArray, Pose, Pose]:
         return self.config, self.pom, self.start
 
+    def stretch(self) -> FloatArray | None:
+        return self._stretch
+
     def execute(self, step: StepPrediction) -> None:
         self.config = step.config
         self.pom = step.pom
+        self._stretch = step.stretch
 
 
 def plan_path(

@@ -114,12 +114,13 @@ class ReplaySettings:
         tracker_spread_rad: Std of the tracker's initial particles around the plan's
             configuration, rad.
         start_frames: Camera frames averaged at rest before the first command.
-        frames_per_step: Camera frames averaged after each command, at rest (the camera's
-            frames between two commands; 30: one second of a 30 fps camera).
+        frames_per_step: Camera frames averaged after each command, at rest (60: two
+            seconds of a 30 fps camera).
         stop_fraction: The closed loop stops a waypoint when its *believed* error is within
             this fraction of the planner's tolerance; waypoints are still scored at the
             tolerance, against the true POM. Below 1 because the belief is itself off by
-            about 0.1 mm under ``paper`` noise (``docs/planning.md``, "Replay").
+            about 0.1 mm under ``paper`` noise (``docs/planning.md``, "Replay"): 0.35 stops
+            at 0.07 mm.
         pom_filter: Believe the filtered POM (:class:`AnchoredPomFilter`); False: the raw
             frame, as in the paper.
         process_fraction: Model error of a predicted displacement, as a fraction of it.
@@ -131,9 +132,9 @@ class ReplaySettings:
     closed_loop: bool = False
     tracker_particles: int = 100
     tracker_spread_rad: float = 0.01
-    start_frames: int = 150
-    frames_per_step: int = 30
-    stop_fraction: float = 0.5
+    start_frames: int = 300
+    frames_per_step: int = 60
+    stop_fraction: float = 0.35
     pom_filter: bool = True
     process_fraction: float = 0.1
     process_floor_m: float = 5e-5
@@ -410,6 +411,10 @@ class _PerceivedHand:
     def belief(self) -> tuple[FloatArray, Pose, Pose]:
         start = self.filter.start if self.settings.pom_filter else self.raw_start
         return self.config, self.believed_now(), start
+
+    def stretch(self) -> FloatArray | None:
+        # The tracked configuration is a particle mean; its stretch is re-derived.
+        return None
 
     def execute(self, step: StepPrediction) -> None:
         before = self.believed_now()
