@@ -56,8 +56,11 @@ VARIANTS: tuple[tuple[str, dict[str, object], str], ...] = (
     ("before, with 60 frames per command", {**_BEFORE, "frames_per_step": 60}, "paper"),
     ("before, with 300 start frames", {**_BEFORE, "start_frames": 300}, "paper"),
     ("before, stopping at 0.35 x tolerance", {**_BEFORE, "stop_fraction": 0.35}, "paper"),
-    ("shipped, 60 per command and 300 start, stop at the tolerance", {"stop_fraction": 1.0},
-     "paper"),  # fmt: skip
+    (
+        "shipped, 60 per command and 300 start, stop at the tolerance",
+        {"stop_fraction": 1.0},
+        "paper",
+    ),
     ("shipped, no perception noise (none)", {}, "none"),
 )
 
