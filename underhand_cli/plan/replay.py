@@ -32,17 +32,20 @@ the planner's own loop, maxIter 10 per waypoint), execute. Choices:
   ``none`` profile, 0.01 mm and 1e-4 rad, so that the weights stay finite).
 * **Perceived POM.** One camera frame has 0.5 mm per-axis noise under ``paper``: the
   expected distance of a single frame from the truth is ``0.5 * sqrt(8 / pi) = 0.80`` mm,
-  more than the 0.5 mm error goal, so a controller that stops when *one frame* is within
-  tolerance cannot meet it. The controller therefore believes a filtered pose
-  (:class:`AnchoredPomFilter`): a Kalman filter whose prediction is the displacement the
-  motion model predicts for the executed command (from the tracked configuration) and
-  whose measurement is the camera frame. The process noise of a step is
-  ``process_fraction * |displacement|`` (model error, default 30%) plus a floor
-  (0.05 mm, 0.001 rad). The filter also estimates the *start* pose the path is anchored to,
-  jointly with the current pose, so later frames refine the anchor as well. Before the first
-  command the hand is at rest and ``start_frames`` frames (default 10) are averaged.
-  ``pom_filter=False`` gives the paper's raw perception (each iteration's single frame is
-  the belief, the start is the first frame), for comparison.
+  four times the 0.2 mm success radius. After each command the hand is at rest and
+  ``frames_per_step`` frames (default 60, two seconds of a 30 fps camera) are averaged;
+  before the first command ``start_frames`` (default 300). The controller believes a
+  filtered pose (:class:`AnchoredPomFilter`): a Kalman filter whose prediction is the
+  displacement the motion model predicts for the executed command (from the tracked
+  configuration) and whose measurement is the averaged frame. The process noise of a step
+  is ``process_fraction * |displacement|`` (default 10%) plus a floor (0.05 mm, 0.001 rad).
+  The filter also estimates the *start* pose the path is anchored to, jointly with the
+  current pose, so later frames refine the anchor as well. ``pom_filter=False`` gives the
+  paper's raw perception (each iteration's frame is the belief, the start is the first
+  frame), for comparison.
+* **Stop rule.** The loop stops a waypoint when its believed error is within
+  ``stop_fraction`` (default 0.35) of the planner's tolerance; the result is scored at the
+  tolerance against the truth. Why these defaults: ``docs/planning.md``, "Replay".
 
 Errors are always measured against the **true** POM: waypoint ``i``'s target is the true
 start pose moved by the waypoint's offset (``p_0 + d_i``, ``exp(r_i) R_0``).
