@@ -91,8 +91,28 @@ def main() -> None:
     for label, changes, noise in VARIANTS:
         settings = replace(ReplaySettings(closed_loop=True), **changes)
         _report(label, loaded, settings, noise, args.seeds)
+    _model_error(loaded)
     print("\nclosed-loop replay of the paper-size plan (30 mm), shipped controller:")
     _report("shipped", loaded_paper, ReplaySettings(closed_loop=True), "paper", args.seeds)
+
+
+def _model_error(plan: object) -> None:
+    """How far the controller's model mispredicts a command on the true hand (no noise)."""
+    rep = replay_plan(
+        plan, ReplaySettings(closed_loop=True), np.random.default_rng(0), noise="none"
+    )  # type: ignore[arg-type]
+    rel = []
+    for a, b in zip(rep.steps[:-1], rep.steps[1:], strict=True):
+        true_d = b.achieved.t - a.achieved.t
+        if np.linalg.norm(true_d) > 1e-6:
+            pred_d = b.commanded.t - a.believed.t
+            rel.append(float(np.linalg.norm(true_d - pred_d) / np.linalg.norm(true_d)))
+    cfg = np.max(np.abs(rep.steps[-1].tracked_config - rep.steps[-1].true_config))
+    print(
+        f"\nmodel mismatch (shipped controller, none noise, seed 0): a command's displacement "
+        f"mispredicted by a median {np.median(rel):.0%} (p90 {np.percentile(rel, 90):.0%}) over"
+        f" {len(rel)} commands; tracked configuration at the end {cfg:.3f} rad from the truth"
+    )
 
 
 def _report(label: str, plan: object, settings: ReplaySettings, noise: str, seeds: int) -> None:
