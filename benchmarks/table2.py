@@ -19,18 +19,18 @@ Protocol (``docs/planning.md`` explains every choice):
   the session's final state; the estimation sessions are simulated as by
   ``underhand simulate`` and Table 1 (no stops) unless ``--session-stops``.
   ``--no-joint-stops`` replays on the hand without stops (as before they existed).
-* **Letter size and grasp selection.** The simulated hand's in-hand workspace around a
-  sampled grasp is a few millimetres (joint limits and tendon slack; the "workspace" tables
-  this script writes measure it, and which letters it holds at the paper's 30 mm, at 15 mm,
-  the smallest size the paper's text allows, and at 6 mm), so the paper's letters are out of
-  reach. Letters are written at ``--size`` (default 6 mm, waypoints ``size / 5`` apart:
-  the paper's letters at 1/5 scale, same waypoint count) and a fresh grasp is kept only if
-  the letter is reachable on the *true* hand (with its stops) from the session's final state
-  (the experimenter places the object where the letter fits); the acceptance rate is
-  reported.
-* **Random SE(3).** ``--se3-trials`` trials, each from a fresh grasp and estimate, one
-  waypoint sampled around the start pose (+-5 mm per axis, +-0.2 rad roll and pitch, no
-  yaw), no selection.
+* **Letter size, no grasp selection.** Letters are written at ``--size`` (default 30 mm,
+  the paper's: waypoints ``size / 5`` = 6 mm apart) on every fresh grasp: a grasp that
+  cannot reach a waypoint counts, with its shortfall. The same estimates also plan and
+  replay the letters at ``--small-size`` (default 6 mm, ``plan``'s default: the paper's
+  letters at 1/5 scale, same waypoint count), default controller only. ``--select`` keeps
+  a grasp only if the letter is reachable on the *true* hand (with its stops) from the
+  session's final state, as before issue 12 (the acceptance rate is reported). The
+  "workspace" tables measure which letters the grasps hold at 30, 15 and 6 mm.
+* **Random SE(3), both protocols, no selection.** ``--se3-trials`` independent trials, each
+  from a fresh grasp and estimate, one waypoint sampled around the start pose (+-5 mm per
+  axis, +-0.2 rad roll and pitch, no yaw); and one chained run of ``--chain`` waypoints from
+  one fresh grasp and estimate, each sampled around the previous (``plan --random-se3 30``).
 
 The tables and a Fig. 10-style figure go into ``docs/results.md`` between
 ``<!-- table2:start -->`` and ``<!-- table2:end -->`` (the rest of the file is left alone).
@@ -108,6 +108,8 @@ VARIANTS = (
     ("open loop, Jᵀ", StepMethod.JT, False, True),
 )
 DEFAULT = VARIANTS[0][0]
+#: The replay of the letters at ``--small-size`` (default controller).
+SMALL = "small letters, closed loop, DLS, filtered POM (default)"
 #: Planning on the TRUE hand from the true configuration: the joint limits are exact.
 EXACT = PlannerSettings(limit_allowance_rad=0.0)
 #: Which simulated hands have joint stops (``sim.py``, ``joint_stops``): the estimation
@@ -274,9 +276,12 @@ def run_trial(
     particles: int,
     folder: Path,
     select: bool,
+    small: Any = None,
 ) -> Trial:
     hand = load_hand("model_o")
     rng = np.random.default_rng([seed, sum(map(ord, name)), trial])
+    folder = folder / f"{name}-{trial}"  # a worker's own files (--jobs > 1)
+    folder.mkdir(parents=True, exist_ok=True)
 
     def accept(sim: SimulatedHand) -> bool:
         if not select:
@@ -296,7 +301,7 @@ def run_trial(
         float(np.max(np.abs(start.config - start.truth.config))),
         settle_rad=float(np.max(np.abs(sim.config - session_sim.config))),
     )
-    if waypoints.kind is WaypointKind.SE3:
+    if waypoints.kind is WaypointKind.SE3 and len(waypoints) == 2:
         out.floor = closest_reachable(sim, waypoints)
     model = MotionModel(hand)
     plans = {}
@@ -309,6 +314,15 @@ def run_trial(
             as_loaded(plans[method]),
             ReplaySettings(closed_loop=closed, pom_filter=filtered, joint_stops=STOPS["replay"]),
             replay_rng,
+            noise="paper",
+        )
+    if small is not None:
+        plan_small = plan_path(model, start, small, PlannerSettings())
+        out.plans["small"] = plan_small.statistics()
+        out.replays[SMALL] = replay_plan(
+            as_loaded(plan_small),
+            ReplaySettings(closed_loop=True, joint_stops=STOPS["replay"]),
+            np.random.default_rng([seed, sum(map(ord, name)), trial, 2]),
             noise="paper",
         )
     return out
@@ -541,7 +555,9 @@ def report(
     se3_trials: list[Trial],
     work: Workspace,
     seconds: float,
+    chain_trials: list[Trial] | None = None,
 ) -> str:
+    chain_trials = chain_trials or []
     lines: list[str] = []
     add = lines.append
     add("## Handwriting and random SE(3) waypoints (paper Table 2, Fig. 10)")
@@ -569,12 +585,20 @@ def report(
         + "Errors are against the TRUE POM, "
         f"with the targets anchored at the true start pose. Letters are written "
         f"{args.size * 1e3:g} mm high with waypoints {args.size / 5 * 1e3:g} mm apart "
-        f'({2 * args.size / 5 * 1e3:g} mm on the long edge of "J"): the paper\'s letters at '
-        f"1/{0.03 / args.size:g} scale, because the simulated hand cannot reach the paper's "
-        "size (see *Paper-size letters and the workspace* below); a grasp is kept only if "
-        "the letter is reachable on the true hand from where the session ends, with every "
-        "tendon taut. "
-        "Mean ± std are over all scored waypoints of all trials of a letter, as in the "
+        f'({2 * args.size / 5 * 1e3:g} mm on the long edge of "J")'
+        + (
+            " (the paper's size)"
+            if abs(args.size - 0.03) < 1e-12
+            else f": the paper's letters at {args.size / 0.03:g} of their size"
+        )
+        + (
+            "; a grasp is kept only if the letter is reachable on the true hand from where "
+            "the session ends, with every tendon taut (`--select`). "
+            if args.select
+            else "; no grasp selection: every fresh grasp counts, and a waypoint it cannot "
+            "reach counts with its shortfall. "
+        )
+        + "Mean ± std are over all scored waypoints of all trials of a letter, as in the "
         "paper's table."
     )
     add("")
@@ -598,6 +622,31 @@ def report(
             f"| {tries:.1f} | {est:.3f} | {s['stop']} | {s['slack']} |"
         )
     add("")
+    small = [t for L in "IJR" for t in letter_trials[L] if SMALL in t.replays]
+    if small:
+        add(
+            f"Beside it, the same grasps and estimates with the letters at "
+            f"{args.small_size * 1e3:g} mm (waypoints {args.small_size / 5 * 1e3:g} mm apart, "
+            "`plan`'s default size: the paper's letters at 1/5 scale), default controller:"
+        )
+        add("")
+        add(
+            "| letter | iterations / waypoint | error (mm) | max error (mm) | waypoints "
+            "| reached (true error < 0.2 mm) | planned: reached | true hand on a joint stop: "
+            "states | slack tendon: states |"
+        )
+        add("|---|---|---|---|---|---|---|---|---|")
+        for letter in "IJR":
+            trials = [t for t in letter_trials[letter] if SMALL in t.replays]
+            s = pooled(trials, SMALL)
+            got = sum(t.replays[SMALL].statistics()["reached_waypoints"] for t in trials)
+            planned = sum(t.plans["small"]["reached_waypoints"] for t in trials)
+            add(
+                f"| {letter} | {pm(s['it_mean'], s['it_std'], 1)} | "
+                f"{pm(s['err_mean'], s['err_std'])} | {s['err_max']:.2f} | {s['n']} | "
+                f"{got}/{s['n']} | {planned}/{s['n']} | {s['stop']} | {s['slack']} |"
+            )
+        add("")
     add("### What each part buys (letters, all trials pooled)")
     add("")
     add("| variant | I: it / wp | I: mm | J: it / wp | J: mm | R: it / wp | R: mm |")
@@ -629,7 +678,12 @@ def report(
     raw = {L: pooled(letter_trials[L], VARIANTS[3][0]) for L in "IJR"}
     ratio = model_error(letter_trials)
     similar = all(abs(closed[L] - opened[L]) <= max(0.05, 0.25 * opened[L]) for L in "IJR")
-    if similar:
+    if min(opened.values()) > 1.0:
+        judgement = (
+            "At this letter size both are dominated by the waypoints the grasps cannot reach "
+            "(every letter's mean error is over 1 mm either way)."
+        )
+    elif similar:
         judgement = (
             "At this letter size the two are within 25% (or 0.05 mm) of each other for every "
             "letter: the model's error over a letter is small, so the open-loop plan is "
@@ -673,16 +727,39 @@ def report(
     add(f"| paper, on hardware | {PAPER_SE3[0]} | {PAPER_SE3[1]} | - | - | - |")
     add("")
     add(
-        f"{len(se3_trials)} trials, one waypoint each (sampled around the start pose: ±5 mm "
-        "per axis, ±0.2 rad in roll and pitch, no yaw), no grasp selection. The SE(3) error "
-        "weighs 1 mm like 0.05 rad (0.02 m/rad)."
+        f"{len(se3_trials)} independent trials, one waypoint each (sampled around the start "
+        "pose: ±5 mm per axis, ±0.2 rad in roll and pitch, no yaw), no grasp selection. The "
+        "SE(3) error weighs 1 mm like 0.05 rad (0.02 m/rad)."
     )
     add("")
-    every = [pooled(ts, v) for ts in [*letter_trials.values(), se3_trials] for v, *_ in VARIANTS]
+    if chain_trials:
+        n_chain = len(chain_trials[0].replays[DEFAULT].results) - 1
+        add(
+            f"Chained: one fresh grasp and estimate, {n_chain} waypoints each sampled around the "
+            "previous one (`plan --random-se3 30`), so the path wanders from the start; no "
+            "selection. The closest reachable pose is not searched per waypoint here (it "
+            "depends on where the hand ended the previous one)."
+        )
+        add("")
+        add(
+            "| variant | position error (mm) | orientation error (rad) | iterations "
+            "| reached | true hand on a joint stop: states | slack tendon: states |"
+        )
+        add("|---|---|---|---|---|---|---|")
+        for variant, *_ in VARIANTS:
+            s = pooled(chain_trials, variant)
+            st = chain_trials[0].replays[variant].statistics()
+            err, ori = pm(s["err_mean"], s["err_std"]), pm(s["ori_mean"], s["ori_std"], 3)
+            add(
+                f"| {variant} | {err} | {ori} | {s['it_mean']:.1f} | "
+                f"{st['reached_waypoints']}/{st['scored_waypoints']} | {s['stop']} | "
+                f"{s['slack']} |"
+            )
+        add("")
+    groups = [*letter_trials.values(), se3_trials, chain_trials]
+    every = [pooled(ts, v) for ts in groups if ts for v, *_ in VARIANTS]
     past = sum(int(e["limit"].split("/")[0]) for e in every)
-    replays = [
-        r for ts in [*letter_trials.values(), se3_trials] for t in ts for r in t.replays.values()
-    ]
+    replays = [r for ts in groups for t in ts for r in t.replays.values()]
     failed = sum(r.failed_steps for r in replays)
     commands = sum(len(r.steps) - 1 for r in replays)
     worst = max(float(e["excess"]) for e in every)
@@ -704,10 +781,10 @@ def report(
         f"What Algorithm 3 reaches on the TRUE hand of {work.grasps} fresh grasps (no session: "
         "the sampled grasp itself), from the true configuration, with the exact joint limits "
         "and no noise: the workspace before any estimation or perception error. Letters at "
-        '30 mm (`DEFAULT_SIZE_M`, waypoints 6 mm apart, 12 mm on the long edge of "J"), at '
+        '30 mm (`PAPER_SIZE_M`, waypoints 6 mm apart, 12 mm on the long edge of "J"), at '
         "15 mm with the same spacings (the smallest cap height the paper's text allows for "
         'our "J": its long edge, 0.8 em, one 12 mm step; see `underhand_cli/plan/font.py`) and '
-        "as measured above (6 mm, 1.2 mm apart), in each `--plane`; waypoints reached (mean "
+        "6 mm (`DEFAULT_SIZE_M`, 1.2 mm apart), in each `--plane`; waypoints reached (mean "
         "over grasps) and grasps where the whole letter is reached:"
     )
     add("")
@@ -755,42 +832,55 @@ def report(
     add(
         "The sampled grasps (`sim.py` `sample_grasps`: every fingertip grasp of the Model O "
         "geometry with the pads facing the object, inside the prior box of "
-        "`hands/model_o.toml`) have nearly straight fingers: over these grasps the median "
-        f"distance of a proximal joint from its lower limit (-0.1 rad) is "
-        f"{np.median(prox):.2f} rad and of a distal joint from its own (0) "
+        "`hands/model_o.toml`): over these grasps the median "
+        f"distance of a proximal joint from its lower limit ({lim[0, 0]:g} rad) is "
+        f"{np.median(prox):.2f} rad and of a distal joint from its own ({lim[1, 0]:g}) "
         f"{np.median(dist):.2f} rad; in {np.mean(np.min(margin, axis=1) < 0.1) * 100:.0f}% "
-        "of grasps some joint is within 0.1 rad of its lower limit. Moving the object "
-        "extends some fingers, which reach those limits (or slacken their tendons) within "
-        "millimetres. The paper's own protocol implies more: its random SE(3) waypoints are "
-        "sampled ±5 mm along every axis, z included."
+        "of grasps some joint is within 0.1 rad of its lower limit. The *stopped by* column "
+        "says what ends the travel. The paper's own protocol implies more: its random SE(3) "
+        "waypoints are sampled ±5 mm along every axis, z included."
     )
     add("")
-    add("### Goals of issue 4")
+    add("### Goals of issue 12 (carried over from issue 4)")
     add("")
     letters = {L: pooled(letter_trials[L], DEFAULT) for L in "IJR"}
     it_max = max(s["it_mean"] for s in letters.values())
     err_max = max(s["err_mean"] for s in letters.values())
     se3 = pooled(se3_trials, DEFAULT)
+    where = f"{args.size * 1e3:g} mm letters, " + (
+        "selected grasps" if args.select else "no grasp selection"
+    )
     add("| goal | measured (default controller) | |")
     add("|---|---|---|")
     add(
         f"| letters: mean iterations per waypoint ≤ {GOALS['iterations']:g} | worst letter "
-        f"{it_max:.1f} | {verdict(it_max <= GOALS['iterations'])}, at {args.size * 1e3:g} mm "
-        "letters on selected grasps |"
+        f"{it_max:.1f} | {verdict(it_max <= GOALS['iterations'])}, {where} |"
     )
     add(
         f"| letters: mean positional error ≤ {GOALS['error_mm']:g} mm | worst letter "
-        f"{err_max:.2f} mm | {verdict(err_max <= GOALS['error_mm'])}, at {args.size * 1e3:g} mm "
-        "letters on selected grasps |"
+        f"{err_max:.2f} mm | {verdict(err_max <= GOALS['error_mm'])}, {where} |"
     )
-    add(
-        f"| random SE(3): mean position error ≤ {GOALS['se3_mm']:g} mm | {se3['err_mean']:.2f} mm "
-        f"| {verdict(se3['err_mean'] <= GOALS['se3_mm'])} |"
-    )
-    add(
-        f"| random SE(3): mean orientation error ≤ {GOALS['se3_rad']:g} rad | "
-        f"{se3['ori_mean']:.3f} rad | {verdict(se3['ori_mean'] <= GOALS['se3_rad'])} |"
-    )
+    if small:
+        sm = {L: pooled([t for t in letter_trials[L] if SMALL in t.replays], SMALL) for L in "IJR"}
+        sm_it = max(x["it_mean"] for x in sm.values())
+        sm_err = max(x["err_mean"] for x in sm.values())
+        add(
+            f"| beside: the same at {args.small_size * 1e3:g} mm (`plan`'s default) | worst "
+            f"letter {sm_it:.1f} iterations, {sm_err:.2f} mm | "
+            f"{verdict(sm_it <= GOALS['iterations'] and sm_err <= GOALS['error_mm'])} |"
+        )
+    for label, trials in (("independent", se3_trials), ("chained", chain_trials)):
+        if not trials:
+            continue
+        x = pooled(trials, DEFAULT)
+        add(
+            f"| random SE(3), {label}: mean position error ≤ {GOALS['se3_mm']:g} mm | "
+            f"{x['err_mean']:.2f} mm | {verdict(x['err_mean'] <= GOALS['se3_mm'])} |"
+        )
+        add(
+            f"| random SE(3), {label}: mean orientation error ≤ {GOALS['se3_rad']:g} rad | "
+            f"{x['ori_mean']:.3f} rad | {verdict(x['ori_mean'] <= GOALS['se3_rad'])} |"
+        )
     add("")
     full30 = sum(work.letters[(0.030, p, L)][1] for p in STUDY_PLANES for L in "IJR")
     touched: list[float] = []
@@ -802,10 +892,9 @@ def report(
             (touched if hit else clean).append(stats["mean_position_error_mm"])
     letters_met = it_max <= GOALS["iterations"] and err_max <= GOALS["error_mm"]
     why = (
-        f"Why: the letter goals are met at {args.size * 1e3:g} mm letters on grasps that fit "
-        "them, not at the paper's 30 mm size. "
+        f"Why: the letter goals are met at {args.size * 1e3:g} mm. "
         if letters_met
-        else f"Why: the letter goals are not all met even at {args.size * 1e3:g} mm (worst "
+        else f"Why: the letter goals are not met at {args.size * 1e3:g} mm (worst "
         f"letter {it_max:.1f} iterations, {err_max:.2f} mm). "
     )
     if touched:
@@ -813,8 +902,7 @@ def report(
             f"The letter trials whose default replay never had the true hand on a joint stop "
             f"or with a slack tendon ended {np.mean(clean) if clean else math.nan:.2f} mm from "
             f"the waypoints on average ({len(clean)} trials); those where it had, "
-            f"{np.mean(touched):.2f} mm ({len(touched)} trials): the controller's model has "
-            "no stops and lets tendons push, so it mispredicts there. "
+            f"{np.mean(touched):.2f} mm ({len(touched)} trials). "
         )
     why += (
         f"At the paper's 30 mm, {full30} of the {work.grasps} grasps of the workspace study "
@@ -875,7 +963,14 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--particles", type=int, default=None)
     parser.add_argument("--trials", type=int, default=None, help="trials per letter (5)")
     parser.add_argument("--se3-trials", type=int, default=None, help="random SE(3) trials (30)")
-    parser.add_argument("--size", type=float, default=0.006, help="letter height, m")
+    parser.add_argument("--size", type=float, default=0.03, help="letter height, m (paper's)")
+    parser.add_argument(
+        "--small-size", type=float, default=0.006, help="letter height beside it, m (0: none)"
+    )
+    parser.add_argument(
+        "--select", action="store_true", help="keep only grasps that reach the letter"
+    )
+    parser.add_argument("--chain", type=int, default=30, help="waypoints of the chained run")
     parser.add_argument(
         "--reach-grasps", type=int, default=20, help="grasps of the workspace study"
     )
@@ -910,19 +1005,33 @@ def main(argv: list[str] | None = None) -> int:
         # The trials run on the batch engine (--jobs, --scheduler), in input order.
         engine = EngineSpec(jobs=args.jobs, scheduler=args.scheduler, workers=args.workers)
         stops = dict(STOPS)  # the workers' copy of the module's switches
+        small = args.small_size
         items = [
-            (L, letter_path(L, size_m=args.size, spacing_m=args.size / 5), k, True)
+            (
+                L,
+                letter_path(L, size_m=args.size, spacing_m=args.size / 5),
+                k,
+                args.select,
+                letter_path(L, size_m=small, spacing_m=small / 5) if small > 0 else None,
+            )
             for L in "IJR"
             for k in range(args.trials)
         ]
         items += [
-            ("SE3", random_se3_path(1, np.random.default_rng([args.seed, 3, k])), k, False)
+            ("SE3", random_se3_path(1, np.random.default_rng([args.seed, 3, k])), k, False, None)
             for k in range(args.se3_trials)
         ]
-        jobs = [(n, p, k, args.seed, args.particles, folder, sel, stops) for n, p, k, sel in items]
+        if args.chain > 0:
+            chain = random_se3_path(args.chain, np.random.default_rng([args.seed, 4]))
+            items.append(("SE3chain", chain, 0, False, None))
+        jobs = [
+            (n, p, k, args.seed, args.particles, folder, sel, sm, stops)
+            for n, p, k, sel, sm in items
+        ]
         done = map_ordered(_trial, jobs, engine)
         letter_trials = {L: [t for t in done if t.path == L] for L in "IJR"}
         se3_trials = [t for t in done if t.path == "SE3"]
+        chain_trials = [t for t in done if t.path == "SE3chain"]
         for letter in "IJR":
             for k, trial in enumerate(letter_trials[letter]):
                 s = trial.replays[DEFAULT].statistics()
@@ -945,7 +1054,7 @@ def main(argv: list[str] | None = None) -> int:
     work = workspace_study(args.seed, args.reach_grasps)
     seconds = time.perf_counter() - t0
     figure(letter_trials, args.figure)
-    text = report(args, command, letter_trials, se3_trials, work, seconds)
+    text = report(args, command, letter_trials, se3_trials, work, seconds, chain_trials)
     write_section(text, args.results)
     print(text)
     if args.raw is not None:
@@ -961,7 +1070,11 @@ def main(argv: list[str] | None = None) -> int:
                 }
                 for t in trials
             ]
-            for name, trials in [*letter_trials.items(), ("SE3", se3_trials)]
+            for name, trials in [
+                *letter_trials.items(),
+                ("SE3", se3_trials),
+                ("SE3chain", chain_trials),
+            ]
         }
         args.raw.write_text(json.dumps(raw, indent=1))
     return 0
