@@ -24,8 +24,9 @@ from underhand_cli.plan.paths import WaypointKind, Waypoints
 from underhand_cli.plan.perception import AnchoredPomFilter
 from underhand_cli.plan.planfile import as_loaded
 from underhand_cli.plan.planner import plan_path
-from underhand_cli.plan.replay import ReplaySettings, replay_plan, simulated_hand
+from underhand_cli.plan.replay import Replay, ReplaySettings, replay_plan, simulated_hand
 from underhand_cli.plan.replayfile import write_replay
+from underhand_cli.plan.result import Plan
 from underhand_cli.plan.settings import PlannerSettings
 from underhand_cli.plan.start import PlanStart, PlanTruth, default_estimate, load_plan_start
 from underhand_cli.se3 import Pose, compose, matrix_from_rotvec
@@ -76,6 +77,17 @@ def reachable(model: MotionModel, start: PlanStart, du: np.ndarray) -> Waypoints
     )
 
 
+def closed_loop_without_noise(plan: Plan, planner: PlannerSettings, seed: int) -> Replay:
+    """Closed-loop replay of ``plan`` at the shipped replay settings, ``none`` noise."""
+    return replay_plan(
+        as_loaded(plan),
+        ReplaySettings(closed_loop=True),
+        np.random.default_rng(seed),
+        noise="none",
+        planner=planner,
+    )
+
+
 def test_truth_hand_reproduces_the_simulated_grasp(start: PlanStart) -> None:
     sim, origin = simulated_hand(start, noise_profile("paper"), np.random.default_rng(0))
     assert origin == "truth"
@@ -105,14 +117,7 @@ def test_closed_loop_replay_reaches_a_reachable_waypoint_under_no_noise(
     path = reachable(model_o, start, np.array([0.03, -0.01, 0.02]))
     # The controller stops within 0.02 mm of what it believes; with no noise the truth follows.
     planner = PlannerSettings(tolerance_m=2e-5)
-    plan = plan_path(model_o, start, path, planner)
-    replay = replay_plan(
-        as_loaded(plan),
-        ReplaySettings(closed_loop=True),
-        np.random.default_rng(1),
-        noise="none",
-        planner=planner,
-    )
+    replay = closed_loop_without_noise(plan_path(model_o, start, path, planner), planner, 1)
     assert replay.origin == "truth"
     assert replay.noise.name == "none"
     r = replay.results[1]
@@ -137,13 +142,7 @@ def test_closed_loop_on_the_physical_sample_hand_reaches_its_waypoints_without_n
     planner = PlannerSettings(tolerance_m=5e-5)
     plan = plan_path(model, sample, letter_path("R"), planner)
     assert all(r.reached for r in plan.results)
-    replay = replay_plan(
-        as_loaded(plan),
-        ReplaySettings(closed_loop=True),
-        np.random.default_rng(0),
-        noise="none",
-        planner=planner,
-    )
+    replay = closed_loop_without_noise(plan, planner, 0)
     assert replay.origin == "truth"
     assert replay.settings.joint_stops
     errors = [r.position_error_m for r in replay.results if r.scored]

@@ -80,6 +80,7 @@ reached, by how much it fell short and why it stopped; :attr:`Plan.unreachable` 
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import partial
 from typing import Protocol
 
 import numpy as np
@@ -258,38 +259,28 @@ def trace_waypoint(
             reason = "stalled"
             break
         error_now = float(np.linalg.norm(e))
-        choice, why, n_failed = _choose_step(
+        # The same state and rule for the step and for the limit-aware fallback.
+        choose = partial(
+            _choose_step,
             model,
             config,
             pom,
             target,
-            du,
-            orientation,
-            settings,
-            lim,
-            error_now,
-            jac.tension,
-            stretch,
+            orientation=orientation,
+            settings=settings,
+            lim=lim,
+            error_now=error_now,
+            tension_now=jac.tension,
+            stretch=stretch,
         )
+        choice, why, n_failed = choose(du)
         failed += n_failed
         if choice is None:
             # Limit-aware fallback: the least-squares step within the linearised joint
             # limits and tendon tensions, so the POM slides along the workspace boundary.
             du_lim = _limited_step(J, e, jac, config, lim, settings)
             if du_lim is not None:
-                choice, _, n_failed = _choose_step(
-                    model,
-                    config,
-                    pom,
-                    target,
-                    du_lim,
-                    orientation,
-                    settings,
-                    lim,
-                    error_now,
-                    jac.tension,
-                    stretch,
-                )
+                choice, _, n_failed = choose(du_lim)
                 failed += n_failed
         if choice is None:
             reason = why
