@@ -26,7 +26,7 @@ from underhand_cli.plan.planfile import as_loaded
 from underhand_cli.plan.planner import plan_path
 from underhand_cli.plan.replay import Replay, ReplaySettings, replay_plan, simulated_hand
 from underhand_cli.plan.replayfile import write_replay
-from underhand_cli.plan.result import Plan
+from underhand_cli.plan.result import REASONS, Plan
 from underhand_cli.plan.settings import PlannerSettings
 from underhand_cli.plan.start import PlanStart, PlanTruth, default_estimate, load_plan_start
 from underhand_cli.se3 import Pose, compose, matrix_from_rotvec
@@ -309,3 +309,40 @@ def test_replay_settings_and_noise_are_validated(model_o: MotionModel, start: Pl
     plan = plan_path(model_o, start, reachable(model_o, start, np.array([0.01, 0.0, 0.0])))
     with pytest.raises(UsageError, match="unknown noise profile 'loud'"):
         replay_plan(as_loaded(plan), ReplaySettings(), np.random.default_rng(0), noise="loud")
+
+
+def test_the_planner_predicts_a_joint_stop_as_the_physical_hand_meets_it(
+    model_o: MotionModel, start: PlanStart
+) -> None:
+    """The planner's model has the stops and one-sided tendons: a waypoint beyond a joint
+    stop is planned with the joint held at its stop (never past it), the unreachable rest is
+    reported with its shortfall, and the hand with stops, replayed open loop without noise,
+    ends where the plan predicted."""
+    free_model, near = _near_stops(model_o, start)
+    hand = free_model.hand
+    physical = MotionModel(hand)
+    assert physical.settings.joint_stops
+    assert physical.settings.one_sided_tendons
+    lim = hand.joint_limits
+    # A target only the hand without stops reaches: a proximal joint 0.05 rad past its stop.
+    result, pred = free_model.motion(near.config[None], np.array([[0.3, 0.0, 0.0]]), near.pom)
+    assert float(np.min(result.c[0] - lim[:, 0])) < -0.05
+    path = Waypoints(
+        positions=np.vstack([np.zeros(3), pred.t[0] - near.pom.t]),
+        rotvecs=None,
+        scored=np.array([False, True]),
+        labels=("", ""),
+        kind=WaypointKind.TRANSLATION,
+    )
+    plan = plan_path(physical, near, path, PlannerSettings(limit_allowance_rad=0.0))
+    assert plan.n_commands >= 1
+    assert float(np.min(plan.configs - lim[:, 0])) > -1e-4  # held at the stop, not past it
+    assert float(np.min(plan.configs - lim[:, 0])) < 1e-3  # ... and it did reach the stop
+    r = plan.results[1]
+    assert not r.reached
+    assert r.reason in REASONS
+    assert [u["index"] for u in plan.unreachable] == [1]
+    assert plan.unreachable[0]["shortfall_mm"] == pytest.approx(r.position_error_m * 1e3)
+    replay = replay_plan(as_loaded(plan), ReplaySettings(), np.random.default_rng(0), noise="none")
+    assert replay.statistics()["true_joint_limit_states"] == 0
+    assert replay.results[1].position_error_m == pytest.approx(r.position_error_m, abs=1e-6)
