@@ -118,7 +118,7 @@ class ReplaySettings:
             configuration, rad.
         start_frames: Camera frames averaged at rest before the first command.
         frames_per_step: Camera frames averaged after each command, at rest (60: two
-            seconds of a 30 fps camera).
+            seconds of a 30 fps camera); with ``pom_filter=False`` one frame, as the paper.
         stop_fraction: The closed loop stops a waypoint when its *believed* error is within
             this fraction of the planner's tolerance; waypoints are still scored at the
             tolerance, against the true POM. Below 1 because the belief is itself off by
@@ -423,7 +423,8 @@ class _PerceivedHand:
         before = self.believed_now()
         executed = self.sim.execute(step.du)
         self.motors = self.motors + step.du
-        k = self.settings.frames_per_step
+        # The paper's raw perception believes one frame per command.
+        k = self.settings.frames_per_step if self.settings.pom_filter else 1
         obs = self.sim.observe() if k == 1 else _mean_pose([self.sim.observe() for _ in range(k)])
         report = self.tracker.update(step.du, obs)
         self.failed_solves += report.failed_solves
