@@ -206,7 +206,11 @@ def register(app: typer.Typer) -> None:
         ] = None,
         closed_loop: Annotated[
             bool,
-            typer.Option("--closed-loop", help="Run Algorithm 3 with perception and tracking."),
+            typer.Option(
+                "--closed-loop",
+                help="Run Algorithm 3 with perception (60 camera frames averaged per command, "
+                "300 at the start) and tracking; stop a waypoint at 0.35 x the tolerance.",
+            ),
         ] = False,
         hand: Annotated[
             str | None,
