@@ -30,7 +30,8 @@ Protocol (``docs/planning.md`` explains every choice):
 * **Random SE(3), both protocols, no selection.** ``--se3-trials`` independent trials, each
   from a fresh grasp and estimate, one waypoint sampled around the start pose (+-5 mm per
   axis, +-0.2 rad roll and pitch, no yaw); and one chained run of ``--chain`` waypoints from
-  one fresh grasp and estimate, each sampled around the previous (``plan --random-se3 30``).
+  one fresh grasp and estimate, each sampled around the pose the plan reached at the
+  previous one (``plan --random-se3 30``).
 
 The tables and a Fig. 10-style figure go into ``docs/results.md`` between
 ``<!-- table2:start -->`` and ``<!-- table2:end -->`` (the rest of the file is left alone).
@@ -74,7 +75,7 @@ from underhand_cli.model.stops import JOINT_STOP_TOLERANCE_RAD
 from underhand_cli.plan.font import letter_path
 from underhand_cli.plan.paths import WaypointKind, Waypoints, random_se3_path
 from underhand_cli.plan.planfile import as_loaded
-from underhand_cli.plan.planner import plan_path
+from underhand_cli.plan.planner import plan_path, plan_random_se3
 from underhand_cli.plan.replay import Replay, ReplaySettings, replay_plan
 from underhand_cli.plan.settings import PlannerSettings, StepMethod
 from underhand_cli.plan.start import PlanStart, load_plan_start
@@ -306,7 +307,12 @@ def run_trial(
     model = MotionModel(hand)
     plans = {}
     for method in StepMethod:
-        plans[method] = plan_path(model, start, waypoints, PlannerSettings(method=method))
+        settings = PlannerSettings(method=method)
+        if name == "SE3chain":  # each waypoint around the pose reached at the previous one
+            chain_rng = np.random.default_rng([seed, 4])
+            plans[method] = plan_random_se3(model, start, len(waypoints) - 1, chain_rng, settings)
+        else:
+            plans[method] = plan_path(model, start, waypoints, settings)
         out.plans[method.value] = plans[method].statistics()
     for variant, method, closed, filtered in VARIANTS:
         replay_rng = np.random.default_rng([seed, sum(map(ord, name)), trial, 1])
@@ -735,10 +741,11 @@ def report(
     if chain_trials:
         n_chain = len(chain_trials[0].replays[DEFAULT].results) - 1
         add(
-            f"Chained: one fresh grasp and estimate, {n_chain} waypoints each sampled around the "
-            "previous one (`plan --random-se3 30`), so the path wanders from the start; no "
-            "selection. The closest reachable pose is not searched per waypoint here (it "
-            "depends on where the hand ended the previous one)."
+            f"Chained: one fresh grasp and estimate, {n_chain} waypoints, each sampled around "
+            "the pose the plan reached at the previous one (`plan --random-se3 30`, "
+            "`planner.plan_random_se3`; each step rule plans its own chain from the same "
+            "draws); no selection. The closest reachable pose is not searched per waypoint "
+            "here (it depends on where the hand ended the previous one)."
         )
         add("")
         add(
@@ -904,10 +911,16 @@ def report(
             f"the waypoints on average ({len(clean)} trials); those where it had, "
             f"{np.mean(touched):.2f} mm ({len(touched)} trials). "
         )
+    medians = [float(np.median([a for a, _ in rows])) for rows in work.travel.values()]
+    travel_lo, travel_hi = min(medians), max(medians)
+    stops = [why.split(" ")[0] for rows in work.travel.values() for _, why in rows]
+    top_stop = max(set(stops), key=stops.count)
     why += (
         f"At the paper's 30 mm, {full30} of the {work.grasps} grasps of the workspace study "
-        "reach a whole letter in any plane (straight-line travel is a few millimetres, "
-        "stopped by a joint limit or a slackening tendon). The random SE(3) goals are limited "
+        "reach a whole letter in any plane: a 30 mm letter needs 30 mm of travel from the "
+        f"start along its height, and the straight-line travel along the palm axes has a "
+        f"median of {travel_lo:.1f}-{travel_hi:.1f} mm (the table above), ended most often "
+        f"by `{top_stop}`. The random SE(3) goals are limited "
         "by the hand, not by the controller: with 3 motors only 3 of the 5 constrained pose "
         "coordinates can be met, and the closest pose the true hand can reach at all (within "
         f"its joint limits, tendons taut) is on average {floor_p:.2f} mm and {floor_r:.3f} rad "

@@ -21,7 +21,7 @@ from underhand_cli.plan.font import STROKE_FONT, SUPPORTED_CHARACTERS, letter_pa
 from underhand_cli.plan.jacobian import numeric_jacobian, pose_error, step_direction, target_poses
 from underhand_cli.plan.paths import DEFAULT_SPACING_M, WaypointKind, Waypoints, random_se3_path
 from underhand_cli.plan.planfile import read_plan, write_plan
-from underhand_cli.plan.planner import plan_path, trace_waypoint
+from underhand_cli.plan.planner import plan_path, plan_random_se3, trace_waypoint
 from underhand_cli.plan.result import REASONS
 from underhand_cli.plan.settings import PlannerSettings, StepMethod
 from underhand_cli.plan.start import PlanStart
@@ -432,3 +432,36 @@ def test_read_plan_refuses_other_files(tmp_path: Path, start: PlanStart) -> None
         pass
     with pytest.raises(LogSchemaError, match="not a plan file"):
         read_plan(other)
+
+
+def test_chained_random_se3_samples_each_waypoint_around_the_pose_reached(
+    model_o: MotionModel, start: PlanStart
+) -> None:
+    from scipy.spatial.transform import Rotation
+
+    n = 6
+    plan = plan_random_se3(model_o, start, n, np.random.default_rng(5))
+    # The same draws as the path alone: its consecutive differences are the steps.
+    alone = random_se3_path(n, np.random.default_rng(5))
+    steps_t = np.diff(alone.positions, axis=0)
+    wp = plan.waypoints
+    assert wp.kind is WaypointKind.SE3
+    assert len(wp) == n + 1 == len(plan.results)
+    assert wp.scored.tolist() == [False] + [True] * n
+    np.testing.assert_array_equal(wp.positions[0], 0.0)
+    euler = lambda R: Rotation.from_matrix(R @ start.pom.R.T).as_euler("xyz")  # noqa: E731
+    for i in range(1, n + 1):
+        before = plan.results[i - 1].final  # where the plan ended the previous waypoint
+        np.testing.assert_allclose(
+            start.pom.t + wp.positions[i] - before.t, steps_t[i - 1], atol=1e-12
+        )
+        target = euler(matrix_from_rotvec(wp.rotvecs[i]) @ start.pom.R)  # type: ignore[index]
+        step = target - euler(before.R)
+        assert np.all(np.abs(step[:2]) <= 0.2 + 1e-9)  # roll and pitch within the bound
+        assert step[2] == pytest.approx(0.0, abs=1e-9)  # yaw kept
+        assert plan.results[i].target.t == pytest.approx(start.pom.t + wp.positions[i])
+    # Replanning the stored path from the start reproduces the plan.
+    again = plan_path(model_o, start, wp)
+    for a, b in zip(plan.results, again.results, strict=True):
+        assert a.position_error_m == pytest.approx(b.position_error_m, abs=1e-12)
+        assert a.reason == b.reason

@@ -200,7 +200,8 @@ def plan_waypoints(options: PlanOptions, seed: int) -> tuple[Any, str]:
         )
     rng = np.random.default_rng(seed)
     return random_se3_path(o.random_se3, rng), (
-        f"{o.random_se3} random SE(3) waypoints (+-5 mm, +-0.2 rad roll and pitch, seed {seed})"
+        f"{o.random_se3} random SE(3) waypoints (+-5 mm, +-0.2 rad roll and pitch around the "
+        f"pose reached at the previous one, seed {seed})"
     )
 
 
@@ -244,6 +245,7 @@ def plan_file(
         default_estimate,
         load_plan_start,
         plan_path,
+        plan_random_se3,
         plot_plan,
         write_plan,
     )
@@ -265,7 +267,14 @@ def plan_file(
     for note in start.notes:
         warn(f"{source}: {note}")
     model = MotionModel(start.hand)
-    result = plan_path(model, start, path, settings)
+    if options.random_se3 is not None:
+        # Each waypoint around the pose the plan reached at the previous one (the same
+        # draws as the path above, whose random walk would drift out of reach).
+        rng = np.random.default_rng(seed)
+        result = plan_random_se3(model, start, options.random_se3, rng, settings)
+    else:
+        result = plan_path(model, start, path, settings)
+    path = result.waypoints
     stats = result.statistics()
     summary: dict[str, Any] = {
         "input": str(source),

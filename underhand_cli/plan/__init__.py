@@ -27,7 +27,7 @@ from underhand_cli.plan.paths import (
     random_se3_path,
 )
 from underhand_cli.plan.planfile import LoadedPlan, read_plan, write_plan
-from underhand_cli.plan.planner import plan_path, trace_waypoint
+from underhand_cli.plan.planner import plan_path, plan_random_se3, trace_waypoint
 from underhand_cli.plan.replay import Replay, ReplaySettings, replay_plan
 from underhand_cli.plan.replayfile import write_replay
 from underhand_cli.plan.result import REASONS, Plan, WaypointResult
@@ -59,6 +59,7 @@ __all__ = [
     "letter_path",
     "load_plan_start",
     "plan_path",
+    "plan_random_se3",
     "plot_plan",
     "plot_replay",
     "random_se3_path",

@@ -62,6 +62,7 @@ __all__ = [
     "Waypoints",
     "random_se3_path",
     "resample_polyline",
+    "se3_steps",
 ]
 
 FloatArray = npt.NDArray[np.float64]
@@ -250,6 +251,31 @@ def _embed(points_2d: FloatArray, axes: tuple[int, int]) -> FloatArray:
     return out
 
 
+def se3_steps(
+    n: int, rng: np.random.Generator, max_translation_m: float, max_angle_rad: float
+) -> tuple[FloatArray, FloatArray]:
+    """The random steps of :func:`random_se3_path`: ``(n, 3) m`` translations, each axis
+    ``U(-t, t)``, then ``(n, 2) rad`` roll and pitch steps, each ``U(-a, a)``, drawn from
+    ``rng`` in that order.
+
+    Raises:
+        PlanningError: ``n`` or a bound is invalid.
+        TypeError: ``rng`` is not a :class:`numpy.random.Generator`.
+    """
+    if isinstance(n, bool) or not isinstance(n, (int, np.integer)) or n < 1:
+        raise PlanningError(f"the number of random waypoints must be an integer >= 1, got {n!r}")
+    if not isinstance(rng, np.random.Generator):
+        raise TypeError(f"rng must be a numpy.random.Generator, got {type(rng).__name__}")
+    t, a = float(max_translation_m), float(max_angle_rad)
+    for name, value in (("max_translation_m", t), ("max_angle_rad", a)):
+        if not (math.isfinite(value) and value >= 0):
+            raise PlanningError(f"{name} must be a finite number >= 0, got {value!r}")
+    n = int(n)
+    steps_t = rng.uniform(-t, t, size=(n, 3))
+    steps_a = rng.uniform(-a, a, size=(n, 2))
+    return steps_t, steps_a
+
+
 def random_se3_path(
     n: int,
     rng: np.random.Generator,
@@ -284,17 +310,8 @@ def random_se3_path(
         PlanningError: ``n`` or a bound is invalid.
         TypeError: ``rng`` is not a :class:`numpy.random.Generator`.
     """
-    if isinstance(n, bool) or not isinstance(n, (int, np.integer)) or n < 1:
-        raise PlanningError(f"the number of random waypoints must be an integer >= 1, got {n!r}")
-    if not isinstance(rng, np.random.Generator):
-        raise TypeError(f"rng must be a numpy.random.Generator, got {type(rng).__name__}")
-    t, a = float(max_translation_m), float(max_angle_rad)
-    for name, value in (("max_translation_m", t), ("max_angle_rad", a)):
-        if not (math.isfinite(value) and value >= 0):
-            raise PlanningError(f"{name} must be a finite number >= 0, got {value!r}")
-    n = int(n)
-    steps_t = rng.uniform(-t, t, size=(n, 3))
-    steps_a = rng.uniform(-a, a, size=(n, 2))
+    steps_t, steps_a = se3_steps(n, rng, max_translation_m, max_angle_rad)
+    n = len(steps_t)
     positions = np.vstack([np.zeros((1, 3)), np.cumsum(steps_t, axis=0)])
     euler = np.zeros((n + 1, 3))
     euler[1:, :2] = np.cumsum(steps_a, axis=0)

@@ -109,6 +109,7 @@ __all__ = [
     "Plant",
     "WaypointTrace",
     "plan_path",
+    "plan_random_se3",
     "trace_waypoint",
 ]
 
@@ -442,6 +443,79 @@ class _ModelPlant:
         self._stretch = step.stretch
 
 
+class _PlanRun:
+    """Algorithm 3 open loop on the model, one waypoint at a time (:func:`plan_path`,
+    :func:`plan_random_se3`): the commands, configurations and predicted path so far."""
+
+    def __init__(self, model: MotionModel, start: PlanStart, settings: PlannerSettings) -> None:
+        settings.validate()
+        config = np.asarray(start.config, dtype=np.float64)
+        if config.shape != (model.n_joints,) or not np.all(np.isfinite(config)):
+            raise PlanningError(
+                f"the start configuration must be {model.n_joints} finite joint angles, "
+                f"found shape {config.shape}"
+            )
+        self.model, self.start, self.settings = model, start, settings
+        self.plant = _ModelPlant(config, start.pom, start.pom)
+        self.motors = [np.asarray(start.motors, dtype=np.float64)]
+        self.configs = [config.copy()]
+        self.path_R, self.path_t = [start.pom.R], [start.pom.t]
+        self.results: list[WaypointResult] = []
+        self.events: list[str] = []
+        self.failed = 0
+
+    def trace(
+        self, position: FloatArray, rotvec: FloatArray | None, label: str, scored: bool
+    ) -> None:
+        """Trace the next waypoint (offset ``position (3,) m`` and ``rotvec (3,) rad`` or
+        None from the start pose) from wherever the previous one ended."""
+        i = len(self.results)
+        first = len(self.motors) - 1
+        trace = trace_waypoint(self.model, self.plant, position, rotvec, self.settings, index=i)
+        for step in trace.steps:
+            self.motors.append(self.motors[-1] + step.du)
+            self.configs.append(step.config)
+            self.path_R.append(step.pom.R)
+            self.path_t.append(step.pom.t)
+        p0 = self.start.pom
+        R = p0.R if rotvec is None else matrix_from_rotvec(rotvec) @ p0.R
+        target = Pose(R, p0.t + position)
+        reached, dp, dr = _within(self.plant.pom, target, rotvec is not None, self.settings)
+        self.results.append(
+            WaypointResult(
+                index=i,
+                label=label,
+                scored=scored,
+                iterations=trace.iterations,
+                position_error_m=dp,
+                orientation_error_rad=dr,
+                reached=reached,
+                reason=None if reached else (trace.reason or "max_iterations"),
+                condition_number=trace.condition_number,
+                failed_solves=trace.failed_solves,
+                first_command=first,
+                target=target,
+                final=self.plant.pom,
+            )
+        )
+        self.events.extend(trace.events)
+        self.failed += trace.failed_solves
+
+    def finish(self, waypoints: Waypoints) -> Plan:
+        return Plan(
+            start=self.start,
+            waypoints=waypoints,
+            targets=target_poses(self.start.pom, waypoints),
+            settings=self.settings,
+            results=tuple(self.results),
+            motors=np.stack(self.motors),
+            configs=np.stack(self.configs),
+            path=Pose(np.stack(self.path_R), np.stack(self.path_t)),
+            failed_solves=self.failed,
+            events=tuple(self.events),
+        )
+
+
 def plan_path(
     model: MotionModel,
     start: PlanStart,
@@ -458,62 +532,59 @@ def plan_path(
         UsageError: invalid settings.
         PlanningError: the start configuration has the wrong shape or is not finite.
     """
-    settings = settings or PlannerSettings()
-    settings.validate()
-    config = np.asarray(start.config, dtype=np.float64)
-    if config.shape != (model.n_joints,) or not np.all(np.isfinite(config)):
-        raise PlanningError(
-            f"the start configuration must be {model.n_joints} finite joint angles, "
-            f"found shape {config.shape}"
-        )
-    targets = target_poses(start.pom, waypoints)
-    plant = _ModelPlant(config, start.pom, start.pom)
-    motors = [np.asarray(start.motors, dtype=np.float64)]
-    configs = [config.copy()]
-    path_R, path_t = [start.pom.R], [start.pom.t]
-    results: list[WaypointResult] = []
-    events: list[str] = []
-    failed = 0
-    orientation = waypoints.kind is WaypointKind.SE3
+    run = _PlanRun(model, start, settings or PlannerSettings())
     for i in range(len(waypoints)):
-        first = len(motors) - 1
         rot = None if waypoints.rotvecs is None else waypoints.rotvecs[i]
-        trace = trace_waypoint(model, plant, waypoints.positions[i], rot, settings, index=i)
-        for step in trace.steps:
-            motors.append(motors[-1] + step.du)
-            configs.append(step.config)
-            path_R.append(step.pom.R)
-            path_t.append(step.pom.t)
-        target = Pose(targets.R[i], targets.t[i])
-        reached, dp, dr = _within(plant.pom, target, orientation, settings)
-        results.append(
-            WaypointResult(
-                index=i,
-                label=waypoints.labels[i],
-                scored=bool(waypoints.scored[i]),
-                iterations=trace.iterations,
-                position_error_m=dp,
-                orientation_error_rad=dr,
-                reached=reached,
-                reason=None if reached else (trace.reason or "max_iterations"),
-                condition_number=trace.condition_number,
-                failed_solves=trace.failed_solves,
-                first_command=first,
-                target=target,
-                final=plant.pom,
-            )
-        )
-        events.extend(trace.events)
-        failed += trace.failed_solves
-    return Plan(
-        start=start,
-        waypoints=waypoints,
-        targets=targets,
-        settings=settings,
-        results=tuple(results),
-        motors=np.stack(motors),
-        configs=np.stack(configs),
-        path=Pose(np.stack(path_R), np.stack(path_t)),
-        failed_solves=failed,
-        events=tuple(events),
+        run.trace(waypoints.positions[i], rot, waypoints.labels[i], bool(waypoints.scored[i]))
+    return run.finish(waypoints)
+
+
+def plan_random_se3(
+    model: MotionModel,
+    start: PlanStart,
+    n: int,
+    rng: np.random.Generator,
+    settings: PlannerSettings | None = None,
+    *,
+    max_translation_m: float = 0.005,
+    max_angle_rad: float = 0.2,
+) -> Plan:
+    """Random SE(3) waypoints, each sampled around the pose the plan *reached* at the
+    previous one (the paper's "around the current pose", sec. 6.2), planned as they come.
+
+    The steps are :func:`~underhand_cli.plan.paths.random_se3_path`'s (the same draws from
+    ``rng``): waypoint ``i >= 1`` is the pose predicted at the end of waypoint ``i - 1``
+    moved by the ``i``-th translation step and turned by the ``i``-th roll and pitch steps
+    (Euler ``xyz`` relative to the start, its yaw kept). Unlike the path alone, whose
+    random walk drifts out of any grasp's reach, every waypoint lies within the steps'
+    bounds of where the hand is. Waypoint 0 is the start, not scored.
+
+    Raises:
+        PlanningError: ``n`` or a bound is invalid; a bad start configuration.
+        UsageError: invalid settings.
+    """
+    from scipy.spatial.transform import Rotation
+
+    from underhand_cli.plan.paths import EULER_CONVENTION, se3_steps
+
+    steps_t, steps_a = se3_steps(n, rng, max_translation_m, max_angle_rad)
+    run = _PlanRun(model, start, settings or PlannerSettings())
+    p0 = start.pom
+    positions, rotvecs = [np.zeros(3)], [np.zeros(3)]
+    run.trace(positions[0], rotvecs[0], "", False)
+    for k in range(len(steps_t)):
+        now = run.plant.pom
+        euler = Rotation.from_matrix(now.R @ p0.R.T).as_euler(EULER_CONVENTION)
+        euler[:2] += steps_a[k]
+        positions.append(now.t - p0.t + steps_t[k])
+        rotvecs.append(Rotation.from_euler(EULER_CONVENTION, euler).as_rotvec())
+        run.trace(positions[-1], rotvecs[-1], "", True)
+    count = len(positions)
+    waypoints = Waypoints(
+        positions=np.stack(positions),
+        rotvecs=np.stack(rotvecs),
+        scored=np.arange(count) > 0,
+        labels=("",) * count,
+        kind=WaypointKind.SE3,
     )
+    return run.finish(waypoints)
