@@ -554,6 +554,24 @@ def verdict(ok: bool) -> str:
     return "**met**" if ok else "**not met**"
 
 
+def se3_rows(trials: list[Trial]) -> list[str]:
+    """The SE(3) table of every variant over ``trials``' scored waypoints."""
+    rows = [
+        "| variant | position error (mm) | orientation error (rad) | iterations "
+        "| reached | true hand on a joint stop: states | slack tendon: states |",
+        "|---|---|---|---|---|---|---|",
+    ]
+    for variant, *_ in VARIANTS:
+        s = pooled(trials, variant)
+        reached = sum(t.replays[variant].statistics()["reached_waypoints"] for t in trials)
+        err, ori = pm(s["err_mean"], s["err_std"]), pm(s["ori_mean"], s["ori_std"], 3)
+        rows.append(
+            f"| {variant} | {err} | {ori} | {s['it_mean']:.1f} | {reached}/{s['n']} | "
+            f"{s['stop']} | {s['slack']} |"
+        )
+    return rows
+
+
 def report(
     args: argparse.Namespace,
     command: str,
@@ -715,22 +733,14 @@ def report(
     add("")
     add("### Random SE(3) waypoints")
     add("")
-    add(
-        "| variant | position error (mm) | orientation error (rad) | iterations "
-        "| true hand on a joint stop: states | slack tendon: states |"
-    )
-    add("|---|---|---|---|---|---|")
-    for variant, *_ in VARIANTS:
-        s = pooled(se3_trials, variant)
-        err, ori = pm(s["err_mean"], s["err_std"]), pm(s["ori_mean"], s["ori_std"], 3)
-        add(f"| {variant} | {err} | {ori} | {s['it_mean']:.1f} | {s['stop']} | {s['slack']} |")
+    lines.extend(se3_rows(se3_trials))
     floor_p = float(np.mean([t.floor["position_mm"] for t in se3_trials]))
     floor_r = float(np.mean([t.floor["orientation_rad"] for t in se3_trials]))
     add(
         f"| closest reachable pose (TRUE hand, no noise, grid search over the motors) "
-        f"| {floor_p:.2f} | {floor_r:.3f} | - | searched within the limits | none |"
+        f"| {floor_p:.2f} | {floor_r:.3f} | - | - | searched within the limits | none |"
     )
-    add(f"| paper, on hardware | {PAPER_SE3[0]} | {PAPER_SE3[1]} | - | - | - |")
+    add(f"| paper, on hardware | {PAPER_SE3[0]} | {PAPER_SE3[1]} | - | - | - | - |")
     add("")
     add(
         f"{len(se3_trials)} independent trials, one waypoint each (sampled around the start "
@@ -748,20 +758,7 @@ def report(
             "here (it depends on where the hand ended the previous one)."
         )
         add("")
-        add(
-            "| variant | position error (mm) | orientation error (rad) | iterations "
-            "| reached | true hand on a joint stop: states | slack tendon: states |"
-        )
-        add("|---|---|---|---|---|---|---|")
-        for variant, *_ in VARIANTS:
-            s = pooled(chain_trials, variant)
-            st = chain_trials[0].replays[variant].statistics()
-            err, ori = pm(s["err_mean"], s["err_std"]), pm(s["ori_mean"], s["ori_std"], 3)
-            add(
-                f"| {variant} | {err} | {ori} | {s['it_mean']:.1f} | "
-                f"{st['reached_waypoints']}/{st['scored_waypoints']} | {s['stop']} | "
-                f"{s['slack']} |"
-            )
+        lines.extend(se3_rows(chain_trials))
         add("")
     groups = [*letter_trials.values(), se3_trials, chain_trials]
     every = [pooled(ts, v) for ts in groups if ts for v, *_ in VARIANTS]

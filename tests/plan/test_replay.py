@@ -68,8 +68,13 @@ def reachable(model: MotionModel, start: PlanStart, du: np.ndarray) -> Waypoints
     lim = model.hand.joint_limits
     assert result.ok[0]
     assert np.all((result.c[0] >= lim[:, 0]) & (result.c[0] <= lim[:, 1]))
+    return to_offset(pred.t[0] - start.pom.t)
+
+
+def to_offset(offset: np.ndarray) -> Waypoints:
+    """The start (not scored) and one waypoint at ``offset (3,) m`` from it."""
     return Waypoints(
-        positions=np.vstack([np.zeros(3), pred.t[0] - start.pom.t]),
+        positions=np.vstack([np.zeros(3), offset]),
         rotvecs=None,
         scored=np.array([False, True]),
         labels=("", ""),
@@ -218,13 +223,7 @@ def test_the_true_hand_stops_at_its_joint_limits(model_o: MotionModel, start: Pl
     result, pred = model_o.motion(start.config[None], du[None], start.pom)
     assert result.ok[0]
     assert float(np.min(result.c[0] - lim[:, 0])) < -0.05
-    path = Waypoints(
-        positions=np.vstack([np.zeros(3), pred.t[0] - start.pom.t]),
-        rotvecs=None,
-        scored=np.array([False, True]),
-        labels=("", ""),
-        kind=WaypointKind.TRANSLATION,
-    )
+    path = to_offset(pred.t[0] - start.pom.t)
     settings = PlannerSettings(limit_allowance_rad=1.0, tolerance_m=5e-4)
     plan = plan_path(model_o, start, path, settings)
     assert plan.results[1].reached
@@ -327,13 +326,7 @@ def test_the_planner_predicts_a_joint_stop_as_the_physical_hand_meets_it(
     # A target only the hand without stops reaches: a proximal joint 0.05 rad past its stop.
     result, pred = free_model.motion(near.config[None], np.array([[0.3, 0.0, 0.0]]), near.pom)
     assert float(np.min(result.c[0] - lim[:, 0])) < -0.05
-    path = Waypoints(
-        positions=np.vstack([np.zeros(3), pred.t[0] - near.pom.t]),
-        rotvecs=None,
-        scored=np.array([False, True]),
-        labels=("", ""),
-        kind=WaypointKind.TRANSLATION,
-    )
+    path = to_offset(pred.t[0] - near.pom.t)
     plan = plan_path(physical, near, path, PlannerSettings(limit_allowance_rad=0.0))
     assert plan.n_commands >= 1
     assert float(np.min(plan.configs - lim[:, 0])) > -1e-4  # held at the stop, not past it

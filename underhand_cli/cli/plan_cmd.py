@@ -224,7 +224,8 @@ def register(app: typer.Typer) -> None:
             bool,
             typer.Option(
                 "--raw-perception",
-                help="Closed loop: believe single camera frames (the paper), no POM filter.",
+                help="Closed loop: believe one camera frame per command and stop at the tolerance "
+                "(the paper), no POM filter.",
             ),
         ] = False,
         seed: SeedOpt = 0,

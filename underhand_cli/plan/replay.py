@@ -123,7 +123,7 @@ class ReplaySettings:
             this fraction of the planner's tolerance; waypoints are still scored at the
             tolerance, against the true POM. Below 1 because the belief is itself off by
             about 0.1 mm under ``paper`` noise (``docs/planning.md``, "Replay"): 0.35 stops
-            at 0.07 mm.
+            at 0.07 mm. With ``pom_filter=False`` the paper's rule: stop at the tolerance.
         pom_filter: Believe the filtered POM (:class:`AnchoredPomFilter`); False: the raw
             frame, as in the paper.
         process_fraction: Model error of a predicted displacement, as a fraction of it.
@@ -516,9 +516,9 @@ def replay_plan(
     if settings.closed_loop:
         model = MotionModel(start.hand, backend=backend)  # type: ignore[arg-type]
         plant = _PerceivedHand(sim, model, start, settings, rng, recorder)
-        aim = replace(
-            planner_settings, tolerance_m=planner_settings.tolerance_m * settings.stop_fraction
-        )
+        # The paper's raw perception stops at the tolerance, as its Algorithm 3.
+        fraction = settings.stop_fraction if settings.pom_filter else 1.0
+        aim = replace(planner_settings, tolerance_m=planner_settings.tolerance_m * fraction)
         for i in range(len(waypoints)):
             first = len(recorder.steps) - 1
             rot = None if waypoints.rotvecs is None else waypoints.rotvecs[i]
