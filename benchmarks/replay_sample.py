@@ -16,7 +16,7 @@ waypoints the plan reaches:
   the tolerance);
 * each of the three changes alone;
 * the shipped controller under ``none`` noise (perfect perception, so what is left is the
-  model mismatch between the estimate and the simulated true hand).
+  model mismatch between the estimate and the simulated true hand), and under ``harsh``.
 
 Per variant: waypoints reached (true error < tolerance, 0.2 mm) per seed, the mean and the
 maximum true error, iterations per waypoint, and how far the controller's belief of the
@@ -62,6 +62,7 @@ VARIANTS: tuple[tuple[str, dict[str, object], str], ...] = (
         "paper",
     ),
     ("shipped, no perception noise (none)", {}, "none"),
+    ("shipped, twice the paper's noise (harsh: 1 mm per frame)", {}, "harsh"),
 )
 
 
