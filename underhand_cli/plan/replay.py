@@ -41,8 +41,8 @@ the planner's own loop, maxIter 10 per waypoint), execute. Choices:
   is ``process_fraction * |displacement|`` (default 10%) plus a floor (0.05 mm, 0.001 rad).
   The filter also estimates the *start* pose the path is anchored to, jointly with the
   current pose, so later frames refine the anchor as well. ``pom_filter=False`` gives the
-  paper's raw perception (each iteration's frame is the belief, the start is the first
-  frame), for comparison.
+  paper's Algorithm 3 (one frame per command is the belief, the start is the first frame,
+  the loop stops at the tolerance), for comparison.
 * **Stop rule.** The loop stops a waypoint when its believed error is within
   ``stop_fraction`` (default 0.35) of the planner's tolerance; the result is scored at the
   tolerance against the truth. Why these defaults: ``docs/planning.md``, "Replay".
@@ -150,7 +150,7 @@ class ReplaySettings:
             raise UsageError(f"tracker_particles must be >= 1, found {self.tracker_particles}")
         for name in ("start_frames", "frames_per_step"):
             value = getattr(self, name)
-            if isinstance(value, bool) or not isinstance(value, int) or value < 1:
+            if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < 1:
                 raise UsageError(f"{name} must be an integer >= 1, found {value!r}")
         for name in (
             "tracker_spread_rad",
