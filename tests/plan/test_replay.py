@@ -24,10 +24,11 @@ from underhand_cli.plan.paths import WaypointKind, Waypoints
 from underhand_cli.plan.perception import AnchoredPomFilter
 from underhand_cli.plan.planfile import as_loaded
 from underhand_cli.plan.planner import plan_path
-from underhand_cli.plan.replay import ReplaySettings, replay_plan, simulated_hand
+from underhand_cli.plan.replay import Replay, ReplaySettings, replay_plan, simulated_hand
 from underhand_cli.plan.replayfile import write_replay
+from underhand_cli.plan.result import REASONS, Plan
 from underhand_cli.plan.settings import PlannerSettings
-from underhand_cli.plan.start import PlanStart, PlanTruth
+from underhand_cli.plan.start import PlanStart, PlanTruth, default_estimate, load_plan_start
 from underhand_cli.se3 import Pose, compose, matrix_from_rotvec
 
 
@@ -67,12 +68,28 @@ def reachable(model: MotionModel, start: PlanStart, du: np.ndarray) -> Waypoints
     lim = model.hand.joint_limits
     assert result.ok[0]
     assert np.all((result.c[0] >= lim[:, 0]) & (result.c[0] <= lim[:, 1]))
+    return to_offset(pred.t[0] - start.pom.t)
+
+
+def to_offset(offset: np.ndarray) -> Waypoints:
+    """The start (not scored) and one waypoint at ``offset (3,) m`` from it."""
     return Waypoints(
-        positions=np.vstack([np.zeros(3), pred.t[0] - start.pom.t]),
+        positions=np.vstack([np.zeros(3), offset]),
         rotvecs=None,
         scored=np.array([False, True]),
         labels=("", ""),
         kind=WaypointKind.TRANSLATION,
+    )
+
+
+def closed_loop_without_noise(plan: Plan, planner: PlannerSettings, seed: int) -> Replay:
+    """Closed-loop replay of ``plan`` at the shipped replay settings, ``none`` noise."""
+    return replay_plan(
+        as_loaded(plan),
+        ReplaySettings(closed_loop=True),
+        np.random.default_rng(seed),
+        noise="none",
+        planner=planner,
     )
 
 
@@ -105,14 +122,7 @@ def test_closed_loop_replay_reaches_a_reachable_waypoint_under_no_noise(
     path = reachable(model_o, start, np.array([0.03, -0.01, 0.02]))
     # The controller stops within 0.02 mm of what it believes; with no noise the truth follows.
     planner = PlannerSettings(tolerance_m=2e-5)
-    plan = plan_path(model_o, start, path, planner)
-    replay = replay_plan(
-        as_loaded(plan),
-        ReplaySettings(closed_loop=True),
-        np.random.default_rng(1),
-        noise="none",
-        planner=planner,
-    )
+    replay = closed_loop_without_noise(plan_path(model_o, start, path, planner), planner, 1)
     assert replay.origin == "truth"
     assert replay.noise.name == "none"
     r = replay.results[1]
@@ -123,6 +133,29 @@ def test_closed_loop_replay_reaches_a_reachable_waypoint_under_no_noise(
     stats = replay.statistics()
     assert stats["max_position_error_mm"] < 0.05
     assert stats["unreachable_waypoints"] == []
+
+
+def test_closed_loop_on_the_physical_sample_hand_reaches_its_waypoints_without_noise() -> None:
+    """The shipped sample: its real hand differs from the planner's model (the session's
+    drawn springs, tendon and contacts; the estimate is off the true configuration) and has
+    stops and slack tendons. With perfect perception the closed loop still ends every
+    waypoint of the default "R" within 0.05 mm of the TRUE target."""
+    sample = load_plan_start(default_estimate())
+    model = MotionModel(sample.hand)
+    assert model.settings.joint_stops
+    assert model.settings.one_sided_tendons
+    planner = PlannerSettings(tolerance_m=5e-5)
+    plan = plan_path(model, sample, letter_path("R"), planner)
+    assert all(r.reached for r in plan.results)
+    replay = closed_loop_without_noise(plan, planner, 0)
+    assert replay.origin == "truth"
+    assert replay.settings.joint_stops
+    errors = [r.position_error_m for r in replay.results if r.scored]
+    assert len(errors) == 19
+    assert max(errors) < 5e-5
+    assert all(r.reached and r.reason is None for r in replay.results)
+    # The model mismatch is real: the first command alone leaves the truth off its target.
+    assert replay.results[1].iterations >= 2
 
 
 def test_open_loop_replay_on_the_exact_model_matches_the_plan(
@@ -190,13 +223,7 @@ def test_the_true_hand_stops_at_its_joint_limits(model_o: MotionModel, start: Pl
     result, pred = model_o.motion(start.config[None], du[None], start.pom)
     assert result.ok[0]
     assert float(np.min(result.c[0] - lim[:, 0])) < -0.05
-    path = Waypoints(
-        positions=np.vstack([np.zeros(3), pred.t[0] - start.pom.t]),
-        rotvecs=None,
-        scored=np.array([False, True]),
-        labels=("", ""),
-        kind=WaypointKind.TRANSLATION,
-    )
+    path = to_offset(pred.t[0] - start.pom.t)
     settings = PlannerSettings(limit_allowance_rad=1.0, tolerance_m=5e-4)
     plan = plan_path(model_o, start, path, settings)
     assert plan.results[1].reached
@@ -271,6 +298,44 @@ def test_replay_file_is_a_session(model_o: MotionModel, start: PlanStart, tmp_pa
 def test_replay_settings_and_noise_are_validated(model_o: MotionModel, start: PlanStart) -> None:
     with pytest.raises(UsageError, match="tracker_particles must be >= 1"):
         ReplaySettings(tracker_particles=0).validate()
+    with pytest.raises(UsageError, match="start_frames must be an integer >= 1, found 0"):
+        ReplaySettings(start_frames=0).validate()
+    with pytest.raises(UsageError, match=r"frames_per_step must be an integer >= 1, found 2\.5"):
+        ReplaySettings(frames_per_step=2.5).validate()  # type: ignore[arg-type]
+    for bad in (0.0, 1.5, float("nan")):
+        with pytest.raises(UsageError, match="stop_fraction must be in"):
+            ReplaySettings(stop_fraction=bad).validate()
     plan = plan_path(model_o, start, reachable(model_o, start, np.array([0.01, 0.0, 0.0])))
     with pytest.raises(UsageError, match="unknown noise profile 'loud'"):
         replay_plan(as_loaded(plan), ReplaySettings(), np.random.default_rng(0), noise="loud")
+
+
+def test_the_planner_predicts_a_joint_stop_as_the_physical_hand_meets_it(
+    model_o: MotionModel, start: PlanStart
+) -> None:
+    """The planner's model has the stops and one-sided tendons: a waypoint beyond a joint
+    stop is planned with the joint held at its stop (never past it), the unreachable rest is
+    reported with its shortfall, and the hand with stops, replayed open loop without noise,
+    ends where the plan predicted."""
+    free_model, near = _near_stops(model_o, start)
+    hand = free_model.hand
+    physical = MotionModel(hand)
+    assert physical.settings.joint_stops
+    assert physical.settings.one_sided_tendons
+    lim = hand.joint_limits
+    # A target only the hand without stops reaches: a proximal joint 0.05 rad past its stop.
+    result, pred = free_model.motion(near.config[None], np.array([[0.3, 0.0, 0.0]]), near.pom)
+    assert float(np.min(result.c[0] - lim[:, 0])) < -0.05
+    path = to_offset(pred.t[0] - near.pom.t)
+    plan = plan_path(physical, near, path, PlannerSettings(limit_allowance_rad=0.0))
+    assert plan.n_commands >= 1
+    assert float(np.min(plan.configs - lim[:, 0])) > -1e-4  # held at the stop, not past it
+    assert float(np.min(plan.configs - lim[:, 0])) < 1e-3  # ... and it did reach the stop
+    r = plan.results[1]
+    assert not r.reached
+    assert r.reason in REASONS
+    assert [u["index"] for u in plan.unreachable] == [1]
+    assert plan.unreachable[0]["shortfall_mm"] == pytest.approx(r.position_error_m * 1e3)
+    replay = replay_plan(as_loaded(plan), ReplaySettings(), np.random.default_rng(0), noise="none")
+    assert replay.statistics()["true_joint_limit_states"] == 0
+    assert replay.results[1].position_error_m == pytest.approx(r.position_error_m, abs=1e-6)

@@ -109,12 +109,17 @@ def register(app: typer.Typer) -> None:
         ] = None,
         size: Annotated[
             float | None,
-            typer.Option("--size", help="Character height, m (default: the paper's, 0.03)."),
+            typer.Option(
+                "--size",
+                help="Character height, m (default 0.006: the paper's 0.03 at 1/5 scale, "
+                "which fits the simulated grasps).",
+            ),
         ] = None,
         spacing: Annotated[
             float | None,
             typer.Option(
-                "--spacing", help="Waypoint spacing, m (default: 6 mm scaled with --size)."
+                "--spacing",
+                help="Waypoint spacing, m (default: --size / 5, the paper's 6 mm at 30 mm).",
             ),
         ] = None,
         plane: Annotated[
@@ -201,7 +206,11 @@ def register(app: typer.Typer) -> None:
         ] = None,
         closed_loop: Annotated[
             bool,
-            typer.Option("--closed-loop", help="Run Algorithm 3 with perception and tracking."),
+            typer.Option(
+                "--closed-loop",
+                help="Run Algorithm 3 with perception (60 camera frames averaged per command, "
+                "300 at the start) and tracking; stop a waypoint at 0.35 x the tolerance.",
+            ),
         ] = False,
         hand: Annotated[
             str | None,
@@ -215,7 +224,8 @@ def register(app: typer.Typer) -> None:
             bool,
             typer.Option(
                 "--raw-perception",
-                help="Closed loop: believe single camera frames (the paper), no POM filter.",
+                help="Closed loop: believe one camera frame per command and stop at the tolerance "
+                "(the paper), no POM filter.",
             ),
         ] = False,
         seed: SeedOpt = 0,

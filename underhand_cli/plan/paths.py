@@ -54,12 +54,15 @@ __all__ = [
     "DEFAULT_SIZE_M",
     "DEFAULT_SPACING_M",
     "EULER_CONVENTION",
+    "PAPER_SIZE_M",
+    "PAPER_SPACING_M",
     "PLANES",
     "Plane",
     "WaypointKind",
     "Waypoints",
     "random_se3_path",
     "resample_polyline",
+    "se3_steps",
 ]
 
 FloatArray = npt.NDArray[np.float64]
@@ -70,11 +73,19 @@ Plane = Literal["xy", "xz", "yz"]
 PLANES: tuple[Plane, ...] = ("xy", "xz", "yz")
 _PLANE_AXES: dict[str, tuple[int, int]] = {"xy": (0, 1), "xz": (0, 2), "yz": (1, 2)}
 
-#: Cap height of a character, m (the em box is ``DEFAULT_SIZE_M`` tall).
-DEFAULT_SIZE_M = 0.030
+#: The paper's letters: 30 mm cap height, 6 mm between waypoints (12 mm on the long edge of
+#: "J"), the smallest size at which Fig. 10's spacings hold exactly (``plan/font.py``).
+PAPER_SIZE_M = 0.030
+PAPER_SPACING_M = 0.006
 
-#: Largest distance between consecutive waypoints, m (paper, Fig. 10).
-DEFAULT_SPACING_M = 0.006
+#: Default cap height of a character, m (the em box is ``DEFAULT_SIZE_M`` tall): the paper's
+#: letters at 1/5 scale, because the paper's 30 mm do not fit the grasps of the simulated
+#: hand (``docs/planning.md``, "Letter size").
+DEFAULT_SIZE_M = 0.006
+
+#: Largest distance between consecutive waypoints at the default size, m: the paper's
+#: 6 mm at the same 1/5 scale.
+DEFAULT_SPACING_M = 0.0012
 
 #: scipy Euler convention of roll, pitch, yaw: extrinsic rotations about palm x, y, z.
 EULER_CONVENTION = "xyz"
@@ -240,6 +251,31 @@ def _embed(points_2d: FloatArray, axes: tuple[int, int]) -> FloatArray:
     return out
 
 
+def se3_steps(
+    n: int, rng: np.random.Generator, max_translation_m: float, max_angle_rad: float
+) -> tuple[FloatArray, FloatArray]:
+    """The random steps of :func:`random_se3_path`: ``(n, 3) m`` translations, each axis
+    ``U(-t, t)``, then ``(n, 2) rad`` roll and pitch steps, each ``U(-a, a)``, drawn from
+    ``rng`` in that order.
+
+    Raises:
+        PlanningError: ``n`` or a bound is invalid.
+        TypeError: ``rng`` is not a :class:`numpy.random.Generator`.
+    """
+    if isinstance(n, bool) or not isinstance(n, (int, np.integer)) or n < 1:
+        raise PlanningError(f"the number of random waypoints must be an integer >= 1, got {n!r}")
+    if not isinstance(rng, np.random.Generator):
+        raise TypeError(f"rng must be a numpy.random.Generator, got {type(rng).__name__}")
+    t, a = float(max_translation_m), float(max_angle_rad)
+    for name, value in (("max_translation_m", t), ("max_angle_rad", a)):
+        if not (math.isfinite(value) and value >= 0):
+            raise PlanningError(f"{name} must be a finite number >= 0, got {value!r}")
+    n = int(n)
+    steps_t = rng.uniform(-t, t, size=(n, 3))
+    steps_a = rng.uniform(-a, a, size=(n, 2))
+    return steps_t, steps_a
+
+
 def random_se3_path(
     n: int,
     rng: np.random.Generator,
@@ -274,17 +310,8 @@ def random_se3_path(
         PlanningError: ``n`` or a bound is invalid.
         TypeError: ``rng`` is not a :class:`numpy.random.Generator`.
     """
-    if isinstance(n, bool) or not isinstance(n, (int, np.integer)) or n < 1:
-        raise PlanningError(f"the number of random waypoints must be an integer >= 1, got {n!r}")
-    if not isinstance(rng, np.random.Generator):
-        raise TypeError(f"rng must be a numpy.random.Generator, got {type(rng).__name__}")
-    t, a = float(max_translation_m), float(max_angle_rad)
-    for name, value in (("max_translation_m", t), ("max_angle_rad", a)):
-        if not (math.isfinite(value) and value >= 0):
-            raise PlanningError(f"{name} must be a finite number >= 0, got {value!r}")
-    n = int(n)
-    steps_t = rng.uniform(-t, t, size=(n, 3))
-    steps_a = rng.uniform(-a, a, size=(n, 2))
+    steps_t, steps_a = se3_steps(n, rng, max_translation_m, max_angle_rad)
+    n = len(steps_t)
     positions = np.vstack([np.zeros((1, 3)), np.cumsum(steps_t, axis=0)])
     euler = np.zeros((n + 1, 3))
     euler[1:, :2] = np.cumsum(steps_a, axis=0)

@@ -32,17 +32,20 @@ the planner's own loop, maxIter 10 per waypoint), execute. Choices:
   ``none`` profile, 0.01 mm and 1e-4 rad, so that the weights stay finite).
 * **Perceived POM.** One camera frame has 0.5 mm per-axis noise under ``paper``: the
   expected distance of a single frame from the truth is ``0.5 * sqrt(8 / pi) = 0.80`` mm,
-  more than the 0.5 mm error goal, so a controller that stops when *one frame* is within
-  tolerance cannot meet it. The controller therefore believes a filtered pose
-  (:class:`AnchoredPomFilter`): a Kalman filter whose prediction is the displacement the
-  motion model predicts for the executed command (from the tracked configuration) and
-  whose measurement is the camera frame. The process noise of a step is
-  ``process_fraction * |displacement|`` (model error, default 30%) plus a floor
-  (0.05 mm, 0.001 rad). The filter also estimates the *start* pose the path is anchored to,
-  jointly with the current pose, so later frames refine the anchor as well. Before the first
-  command the hand is at rest and ``start_frames`` frames (default 10) are averaged.
-  ``pom_filter=False`` gives the paper's raw perception (each iteration's single frame is
-  the belief, the start is the first frame), for comparison.
+  four times the 0.2 mm success radius. After each command the hand is at rest and
+  ``frames_per_step`` frames (default 60, two seconds of a 30 fps camera) are averaged;
+  before the first command ``start_frames`` (default 300). The controller believes a
+  filtered pose (:class:`AnchoredPomFilter`): a Kalman filter whose prediction is the
+  displacement the motion model predicts for the executed command (from the tracked
+  configuration) and whose measurement is the averaged frame. The process noise of a step
+  is ``process_fraction * |displacement|`` (default 10%) plus a floor (0.05 mm, 0.001 rad).
+  The filter also estimates the *start* pose the path is anchored to, jointly with the
+  current pose, so later frames refine the anchor as well. ``pom_filter=False`` gives the
+  paper's Algorithm 3 (one frame per command is the belief, the start is the first frame,
+  the loop stops at the tolerance), for comparison.
+* **Stop rule.** The loop stops a waypoint when its believed error is within
+  ``stop_fraction`` (default 0.35) of the planner's tolerance; the result is scored at the
+  tolerance against the truth. Why these defaults: ``docs/planning.md``, "Replay".
 
 Errors are always measured against the **true** POM: waypoint ``i``'s target is the true
 start pose moved by the waypoint's offset (``p_0 + d_i``, ``exp(r_i) R_0``).
@@ -64,7 +67,7 @@ from __future__ import annotations
 
 import json
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Any
 
 import numpy as np
@@ -114,6 +117,13 @@ class ReplaySettings:
         tracker_spread_rad: Std of the tracker's initial particles around the plan's
             configuration, rad.
         start_frames: Camera frames averaged at rest before the first command.
+        frames_per_step: Camera frames averaged after each command, at rest (60: two
+            seconds of a 30 fps camera); with ``pom_filter=False`` one frame, as the paper.
+        stop_fraction: The closed loop stops a waypoint when its *believed* error is within
+            this fraction of the planner's tolerance; waypoints are still scored at the
+            tolerance, against the true POM. Below 1 because the belief is itself off by
+            about 0.1 mm under ``paper`` noise (``docs/planning.md``, "Replay"): 0.35 stops
+            at 0.07 mm. With ``pom_filter=False`` the paper's rule: stop at the tolerance.
         pom_filter: Believe the filtered POM (:class:`AnchoredPomFilter`); False: the raw
             frame, as in the paper.
         process_fraction: Model error of a predicted displacement, as a fraction of it.
@@ -125,7 +135,9 @@ class ReplaySettings:
     closed_loop: bool = False
     tracker_particles: int = 100
     tracker_spread_rad: float = 0.01
-    start_frames: int = 30
+    start_frames: int = 300
+    frames_per_step: int = 60
+    stop_fraction: float = 0.35
     pom_filter: bool = True
     process_fraction: float = 0.1
     process_floor_m: float = 5e-5
@@ -136,8 +148,10 @@ class ReplaySettings:
         """Raise :class:`UsageError` for settings that cannot work."""
         if self.tracker_particles < 1:
             raise UsageError(f"tracker_particles must be >= 1, found {self.tracker_particles}")
-        if self.start_frames < 1:
-            raise UsageError(f"start_frames must be >= 1, found {self.start_frames}")
+        for name in ("start_frames", "frames_per_step"):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < 1:
+                raise UsageError(f"{name} must be an integer >= 1, found {value!r}")
         for name in (
             "tracker_spread_rad",
             "process_fraction",
@@ -147,6 +161,8 @@ class ReplaySettings:
             value = getattr(self, name)
             if not (math.isfinite(value) and value >= 0):
                 raise UsageError(f"{name} must be a number >= 0, found {value}")
+        if not (math.isfinite(self.stop_fraction) and 0 < self.stop_fraction <= 1):
+            raise UsageError(f"stop_fraction must be in (0, 1], found {self.stop_fraction}")
 
     def to_dict(self) -> dict[str, Any]:
         """Plain JSON-able data."""
@@ -155,6 +171,8 @@ class ReplaySettings:
             "tracker_particles": self.tracker_particles,
             "tracker_spread_rad": self.tracker_spread_rad,
             "start_frames": self.start_frames,
+            "frames_per_step": self.frames_per_step,
+            "stop_fraction": self.stop_fraction,
             "pom_filter": self.pom_filter,
             "process_fraction": self.process_fraction,
             "process_floor_m": self.process_floor_m,
@@ -397,11 +415,17 @@ class _PerceivedHand:
         start = self.filter.start if self.settings.pom_filter else self.raw_start
         return self.config, self.believed_now(), start
 
+    def stretch(self) -> FloatArray | None:
+        # The tracked configuration is a particle mean; its stretch is re-derived.
+        return None
+
     def execute(self, step: StepPrediction) -> None:
         before = self.believed_now()
         executed = self.sim.execute(step.du)
         self.motors = self.motors + step.du
-        obs = self.sim.observe()
+        # The paper's raw perception believes one frame per command.
+        k = self.settings.frames_per_step if self.settings.pom_filter else 1
+        obs = self.sim.observe() if k == 1 else _mean_pose([self.sim.observe() for _ in range(k)])
         report = self.tracker.update(step.du, obs)
         self.failed_solves += report.failed_solves
         self.events.extend(report.events)
@@ -409,7 +433,8 @@ class _PerceivedHand:
         dt = step.pom.t - before.t
         dR = step.pom.R @ before.R.T
         self.filter.predict(dt, dR)
-        self.filter.update(obs, self.sigma_p, self.sigma_r)
+        root = math.sqrt(k)
+        self.filter.update(obs, self.sigma_p / root, self.sigma_r / root)
         self.raw_now = obs
         self.recorder.add(
             self.sim, self.motors, step.pom, obs, self.believed_now(), self.config, executed
@@ -491,12 +516,13 @@ def replay_plan(
     if settings.closed_loop:
         model = MotionModel(start.hand, backend=backend)  # type: ignore[arg-type]
         plant = _PerceivedHand(sim, model, start, settings, rng, recorder)
+        # The paper's raw perception stops at the tolerance, as its Algorithm 3.
+        fraction = settings.stop_fraction if settings.pom_filter else 1.0
+        aim = replace(planner_settings, tolerance_m=planner_settings.tolerance_m * fraction)
         for i in range(len(waypoints)):
             first = len(recorder.steps) - 1
             rot = None if waypoints.rotvecs is None else waypoints.rotvecs[i]
-            trace = trace_waypoint(
-                model, plant, waypoints.positions[i], rot, planner_settings, index=i
-            )
+            trace = trace_waypoint(model, plant, waypoints.positions[i], rot, aim, index=i)
             failed_solves += trace.failed_solves
             events.extend(trace.events)
             target = Pose(targets.R[i], targets.t[i])
