@@ -17,7 +17,9 @@ Protocol (``docs/planning.md`` explains every choice):
 * **Joint stops.** The replays run on a simulated hand with mechanical joint stops and
   tendons that go slack instead of pushing (``SimulatedHand(joint_stops=True)``), settled at
   the session's final state; the estimation sessions are simulated as by
-  ``underhand simulate`` and Table 1 (no stops) unless ``--session-stops``.
+  ``underhand simulate`` and Table 1, on the physical hand (a grasp closed on the hand's
+  default object, stops, slack tendons), unless ``--ideal-sessions`` (the ideal hand,
+  sampled grasps, as before ``simulate`` became the physical hand).
   ``--no-joint-stops`` replays on the hand without stops (as before they existed).
 * **Letter size, no grasp selection.** Letters are written at ``--size`` (default 30 mm,
   the paper's: waypoints ``size / 5`` = 6 mm apart) on every fresh grasp: a grasp that
@@ -114,9 +116,10 @@ SMALL = "small letters, closed loop, DLS, filtered POM (default)"
 #: Planning on the TRUE hand from the true configuration: the joint limits are exact.
 EXACT = PlannerSettings(limit_allowance_rad=0.0)
 #: Which simulated hands have joint stops (``sim.py``, ``joint_stops``): the estimation
-#: session's (default no: as ``underhand simulate`` and Table 1, ``--session-stops``) and
-#: the replay's (default yes, ``--no-joint-stops`` for the hand without them).
-STOPS = {"session": False, "replay": True}
+#: session's (default yes: as ``underhand simulate`` and Table 1, ``--ideal-sessions`` for
+#: the ideal hand) and the replay's (default yes, ``--no-joint-stops`` for the hand without
+#: them).
+STOPS = {"session": True, "replay": True}
 
 
 @dataclass
@@ -534,7 +537,11 @@ def stops_sentence(letter_trials: dict[str, list[Trial]], se3_trials: list[Trial
             "it follows the motion model past its joint limits. "
         )
     if STOPS["session"]:
-        text += "The estimation sessions' hand has the same stops (`--session-stops`). "
+        text += (
+            "The estimation sessions are simulated on the physical hand, as by `underhand "
+            "simulate` and Table 1 (a grasp closed on the hand's default object, stops, slack "
+            "tendons); the replay hand is the session's real hand at its final state. "
+        )
     elif STOPS["replay"]:
         text += (
             "The estimation sessions are simulated as by `underhand simulate` and Table 1, "
@@ -990,9 +997,9 @@ def main(argv: list[str] | None = None) -> int:
         help="replay on a simulated hand without joint stops (as before they existed)",
     )
     parser.add_argument(
-        "--session-stops",
+        "--ideal-sessions",
         action="store_true",
-        help="the estimation sessions' simulated hand has joint stops too",
+        help="simulate the estimation sessions on the ideal hand (sampled grasps, no stops)",
     )
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--jobs", type=int, default=1, help="local worker processes")
@@ -1003,7 +1010,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--raw", type=Path, default=None, help="also dump per-trial JSON here")
     args = parser.parse_args(argv)
     STOPS["replay"] = not args.no_joint_stops
-    STOPS["session"] = args.session_stops
+    STOPS["session"] = not args.ideal_sessions
     args.particles = args.particles or (1000 if args.quick else 10_000)
     args.trials = args.trials or (2 if args.quick else 5)
     args.se3_trials = args.se3_trials or (6 if args.quick else 30)
