@@ -232,10 +232,16 @@ class Engine:
             # setting it turns off glibc's adaptive mmap threshold, so that every array of
             # over 128 KiB was mapped and unmapped anew: a job ran 25% slower than in a
             # local process. Memory is handed back after each job instead (_call).
+            # The event-loop tick (every 20 ms) and the system monitor (every 500 ms) wake each
+            # worker's event loop, which then takes the GIL from the job's thread: at 1 s and
+            # 5 s a Model O job ran about 4% faster beside another (8 jobs, 3 interleaved
+            # rounds: 2.54 against 2.64 s). Neither feeds anything a batch uses.
             config = {
                 "distributed.scheduler.allowed-failures": 1,
                 "distributed.worker.profile.enabled": False,
                 "distributed.nanny.pre-spawn-environ.MALLOC_TRIM_THRESHOLD_": None,
+                "distributed.admin.tick.interval": "1s",
+                "distributed.admin.system-monitor.interval": "5s",
             }
             with dask.config.set(config):
                 self._cluster = LocalCluster(
