@@ -101,15 +101,10 @@ def contact_shift_bounds(model: MotionModel) -> tuple[FloatArray, FloatArray]:
 def shifted_contacts(model: MotionModel, shifts: FloatArray) -> MotionModel:
     """The motion model of the hand whose contacts are moved by ``shifts`` ``(F,) m`` along
     each finger's distal link (same settings and backend)."""
-    hand = model.hand
-    offsets = np.zeros((hand.n_contacts, 3))
-    k = 0
-    for f, finger in enumerate(hand.fingers):
-        count = len(finger.contacts_local)
-        offsets[k : k + count, 0] = shifts[f]
-        k += count
+    offsets = np.zeros((model.hand.n_contacts, 3))
+    offsets[:, 0] = np.asarray(shifts)[model.arrays.contact_finger]
     return MotionModel(
-        hand.with_contact_offsets(offsets), backend=model.backend, settings=model.settings
+        model.hand.with_contact_offsets(offsets), backend=model.backend, settings=model.settings
     )
 
 
@@ -351,8 +346,11 @@ def refine_configuration(
             cols.append((fun_with(xi, base, hi_x)[None] - r[:1]) / (xi[i] - x[i]))
         return np.asarray(np.concatenate(cols, axis=0).T, dtype=np.float64)
 
-    def fit_from(x0: FloatArray, base: Pose, c0: FloatArray) -> RefineResult | None:
-        """One least-squares fit from ``x0``; None if its rollout fails."""
+    def fit_from(
+        x0: FloatArray, base: Pose, c0: FloatArray
+    ) -> tuple[RefineResult, FloatArray] | None:
+        """One least-squares fit from ``x0``: its result and its ``x``; None if its rollout
+        fails."""
         contacts = len(x0) > i_shift
         lo_x = np.concatenate(
             [lo, np.full(6, -np.inf), [-np.log(3.0)] * fit_ratio, shift_lo if contacts else []]
@@ -374,7 +372,7 @@ def refine_configuration(
         if not ok[0]:
             return None
         r = _residuals(session, _grasp_frames(m, traj), unpack(fit.x, base), ok, sp, sr)[0]
-        return RefineResult(
+        result = RefineResult(
             trajectory=traj[0],
             cost=float(r @ r),
             rms=float(np.sqrt(np.mean(r * r))),
@@ -384,9 +382,10 @@ def refine_configuration(
             contact_shifts=fit.x[i_shift : i_shift + F].copy() if contacts else None,
             model=m,
         )
+        return result, np.asarray(fit.x, dtype=np.float64)
 
     best: RefineResult | None = None
-    best_x: tuple[FloatArray, Pose] | None = None
+    best_x: tuple[FloatArray, Pose] | None = None  # the winning fit's x and offset guess
     # Starts are final-state configurations; the unknown is the initial one, reached by a
     # backward rollout (then fitted with forward rollouts).
     states = (
@@ -407,23 +406,17 @@ def refine_configuration(
         if not ok[0]:
             continue
         base = _offset_guess(session, _grasp_frames(model, traj))
-        result = fit_from(np.concatenate([c0, np.zeros(6 + int(fit_ratio))]), base, c0)
-        if result is not None and (best is None or result.cost < best.cost):
-            best = result
-            best_x = (np.concatenate([c0, np.zeros(6 + int(fit_ratio))]), base)
-    # Second pass: where the fingers touch, from the best first-pass fit (its start and
+        fitted = fit_from(np.concatenate([c0, np.zeros(6 + int(fit_ratio))]), base, c0)
+        if fitted is not None and (best is None or fitted[0].cost < best.cost):
+            best, best_x = fitted[0], (fitted[1], base)
+    # Second pass: where the fingers touch, from the best first-pass fit (its optimum and
     # offset guess), each contact shift started at each of CONTACT_SHIFT_STARTS_M.
     if settings.estimate_contacts and best is not None and best_x is not None:
         x_first, base = best_x
-        c0 = best.trajectory[0]
-        first = np.concatenate([c0, x_first[n:]])
-        if fit_ratio and best.stiffness_ratio is not None:
-            first[i_ratio] = np.log(best.stiffness_ratio / ratio0)
-        rot = rotvec_from_matrix(base.R.T @ best.pom_in_grasp.R)
-        first[n : n + 6] = np.concatenate([rot, best.pom_in_grasp.t - base.t])
+        x_first = np.concatenate([best.trajectory[0], x_first[n:]])  # settled onto G(c, 0)
         for v in CONTACT_SHIFT_STARTS_M:
             shifts = np.clip(np.full(F, v), shift_lo, shift_hi)
-            result = fit_from(np.concatenate([first, shifts]), base, best.start)
-            if result is not None and result.cost < best.cost:
-                best = result
+            fitted = fit_from(np.concatenate([x_first, shifts]), base, best.start)
+            if fitted is not None and fitted[0].cost < best.cost:
+                best = fitted[0]
     return best

@@ -70,6 +70,20 @@ def _tendon_stretch(arrays: HandArrays, c: FloatArray, motors: FloatArray) -> Fl
     )
 
 
+def _energy_gradient(
+    arrays: HandArrays, c: FloatArray, tension: FloatArray, rest: FloatArray
+) -> FloatArray:
+    """``(n,)``: the gradient of the spring and tendon energy at ``c`` with tendon tensions
+    ``tension`` ``(F,) N`` (springs neutral at ``rest``; a tension pulls ``-r`` on each of
+    its finger's joints)."""
+    F = len(tension)
+    return np.asarray(
+        np.tile(arrays.stiffness, F) * (c - rest)
+        - np.repeat(tension, 2) * np.tile(arrays.radii, F),
+        dtype=np.float64,
+    )
+
+
 def _energy_hessian(arrays: HandArrays, slack: BoolArray) -> FloatArray:
     """``(n, n)``: the Hessian of the spring and tendon energy; a slack tendon adds none."""
     F = len(slack)
@@ -118,10 +132,6 @@ def _solve_active_set(
     held = np.flatnonzero(np.isfinite(stops))
     pins = np.flatnonzero(pinned)
     S = len(held) + len(pins)
-    r = arrays.radii
-    kdiag = np.tile(arrays.stiffness, F)
-    rvec = np.tile(r, F)
-    finger = np.repeat(np.arange(F), 2)
     loose = slack | pinned
     taut = (~loose).astype(np.float64)
     HE = _energy_hessian(arrays, loose)
@@ -130,7 +140,7 @@ def _solve_active_set(
 
     def gradient(c: FloatArray) -> FloatArray:
         tension = arrays.k_tendon * _tendon_stretch(arrays, c, motors) * taut
-        return np.asarray(kdiag * (c - rest) - tension[finger] * rvec, dtype=np.float64)
+        return _energy_gradient(arrays, c, tension, rest)
 
     c = c_start.copy()
     c[held] = stops[held]
@@ -388,17 +398,13 @@ def _snap(
     """
     from scipy.optimize import minimize
 
-    F = len(motors)
-    r = arrays.radii
-    kdiag = np.tile(arrays.stiffness, F)
-    rvec = np.tile(r, F)
-    finger = np.repeat(np.arange(F), 2)
+    kdiag = np.tile(arrays.stiffness, len(motors))
     d = distances[None, :]
 
     def energy(c: FloatArray) -> tuple[float, FloatArray]:
-        s = np.maximum(_tendon_stretch(arrays, c, motors), 0.0)
+        s = np.maximum(_tendon_stretch(arrays, c, motors), 0.0)  # a slack tendon: no load
         e = 0.5 * float(kdiag @ (c - rest) ** 2) + 0.5 * arrays.k_tendon * float(s @ s)
-        return e, np.asarray(kdiag * (c - rest) - arrays.k_tendon * s[finger] * rvec)
+        return e, _energy_gradient(arrays, c, arrays.k_tendon * s, rest)
 
     def rigidity(c: FloatArray) -> FloatArray:
         return np.asarray(_constraint_terms(arrays, c[None], d).h[0], dtype=np.float64)
