@@ -235,13 +235,20 @@ class Engine:
             # The event-loop tick (every 20 ms) and the system monitor (every 500 ms) wake each
             # worker's event loop, which then takes the GIL from the job's thread: at 1 s and
             # 5 s a Model O job ran about 4% faster beside another (8 jobs, 3 interleaved
-            # rounds: 2.54 against 2.64 s). Neither feeds anything a batch uses.
+            # rounds: 2.54 against 2.64 s). Neither feeds anything a batch uses. The memory
+            # monitors of the worker and of its nanny (every 100 ms each) likewise: at 1 s
+            # they still pause or restart a worker whose memory runs away.
+            # A worker holds one job at a time (saturation 1.0, not 1.1, which queues a
+            # second on it): the next job goes to whichever worker frees first, as in
+            # --jobs N, so a slow job at the end does not hold a queued one behind it.
             config = {
                 "distributed.scheduler.allowed-failures": 1,
                 "distributed.worker.profile.enabled": False,
                 "distributed.nanny.pre-spawn-environ.MALLOC_TRIM_THRESHOLD_": None,
                 "distributed.admin.tick.interval": "1s",
                 "distributed.admin.system-monitor.interval": "5s",
+                "distributed.worker.memory.monitor-interval": "1s",
+                "distributed.scheduler.worker-saturation": 1.0,
             }
             with dask.config.set(config):
                 self._cluster = LocalCluster(
