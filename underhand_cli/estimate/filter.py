@@ -54,7 +54,7 @@ from underhand_cli.se3 import (
     Pose,
     compose,
     geodesic_angle,
-    invert,
+    relative,
 )
 
 __all__ = [
@@ -227,6 +227,8 @@ class ParticleFilter(Iterator[StepReport]):
         self.events: list[tuple[int, str]] = []
         self.anchor: Pose | None = None  # per-particle T_grasp_pom at the last observation
         self.anchor_obs: Pose | None = None  # the observation it was computed from
+        # (hypotheses, observation, their anchor there) from the last likelihood
+        self._next_anchor: tuple[FloatArray, Pose, Pose] | None = None
         self.anchor_state = -1
 
     # -- helpers ---------------------------------------------------------------------
@@ -236,12 +238,13 @@ class ParticleFilter(Iterator[StepReport]):
         equilibrium stretch, :meth:`MotionModel.step`)."""
         return np.full((N, self.model.hand.n_fingers), np.nan)
 
-    def _kept_stretch(self, c: FloatArray, s: FloatArray) -> FloatArray:
-        """The stretch to carry for hypotheses ``c`` whose ancestors had stretch ``s``: a
-        finger with a joint on its stop keeps it (the stop's reaction, not the
-        configuration, balances the tendon there), every other finger NaN (derived)."""
-        lo, hi = self.limits[:, 0], self.limits[:, 1]
-        held = ((c < lo) | (c > hi)).reshape(len(c), -1, 2).any(axis=2)
+    def _kept_stretch(self, on_stop: npt.NDArray[np.bool_], s: FloatArray) -> FloatArray:
+        """The stretch to carry for hypotheses whose joints ``on_stop (N, n)`` are pressed
+        into their stops, and whose ancestors had stretch ``s``: a finger with a joint on
+        its stop keeps it (the stop's reaction, not the configuration, balances the tendon
+        there), every other finger NaN (derived)."""
+        pair = on_stop.reshape(len(on_stop), -1, 2)
+        held = pair[:, :, 0] | pair[:, :, 1]
         return np.where(held, s, np.nan)
 
     def _sample_prior(self, N: int) -> FloatArray:
@@ -265,27 +268,47 @@ class ParticleFilter(Iterator[StepReport]):
         itself; every hypothesis predicted ``f_a`` there (``G(c_a) T_grasp_pom = f_a``), so
         a roughened hypothesis is anchored afresh the same way, in its own grasp frame.
         """
-        g = self.model.grasp_frames(self.c if c is None else c)
-        self.anchor = compose(invert(g), Pose(obs.R[None], obs.t[None]))
+        kept = self._next_anchor
+        if c is None and kept is not None and kept[0] is self.c and kept[1] is obs:
+            self.anchor = kept[2]  # the likelihood of obs computed it from these frames
+        else:
+            self.anchor = self._pom_in_grasp(self.c if c is None else c, obs)
+        self._next_anchor = None
         self.anchor_obs = obs
         self.anchor_state = k
+
+    def _pom_in_grasp(self, c: FloatArray, obs: Pose) -> Pose:
+        """``inv(G(c)) f``: the observed POM ``obs`` in each hypothesis' grasp frame."""
+        if self.model.backend == "numpy":
+            return relative(self.model.grasp_frames(c), Pose(obs.R[None], obs.t[None]))
+        from underhand_cli.model._kin_numba import pom_in_grasp_numba
+
+        return pom_in_grasp_numba(self.model.arrays, c, obs)
 
     def _log_likelihood(
         self, obs: Pose, ok: npt.NDArray[np.bool_]
     ) -> tuple[FloatArray, FloatArray]:
-        """Log-likelihood and chi-square of ``obs`` for every hypothesis (module docstring)."""
+        """Log-likelihood and chi-square of ``obs`` for every hypothesis (module docstring).
+
+        The grasp frames that predict ``obs`` also anchor it (``inv(G(c)) f``); that anchor
+        is kept for :meth:`_set_anchor`, which uses it if the hypotheses are still these.
+        """
         assert self.anchor is not None
-        g = self.model.grasp_frames(self.c)
         s = self.settings
         if self.model.backend == "numpy":
+            g = self.model.grasp_frames(self.c)
             pred = compose(g, self.anchor)
             dp = np.linalg.norm(pred.t - obs.t, axis=-1)
             dr = geodesic_angle(pred.R, obs.R)
             chi2 = (dp / s.sigma_position) ** 2 + (dr / s.sigma_rotation) ** 2
+            anchor = relative(g, Pose(obs.R[None], obs.t[None]))
         else:
             from underhand_cli.model._kin_numba import pom_chi2_numba
 
-            chi2 = pom_chi2_numba(g, self.anchor, obs, s.sigma_position, s.sigma_rotation)
+            chi2, anchor = pom_chi2_numba(
+                self.model.arrays, self.c, self.anchor, obs, s.sigma_position, s.sigma_rotation
+            )
+        self._next_anchor = (self.c, obs, anchor)
         chi2 = np.where(ok & np.isfinite(chi2), chi2, np.inf)
         return -0.5 * chi2, chi2
 
@@ -303,14 +326,18 @@ class ParticleFilter(Iterator[StepReport]):
         """
         s = self.settings
         N = len(c)
-        std = np.std(c, axis=0)
+        dev = c - c.mean(axis=0)
+        std = np.sqrt(np.einsum("ij,ij->j", dev, dev) / N)
         factor = s.roughening * N ** (-1.0 / self.n) if move is None else move
         scale = np.maximum(factor * std, s.roughening_floor)
         lo, hi = self.limits[:, 0], self.limits[:, 1]
         on_stop = (c < lo) | (c > hi)  # pressed into the stop (penalty: just past it)
-        out = c + self.rng.normal(0.0, 1.0, size=c.shape) * scale * ~on_stop
-        out = np.where(on_stop, c, np.clip(out, lo, hi))
-        kept = self._kept_stretch(c, stretch)
+        out = self.rng.standard_normal(c.shape)
+        out *= scale
+        out += c
+        np.clip(out, lo, hi, out=out)
+        np.copyto(out, c, where=on_stop)
+        kept = self._kept_stretch(on_stop, stretch)
         if self._project:
             settled = self.model.settle(out)
             out = np.where(settled.ok[:, None], settled.c, c)

@@ -38,8 +38,8 @@ def log_ess(lw: FloatArray) -> float:
     top = np.max(lw)
     if not np.isfinite(top):
         return float("-inf")
-    a = lw - top
-    return float(2.0 * np.log(np.sum(np.exp(a))) - np.log(np.sum(np.exp(2.0 * a))))
+    w = np.exp(lw - top)  # (sum w)^2 / sum w^2, with w <= 1
+    return float(2.0 * np.log(np.sum(w)) - np.log(np.dot(w, w)))
 
 
 def ess(lw: FloatArray) -> float:

@@ -7,6 +7,8 @@ scratch-buffer views they use.
 from __future__ import annotations
 
 import os
+from collections.abc import Callable
+from concurrent.futures import ThreadPoolExecutor
 from typing import Any
 
 import numba
@@ -51,3 +53,23 @@ def _view(buf, offset, size):  # type: ignore[no-untyped-def]
     ``buf`` must outlive the view: it is allocated by :func:`solve_numba`.
     """
     return numba.carray(_address(buf, offset), size), offset + size  # type: ignore[call-arg]
+
+
+_POOL: list[ThreadPoolExecutor] = []
+
+
+def _run_threads(n_workers: int, work: Callable[[int], None]) -> None:
+    """Run ``work(w)`` for ``w`` in ``range(n_workers)`` on a kept pool of threads.
+
+    The kernels of G and of the filter's kinematics run this way: Python threads around
+    a ``nogil`` kernel, not a numba ``prange``: the parallel
+    kernel's compilation cost 3 s of a fresh install's first run, and its launch costs no
+    less than this. The thread count is numba's (``numba.get_num_threads()``, which the
+    batch engine sets to 1 per worker).
+    """
+    if not _POOL or _POOL[0]._max_workers < n_workers:
+        if _POOL:
+            _POOL.pop().shutdown(wait=True)
+        _POOL.append(ThreadPoolExecutor(n_workers, thread_name_prefix="underhand"))
+    for f in [_POOL[0].submit(work, w) for w in range(n_workers)]:
+        f.result()

@@ -55,8 +55,6 @@ carries such differences into its output, so the same seed must not depend on th
 from __future__ import annotations
 
 import math
-from collections.abc import Callable
-from concurrent.futures import ThreadPoolExecutor
 
 import numba
 import numpy as np
@@ -64,7 +62,7 @@ import numpy.typing as npt
 from numba.core import types
 from numba.extending import intrinsic
 
-from underhand_cli.model._jit import _JIT, _JIT_INLINE, _address, _view
+from underhand_cli.model._jit import _JIT, _JIT_INLINE, _address, _run_threads, _view
 from underhand_cli.model._kkt_numba import (
     _kkt_solve,
     _lu_solve_call,
@@ -583,24 +581,7 @@ def _solve_chunks(  # type: ignore[no-untyped-def]
                 out_t[p, f] = tens[f]
 
 
-_POOL: list[ThreadPoolExecutor] = []
 _COMPILED: set[tuple[int, int]] = set()  # hand shapes (F, P) this process has run serially once
-
-
-def _run_threads(n_workers: int, work: Callable[[int], None]) -> None:
-    """Run ``work(w)`` for ``w`` in ``range(n_workers)`` on a kept pool of threads.
-
-    Python threads around a ``nogil`` kernel, not a numba ``prange``: the parallel
-    kernel's compilation cost 3 s of a fresh install's first run, and its launch costs no
-    less than this. The thread count is numba's (``numba.get_num_threads()``, which the
-    batch engine sets to 1 per worker).
-    """
-    if not _POOL or _POOL[0]._max_workers < n_workers:
-        if _POOL:
-            _POOL.pop().shutdown(wait=True)
-        _POOL.append(ThreadPoolExecutor(n_workers, thread_name_prefix="underhand-G"))
-    for f in [_POOL[0].submit(work, w) for w in range(n_workers)]:
-        f.result()
 
 
 def _floats(x: npt.ArrayLike) -> tuple[float, ...]:
