@@ -77,9 +77,9 @@ def test_estimate_sample() -> None:
     # On the physical hand's sample (closed grasp, springs preloaded to -2.5 rad, stops),
     # estimated with the motion model's stops and one-sided tendons, the filter does not
     # converge (its spread stays above 0.01 rad); the estimate (the refinement, kept for its
-    # lower fit cost, with the contacts it fitted) ends 0.088 rad off (filter alone 0.101 rad).
+    # lower fit cost, with the contacts it fitted) ends 0.088 rad off (filter alone 0.104 rad).
     assert log.metadata["underhand.estimate"] == {
-        "failed_solves": "60",
+        "failed_solves": "61",
         "converged": "false",
         "iterations_to_converge": "null",
     }

@@ -29,7 +29,10 @@ class EstimatorSettings:
         ess_resample: Resample when ESS < this fraction of the particle count. It is above
             ``temper_target`` so that every tempered update (which ends at ESS =
             ``temper_target * N``) is followed by a resample.
-        temper_target: Tempering keeps ESS >= this fraction after each update.
+        temper_target: Tempering keeps ESS >= this fraction after each update. 0.4: the
+            smallest at which the filter stayed calibrated on every noiseless session of
+            its own model measured (``docs/estimator.md``, "The temper target"); at 0.5
+            most observations took a second stage (a second propagation).
         roughening: Roughening factor kappa (std = kappa * std_j * N^(-1/d)).
         roughening_floor: Minimum roughening std, rad.
         convergence_spread: Stop rule: max per-joint weighted std below this, rad.
@@ -61,7 +64,7 @@ class EstimatorSettings:
     sigma_position: float = 0.5e-3
     sigma_rotation: float = 0.01
     ess_resample: float = 0.6
-    temper_target: float = 0.5
+    temper_target: float = 0.4
     roughening: float = 0.2
     roughening_floor: float = 1e-4
     convergence_spread: float = 0.01
