@@ -13,10 +13,10 @@ tests compare them with):
   as ``ParticleFilter._log_likelihood`` computes them with numpy.
 
 The grasp frame of one hypothesis is one inlined function (:func:`_frame`) that all three
-share. The last two run on numba's threads (:func:`_run_threads`, equal parts of at least
-4,096 hypotheses: for 10^4, 0.8 against 1.2 ms on this 2-core machine); below that, and
-the grasp frames always, serially (a kernel then costs less than a thread's launch when
-another process holds the other core).
+share, and all three are one compiled kernel (:func:`_pom_terms`). They run on numba's
+threads (:func:`_run_threads`, equal parts of at least 4,096 hypotheses: for 10^4, 0.8
+against 1.2 ms on this 2-core machine); below that, serially (a kernel then costs less
+than a thread's launch when another process holds the other core).
 """
 
 from __future__ import annotations
@@ -94,19 +94,6 @@ def _frame(c, i, bases, flex, axes, lp, local, finger, p, R, t):  # type: ignore
         t[a] = (p[0, a] + p[1, a] + p[2, a]) / 3.0
 
 
-@numba.njit(**_JIT)
-def _grasp_frames(c, bases, flex, axes, lp, local, finger, out_R, out_t):  # type: ignore[no-untyped-def]
-    p = np.empty((3, 3))
-    R = np.empty((3, 3))
-    t = np.empty(3)
-    for i in range(c.shape[0]):
-        _frame(c, i, bases, flex, axes, lp, local, finger, p, R, t)
-        for a in range(3):
-            out_t[i, a] = t[a]
-            for b in range(3):
-                out_R[i, a, b] = R[a, b]
-
-
 def _geometry(arrays: HandArrays) -> tuple[FloatArray, ...]:
     """The hand arrays the kernels read, contiguous (bases, flex, axes, lp, local, finger)."""
     return tuple(
@@ -128,12 +115,7 @@ def grasp_frames_numba(arrays: HandArrays, c: FloatArray) -> Pose:
     Same contract as :func:`underhand_cli.model.kinematics.grasp_frames`: ``R (N, 3, 3)``,
     ``t (N, 3) m``, palm frame.
     """
-    c = np.ascontiguousarray(c, dtype=np.float64)
-    N = c.shape[0]
-    out_R = np.empty((N, 3, 3))
-    out_t = np.empty((N, 3))
-    _grasp_frames(c, *_geometry(arrays), out_R, out_t)
-    return Pose(out_R, out_t)
+    return _run_terms(arrays, c, None, None, 1.0, 1.0)[1]
 
 
 @numba.njit(**_JIT)
@@ -151,22 +133,30 @@ def _pom_terms(  # type: ignore[no-untyped-def]
     ot,
     inv_sp2,
     inv_sr2,
-    score,
+    mode,
     lo,
     hi,
     out_chi2,
     out_R,
     out_t,
 ):
-    """Hypotheses ``lo:hi``: with ``score``, the chi-square of the observation ``(oR, ot)``
-    against the prediction ``G(c) * (mR, mt)``; always the anchor ``inv(G(c)) (oR, ot)``."""
+    """Hypotheses ``lo:hi``. ``mode`` 0: the grasp frames ``G(c)`` into ``out_R, out_t``;
+    1: the anchor ``inv(G(c)) (oR, ot)`` there; 2: the anchor, and the chi-square of the
+    observation ``(oR, ot)`` against the prediction ``G(c) * (mR, mt)`` into ``out_chi2``.
+    (One kernel for the three: each compiled kernel costs a fresh install's first run.)"""
     p = np.empty((3, 3))
     gR = np.empty((3, 3))
     gt = np.empty(3)
     P = np.empty((3, 3))
     for i in range(lo, hi):
         _frame(c, i, bases, flex, axes, lp, local, finger, p, gR, gt)
-        if score:
+        if mode == 0:
+            for a in range(3):
+                out_t[i, a] = gt[a]
+                for b in range(3):
+                    out_R[i, a, b] = gR[a, b]
+            continue
+        if mode == 2:
             dp2 = 0.0
             for a in range(3):
                 acc = gt[a]
@@ -220,21 +210,30 @@ def _pom_terms(  # type: ignore[no-untyped-def]
 
 
 def _run_terms(
-    arrays: HandArrays, c: FloatArray, anchor: Pose | None, obs: Pose, sp: float, sr: float
+    arrays: HandArrays,
+    c: FloatArray,
+    anchor: Pose | None,
+    obs: Pose | None,
+    sp: float,
+    sr: float,
 ) -> tuple[FloatArray, Pose]:
+    """:func:`_pom_terms` over ``c``: the grasp frames (no ``obs``), the anchor of ``obs``
+    (no ``anchor``) or the chi-square and the anchor; returns ``(chi2, poses)``."""
     c = np.ascontiguousarray(c, dtype=np.float64)
     N = c.shape[0]
     out_chi2 = np.empty(N)
     out_R = np.empty((N, 3, 3))
     out_t = np.empty((N, 3))
-    score = anchor is not None
-    mR, mt = out_R, out_t  # not read without a score
+    mode = 0 if obs is None else 1 if anchor is None else 2
+    mR, mt = out_R, out_t  # not read below mode 2
+    oR, ot = np.eye(3), np.zeros(3)  # not read in mode 0
     if anchor is not None:
         mR = np.ascontiguousarray(anchor.R, dtype=np.float64)
         mt = np.ascontiguousarray(anchor.t, dtype=np.float64)
-    oR = np.ascontiguousarray(np.reshape(obs.R, (3, 3)), dtype=np.float64)
-    ot = np.ascontiguousarray(np.reshape(obs.t, (3,)), dtype=np.float64)
-    args = (*_geometry(arrays), mR, mt, oR, ot, 1.0 / sp**2, 1.0 / sr**2, score)
+    if obs is not None:
+        oR = np.ascontiguousarray(np.reshape(obs.R, (3, 3)), dtype=np.float64)
+        ot = np.ascontiguousarray(np.reshape(obs.t, (3,)), dtype=np.float64)
+    args = (*_geometry(arrays), mR, mt, oR, ot, 1.0 / sp**2, 1.0 / sr**2, mode)
     out = (out_chi2, out_R, out_t)
     workers = max(1, min(numba.get_num_threads(), N // _PER_THREAD))
     if workers == 1:
