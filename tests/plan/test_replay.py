@@ -305,6 +305,8 @@ def test_replay_settings_and_noise_are_validated(model_o: MotionModel, start: Pl
     for bad in (0.0, 1.5, float("nan")):
         with pytest.raises(UsageError, match="stop_fraction must be in"):
             ReplaySettings(stop_fraction=bad).validate()
+        with pytest.raises(UsageError, match=r"tracker_temper_target must be in \(0, 1\]"):
+            ReplaySettings(tracker_temper_target=bad).validate()
     plan = plan_path(model_o, start, reachable(model_o, start, np.array([0.01, 0.0, 0.0])))
     with pytest.raises(UsageError, match="unknown noise profile 'loud'"):
         replay_plan(as_loaded(plan), ReplaySettings(), np.random.default_rng(0), noise="loud")

@@ -116,6 +116,11 @@ class ReplaySettings:
         tracker_particles: Particles of the configuration tracker (paper: 100).
         tracker_spread_rad: Std of the tracker's initial particles around the plan's
             configuration, rad.
+        tracker_temper_target: The tracker's tempering target (ESS >= this fraction of
+            its particles after each update). 0.5, not the estimator's 0.4: the estimator
+            took 0.4 for its speed at 10,000 particles, which the tracker's 100 do not
+            need, and on Table 2's 6 mm "R" at 0.4 one closed-loop replay ran away to 62 mm
+            (44.5 mm mean) where at 0.5 it ended 4.1 mm off (``docs/planning.md``).
         start_frames: Camera frames averaged at rest before the first command.
         frames_per_step: Camera frames averaged after each command, at rest (60: two
             seconds of a 30 fps camera); with ``pom_filter=False`` one frame, as the paper.
@@ -135,6 +140,7 @@ class ReplaySettings:
     closed_loop: bool = False
     tracker_particles: int = 100
     tracker_spread_rad: float = 0.01
+    tracker_temper_target: float = 0.5
     start_frames: int = 300
     frames_per_step: int = 60
     stop_fraction: float = 0.35
@@ -161,6 +167,10 @@ class ReplaySettings:
             value = getattr(self, name)
             if not (math.isfinite(value) and value >= 0):
                 raise UsageError(f"{name} must be a number >= 0, found {value}")
+        if not (math.isfinite(self.tracker_temper_target) and 0 < self.tracker_temper_target <= 1):
+            raise UsageError(
+                f"tracker_temper_target must be in (0, 1], found {self.tracker_temper_target}"
+            )
         if not (math.isfinite(self.stop_fraction) and 0 < self.stop_fraction <= 1):
             raise UsageError(f"stop_fraction must be in (0, 1], found {self.stop_fraction}")
 
@@ -170,6 +180,7 @@ class ReplaySettings:
             "closed_loop": self.closed_loop,
             "tracker_particles": self.tracker_particles,
             "tracker_spread_rad": self.tracker_spread_rad,
+            "tracker_temper_target": self.tracker_temper_target,
             "start_frames": self.start_frames,
             "frames_per_step": self.frames_per_step,
             "stop_fraction": self.stop_fraction,
@@ -400,6 +411,7 @@ class _PerceivedHand:
             sigma_position=self.sigma_p,
             sigma_rotation=self.sigma_r,
             refine=False,
+            temper_target=settings.tracker_temper_target,
         )
         self.tracker = ParticleFilter.tracker(model, particles, first, tracker_settings, rng)
         self.config = np.asarray(start.config, dtype=np.float64).copy()
