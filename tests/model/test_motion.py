@@ -358,7 +358,9 @@ def test_slsqp_finds_no_lower_energy(
             start,
             method="SLSQP",
             constraints=[{"type": "eq", "fun": cons}],
-            options={"ftol": 1e-15, "maxiter": 500},
+            # ftol 1e-12: at 1e-15 the SLSQP of scipy >= 1.16 hit its iteration limit on one row
+            # while at the solution (fun 1 - 4e-13); the checks below are what matter.
+            options={"ftol": 1e-12, "maxiter": 500},
         )
         assert res.success, res.message
         assert np.max(np.abs(cons(res.x))) < 1e-6

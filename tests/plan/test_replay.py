@@ -341,3 +341,30 @@ def test_the_planner_predicts_a_joint_stop_as_the_physical_hand_meets_it(
     replay = replay_plan(as_loaded(plan), ReplaySettings(), np.random.default_rng(0), noise="none")
     assert replay.statistics()["true_joint_limit_states"] == 0
     assert replay.results[1].position_error_m == pytest.approx(r.position_error_m, abs=1e-6)
+
+
+def test_the_closed_loop_tracker_tempers_at_its_own_target(
+    model_o: MotionModel, start: PlanStart, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """The replay's tracker uses ``tracker_temper_target`` (0.5 by default), not the
+    estimator's default (0.4), and the replay records it with its settings."""
+    from underhand_cli.estimate.filter import ParticleFilter
+    from underhand_cli.estimate.settings import EstimatorSettings
+
+    seen: list[float] = []
+    real = ParticleFilter.tracker
+
+    def spy(*args: object, **kwargs: object) -> ParticleFilter:
+        tracker = real(*args, **kwargs)  # type: ignore[arg-type]
+        seen.append(tracker.settings.temper_target)
+        return tracker
+
+    monkeypatch.setattr(ParticleFilter, "tracker", spy)
+    plan = plan_path(model_o, start, reachable(model_o, start, np.array([0.01, 0.0, 0.0])))
+    for settings, want in (
+        (ReplaySettings(closed_loop=True), 0.5),
+        (ReplaySettings(closed_loop=True, tracker_temper_target=0.7), 0.7),
+    ):
+        replay = replay_plan(as_loaded(plan), settings, np.random.default_rng(1), noise="paper")
+        assert seen[-1] == want != EstimatorSettings().temper_target
+        assert replay.settings.to_dict()["tracker_temper_target"] == want

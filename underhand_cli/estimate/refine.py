@@ -393,7 +393,7 @@ def refine_configuration(
         if start_states is None
         else np.asarray(start_states, dtype=np.int64)
     )
-    initial = []
+    initial: list[FloatArray] = []
     for k in np.unique(states):
         rows = np.clip(starts[states == k], lo, hi)
         back, back_ok = rollout_backward(model, rows, motors[: k + 1])

@@ -26,7 +26,7 @@ _JIT: dict[str, Any] = {
 }
 
 
-_JIT_INLINE = dict(_JIT, inline="always")
+_JIT_INLINE: dict[str, Any] = {**_JIT, "inline": "always"}
 
 
 @intrinsic

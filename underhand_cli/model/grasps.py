@@ -17,6 +17,7 @@ from underhand_cli.model.kinematics import (
     contact_points,
 )
 from underhand_cli.model.motion import MotionModel
+from underhand_cli.model.types import BoolArray
 from underhand_cli.se3 import Pose, grasp_frame, matrix_from_rotvec
 
 __all__ = [
@@ -85,7 +86,7 @@ class Grasp:
     object_pose: Pose | None = None
 
 
-def _grasp_ok(model: MotionModel, c: FloatArray, spec: GraspSpec) -> FloatArray:
+def _grasp_ok(model: MotionModel, c: FloatArray, spec: GraspSpec) -> BoolArray:
     """Mask of configurations ``(N, n)`` that form an acceptable grasp (before the solve)."""
     p = contact_points(model.arrays, c)  # (N, C, 3)
     C = p.shape[1]

@@ -146,7 +146,7 @@ def _solve_active_set(
     c[held] = stops[held]
     terms = _constraint_terms(arrays, c[None], d)
     B = np.vstack([terms.A[0], E])  # (P + S, n): every constraint's gradient
-    y = np.linalg.lstsq(B.T, -gradient(c), rcond=None)[0]
+    y = np.asarray(np.linalg.lstsq(B.T, -gradient(c), rcond=None)[0], dtype=np.float64)
     lam, mu = y[:P], y[P:]
     for it in range(settings.max_iterations):
         terms = _constraint_terms(arrays, c[None], d)
@@ -167,7 +167,7 @@ def _solve_active_set(
             [res1, h, np.zeros(len(held)), _tendon_stretch(arrays, c, motors)[pins]]
         )
         try:
-            step = np.linalg.solve(K, rhs)
+            step = np.asarray(np.linalg.solve(K, rhs), dtype=np.float64)
         except np.linalg.LinAlgError:
             return c_start, lam, mu, False, it
         big = float(np.max(np.abs(step[:n])))
