@@ -415,3 +415,47 @@ def test_ctrl_c_keeps_finished_outputs_and_leaves_no_partial_one(
     assert 1 <= len(kept) < 4
     for mcap in kept:
         assert payloads(mcap)  # a whole file: readable to the end
+
+
+_PROBE = '''
+import sys
+
+def cli_modules(_):
+    """The CLI's modules this worker has imported (none: it never ran the main script)."""
+    return sorted(k for k in sys.modules if k.split(".")[0] in ("typer", "rich"))
+'''
+
+_MAIN = """
+import sys
+import typer  # a heavy main script, as the `underhand` console script is
+from probe import cli_modules
+from underhand_cli.batch.engine import Engine, EngineSpec
+
+if __name__ == "__main__":
+    local = EngineSpec(scheduler="local", workers=1)
+    spec = EngineSpec(jobs=2) if sys.argv[1] == "processes" else local
+    with Engine(spec) as engine:
+        done = list(engine.map(cli_modules, [0, 1]))
+    assert all(d.error is None for d in done), done
+    print(sum(len(d.value) for d in done), typer.__name__)
+"""
+
+
+@pytest.mark.parametrize("engine", ["processes", "dask"])
+def test_spawned_workers_do_not_run_the_main_script(engine: str, tmp_path: Path) -> None:
+    """A spawned worker would run its parent's main script again (for the console script:
+    the whole CLI, typer and rich); the engine starts its workers without it."""
+    if engine == "dask":
+        pytest.importorskip("distributed", reason="the dask extra is not installed")
+    (tmp_path / "probe.py").write_text(_PROBE)
+    (tmp_path / "main.py").write_text(_MAIN)
+    out = subprocess.run(
+        [sys.executable, str(tmp_path / "main.py"), engine],
+        capture_output=True,
+        text=True,
+        cwd=tmp_path,
+        timeout=300,
+        check=False,
+    )
+    assert out.returncode == 0, out.stderr
+    assert out.stdout.split() == ["0", "typer"]  # no worker imported typer or rich

@@ -24,6 +24,7 @@ files are removed as in a single command.
 
 from __future__ import annotations
 
+import contextlib
 import os
 import signal
 import sys
@@ -148,6 +149,31 @@ def _release_memory() -> None:
             ctypes.CDLL("libc.so.6").malloc_trim(0)
 
 
+@contextlib.contextmanager
+def _workers_skip_main() -> Iterator[None]:
+    """Start spawned workers (local processes, a LocalCluster's) without this ``__main__``.
+
+    A spawned process runs its parent's main script again before its first job (as
+    ``__mp_main__``): for the ``underhand`` console script that imports the whole CLI, typer,
+    rich and every command, 0.6-0.75 s against 0.2-0.28 s for the batch modules a job needs
+    (one import each, this machine). The jobs' functions are importable by name, so the
+    workers need no ``__main__``, and multiprocessing skips it when ``__main__`` has no
+    ``__file__``. Only a script's ``__main__`` is touched (``python -m`` and pytest have a
+    ``__spec__``, which multiprocessing imports by name or skips), and only while workers
+    start.
+    """
+    main = sys.modules.get("__main__")
+    path = getattr(main, "__file__", None)
+    if main is None or path is None or getattr(main, "__spec__", None) is not None:
+        yield
+        return
+    del main.__file__
+    try:
+        yield
+    finally:
+        main.__file__ = path
+
+
 def _interrupt(signum: int, frame: Any) -> None:
     raise KeyboardInterrupt
 
@@ -250,7 +276,7 @@ class Engine:
                 "distributed.worker.memory.monitor-interval": "1s",
                 "distributed.scheduler.worker-saturation": 1.0,
             }
-            with dask.config.set(config):
+            with dask.config.set(config), _workers_skip_main():
                 self._cluster = LocalCluster(
                     n_workers=n,
                     threads_per_worker=1,
@@ -320,7 +346,8 @@ class Engine:
             while (pending or running) and not broken:
                 while pending and len(running) < self.spec.jobs:
                     i = pending.pop()
-                    running[pool.submit(_call, fn, items[i], threads)] = i
+                    with _workers_skip_main():  # the pool spawns its workers in submit
+                        running[pool.submit(_call, fn, items[i], threads)] = i
                 finished, _ = wait(running, return_when=FIRST_COMPLETED)
                 for f in finished:
                     i = running.pop(f)
@@ -335,7 +362,9 @@ class Engine:
         for i in sorted(set(suspects)):  # each alone, so only a job that kills again fails
             pool = self._new_pool(1)
             try:
-                yield _done(i, 2, pool.submit(_call, fn, items[i], threads).result())
+                with _workers_skip_main():
+                    future = pool.submit(_call, fn, items[i], threads)
+                yield _done(i, 2, future.result())
             except BrokenProcessPool:
                 yield _died(i, 2, "its worker process died twice (killed or out of memory)")
         self._stop_pool(kill=False)
