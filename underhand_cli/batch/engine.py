@@ -25,6 +25,7 @@ files are removed as in a single command.
 from __future__ import annotations
 
 import contextlib
+import multiprocessing.context
 import os
 import signal
 import sys
@@ -172,6 +173,21 @@ def _workers_skip_main() -> Iterator[None]:
         yield
     finally:
         main.__file__ = path
+
+
+class _SpawnProcess(multiprocessing.context.SpawnProcess):
+    """A spawned process that starts without this ``__main__`` (:func:`_workers_skip_main`)."""
+
+    def start(self) -> None:
+        with _workers_skip_main():
+            super().start()
+
+
+class _SpawnContext(multiprocessing.context.SpawnContext):
+    """The spawn context of the local pool (numba's threads are not fork-safe), whose
+    processes start without this ``__main__``."""
+
+    Process = _SpawnProcess
 
 
 def _interrupt(signum: int, frame: Any) -> None:
@@ -324,12 +340,10 @@ class Engine:
             yield from self._map_processes(fn, items)
 
     def _new_pool(self, workers: int) -> ProcessPoolExecutor:
-        import multiprocessing
-
         self._stop_pool(kill=False)
         self._pool = ProcessPoolExecutor(
             max_workers=workers,
-            mp_context=multiprocessing.get_context("spawn"),  # numba's threads are not fork-safe
+            mp_context=_SpawnContext(),
             initializer=_init_worker,
             initargs=(self.spec.numba_threads,),
         )
@@ -346,8 +360,7 @@ class Engine:
             while (pending or running) and not broken:
                 while pending and len(running) < self.spec.jobs:
                     i = pending.pop()
-                    with _workers_skip_main():  # the pool spawns its workers in submit
-                        running[pool.submit(_call, fn, items[i], threads)] = i
+                    running[pool.submit(_call, fn, items[i], threads)] = i
                 finished, _ = wait(running, return_when=FIRST_COMPLETED)
                 for f in finished:
                     i = running.pop(f)
@@ -362,9 +375,7 @@ class Engine:
         for i in sorted(set(suspects)):  # each alone, so only a job that kills again fails
             pool = self._new_pool(1)
             try:
-                with _workers_skip_main():
-                    future = pool.submit(_call, fn, items[i], threads)
-                yield _done(i, 2, future.result())
+                yield _done(i, 2, pool.submit(_call, fn, items[i], threads).result())
             except BrokenProcessPool:
                 yield _died(i, 2, "its worker process died twice (killed or out of memory)")
         self._stop_pool(kill=False)

@@ -167,12 +167,10 @@ class ReplaySettings:
             value = getattr(self, name)
             if not (math.isfinite(value) and value >= 0):
                 raise UsageError(f"{name} must be a number >= 0, found {value}")
-        if not (math.isfinite(self.tracker_temper_target) and 0 < self.tracker_temper_target <= 1):
-            raise UsageError(
-                f"tracker_temper_target must be in (0, 1], found {self.tracker_temper_target}"
-            )
-        if not (math.isfinite(self.stop_fraction) and 0 < self.stop_fraction <= 1):
-            raise UsageError(f"stop_fraction must be in (0, 1], found {self.stop_fraction}")
+        for name in ("tracker_temper_target", "stop_fraction"):
+            value = getattr(self, name)
+            if not (math.isfinite(value) and 0 < value <= 1):
+                raise UsageError(f"{name} must be in (0, 1], found {value}")
 
     def to_dict(self) -> dict[str, Any]:
         """Plain JSON-able data."""
