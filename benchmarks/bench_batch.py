@@ -15,7 +15,10 @@ a fresh process, so that start-up (spawned workers, a LocalCluster, numba's cach
 * **memory**: each worker's peak resident memory (``ru_maxrss`` after its jobs) against
   a single ``underhand estimate`` of the same log (its process's ``ru_maxrss``);
 * **numba**: a fresh process's first tiny estimate with the on-disk cache warm and with
-  ``UNDERHAND_NUMBA_CACHE=0`` (every kernel compiled): what each new worker pays once.
+  ``UNDERHAND_NUMBA_CACHE=0`` (every kernel compiled): what each new worker pays once;
+* **fixed cost**: a batch of 2 tiny jobs (2 steps, 20 particles, no refinement) on each
+  engine, median of 5 interleaved runs: the start-up, imports, kernel loads and exit that
+  a batch pays whatever its jobs.
 
 The load average is printed beside the figures: on a shared machine it depresses the
 ratios. The section goes into ``docs/results.md`` (``batch``) unless ``--no-write``.
@@ -147,6 +150,9 @@ def main() -> None:
         t = Path(tmp)
         simulate(t / "logs", args.sessions, args.steps, "s")
         simulate(t / "tiny", args.trivial, 2, "t")
+        (t / "pair").mkdir()
+        for k in range(2):
+            shutil.copy(t / "tiny" / f"t{k}.mcap", t / "pair")
         numba_first_run(t / "tiny" / "t0.mcap", True)  # the disk cache is warm from here
         say(f"load average before (1/5/15 min): {load()}")
 
@@ -222,6 +228,18 @@ def main() -> None:
         say(
             f"fresh process, first tiny estimate: {cached:.1f} s with the numba disk cache, "
             f"{compiled:.1f} s compiling every kernel (UNDERHAND_NUMBA_CACHE=0)"
+        )
+        fixed: dict[str, list[float]] = {k: [] for k in ("j1", "j2", "dask")}
+        for _ in range(5):
+            for key in fixed:
+                opts, _env = engines[key]
+                w, _d = batch(t / "pair", t / "of", "--particles", "20", "--no-refine", *opts)
+                fixed[key].append(w)
+        say(
+            "fixed cost, a batch of 2 tiny jobs, median of 5: "
+            + ", ".join(
+                f"{' '.join(engines[k][0])} {statistics.median(v):.2f} s" for k, v in fixed.items()
+            )
         )
         say(f"load average after: {load()}")
         out_mib = sum(p.stat().st_size for p in (t / "o-j1").glob("*.mcap")) / args.sessions / 2**20

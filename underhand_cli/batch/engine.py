@@ -4,12 +4,14 @@
 per item as each finishes (in completion order). It schedules nothing itself:
 
 * ``jobs=1``: in this process, one after another.
-* ``jobs=N``: a :class:`concurrent.futures.ProcessPoolExecutor` of N spawned processes,
-  each with ``numba_threads`` numba threads (1 by default). A worker that dies (killed, out
-  of memory) breaks the pool: the jobs it was running are retried once, each alone in a
-  fresh process, so a job that kills its worker again is the one reported; the others go on
-  in a new pool.
-* ``scheduler="local"``: a Dask ``LocalCluster`` of ``workers`` processes of one thread;
+* ``jobs=N``: a :class:`concurrent.futures.ProcessPoolExecutor` of N processes forked
+  from the workers' server (:mod:`underhand_cli.workers`, which has imported numpy, scipy,
+  numba and the stages once), each with ``numba_threads`` numba threads (1 by default) and
+  one BLAS thread. A worker that dies (killed, out of memory) breaks the pool: the jobs it
+  was running are retried once, each alone in a fresh process, so a job that kills its
+  worker again is the one reported; the others go on in a new pool.
+* ``scheduler="local"``: a Dask ``LocalCluster`` of ``workers`` processes of one thread,
+  which its nannies fork from the same server (with Dask imported too);
   ``scheduler=ADDRESS``: an existing Dask scheduler. Dask reschedules the task of a worker
   that died; on the local cluster ``distributed.scheduler.allowed-failures`` is 1, so a job
   is retried once and then reported (a remote scheduler keeps its own setting, Dask's
@@ -37,6 +39,7 @@ from dataclasses import dataclass
 from types import TracebackType
 from typing import Any
 
+from underhand_cli import workers
 from underhand_cli.errors import UsageError
 
 __all__ = ["Done", "Engine", "EngineSpec", "map_ordered", "peak_rss_mib"]
@@ -152,16 +155,17 @@ def _release_memory() -> None:
 
 @contextlib.contextmanager
 def _workers_skip_main() -> Iterator[None]:
-    """Start spawned workers (local processes, a LocalCluster's) without this ``__main__``.
+    """Start workers (local processes, a LocalCluster's) without this ``__main__``.
 
-    A spawned process runs its parent's main script again before its first job (as
-    ``__mp_main__``): for the ``underhand`` console script that imports the whole CLI, typer,
-    rich and every command, 0.6-0.75 s against 0.2-0.28 s for the batch modules a job needs
-    (one import each, this machine). The jobs' functions are importable by name, so the
-    workers need no ``__main__``, and multiprocessing skips it when ``__main__`` has no
-    ``__file__``. Only a script's ``__main__`` is touched (``python -m`` and pytest have a
-    ``__spec__``, which multiprocessing imports by name or skips), and only while workers
-    start.
+    A new worker, forked from the server or spawned, runs its parent's main script before
+    its first job (as ``__mp_main__``): for the ``underhand`` console script that imports the
+    whole CLI, typer, rich and every command (0.6-0.75 s on this machine). The batch's job
+    functions are importable by name, so their workers need no ``__main__``, and
+    multiprocessing skips it when ``__main__`` has no ``__file__``. A function of the script
+    itself (a benchmark's trial) does need it: :func:`_pool_context` keeps it for those, and
+    Dask pickles such a function by value. Only a script's ``__main__`` is touched
+    (``python -m`` and pytest have a ``__spec__``, which multiprocessing imports by name or
+    skips), and only while workers start.
     """
     main = sys.modules.get("__main__")
     path = getattr(main, "__file__", None)
@@ -175,19 +179,32 @@ def _workers_skip_main() -> Iterator[None]:
         main.__file__ = path
 
 
-class _SpawnProcess(multiprocessing.context.SpawnProcess):
-    """A spawned process that starts without this ``__main__`` (:func:`_workers_skip_main`)."""
+class _LeanProcess(multiprocessing.context.ForkServerProcess):
+    """A worker forked from the server (:mod:`underhand_cli.workers`) that starts without
+    this ``__main__`` (:func:`_workers_skip_main`)."""
 
     def start(self) -> None:
         with _workers_skip_main():
             super().start()
 
 
-class _SpawnContext(multiprocessing.context.SpawnContext):
-    """The spawn context of the local pool (numba's threads are not fork-safe), whose
-    processes start without this ``__main__``."""
+class _LeanContext(multiprocessing.context.ForkServerContext):
+    """The local pool's context: workers forked from the server, without ``__main__``."""
 
-    Process = _SpawnProcess
+    Process = _LeanProcess
+
+
+def _pool_context(fn: Callable[[Any], Any]) -> multiprocessing.context.BaseContext:
+    """Where the local pool's workers come from: the server (:mod:`underhand_cli.workers`,
+    started here unless it runs) or, without forkserver, spawned. A function of this
+    ``__main__`` (a script's own, as the benchmarks' trials) needs the script in the
+    workers; any other is imported by name."""
+    workers.ensure_server(workers.WORKER_MODULES)
+    if workers.START_METHOD != "forkserver":
+        return multiprocessing.get_context(workers.START_METHOD)
+    if getattr(fn, "__module__", None) == "__main__":
+        return multiprocessing.get_context("forkserver")
+    return _LeanContext()
 
 
 def _interrupt(signum: int, frame: Any) -> None:
@@ -283,7 +300,10 @@ class Engine:
             # A worker holds one job at a time (saturation 1.0, not 1.1, which queues a
             # second on it): the next job goes to whichever worker frees first, as in
             # --jobs N, so a slow job at the end does not hold a queued one behind it.
+            # The nannies fork the workers from the server (underhand_cli.workers), which
+            # has imported Dask and what a job needs, instead of spawning each.
             config = {
+                "distributed.worker.multiprocessing-method": workers.START_METHOD,
                 "distributed.scheduler.allowed-failures": 1,
                 "distributed.worker.profile.enabled": False,
                 "distributed.nanny.pre-spawn-environ.MALLOC_TRIM_THRESHOLD_": None,
@@ -292,6 +312,7 @@ class Engine:
                 "distributed.worker.memory.monitor-interval": "1s",
                 "distributed.scheduler.worker-saturation": 1.0,
             }
+            workers.ensure_server(workers.WORKER_MODULES + workers.DASK_MODULES)
             with dask.config.set(config), _workers_skip_main():
                 self._cluster = LocalCluster(
                     n_workers=n,
@@ -339,11 +360,11 @@ class Engine:
         else:
             yield from self._map_processes(fn, items)
 
-    def _new_pool(self, workers: int) -> ProcessPoolExecutor:
+    def _new_pool(self, fn: Callable[[Any], Any], n: int) -> ProcessPoolExecutor:
         self._stop_pool(kill=False)
         self._pool = ProcessPoolExecutor(
-            max_workers=workers,
-            mp_context=_SpawnContext(),
+            max_workers=n,
+            mp_context=_pool_context(fn),
             initializer=_init_worker,
             initargs=(self.spec.numba_threads,),
         )
@@ -354,7 +375,7 @@ class Engine:
         pending = list(range(len(items)))[::-1]  # a stack: pop() takes the first
         suspects: list[int] = []
         while pending:
-            pool = self._new_pool(min(self.spec.jobs, len(pending)))
+            pool = self._new_pool(fn, min(self.spec.jobs, len(pending)))
             running: dict[Future[dict[str, Any]], int] = {}
             broken = False
             while (pending or running) and not broken:
@@ -373,7 +394,7 @@ class Engine:
                 suspects.extend(running.values())
         self._stop_pool(kill=False)
         for i in sorted(set(suspects)):  # each alone, so only a job that kills again fails
-            pool = self._new_pool(1)
+            pool = self._new_pool(fn, 1)
             try:
                 yield _done(i, 2, pool.submit(_call, fn, items[i], threads).result())
             except BrokenProcessPool:
