@@ -104,6 +104,25 @@ if __name__ == "__main__":
 """
 
 
+def _run_script(
+    folder: Path, probe: str, main: str, *args: str, env: dict[str, str] | None = None
+) -> subprocess.CompletedProcess[str]:
+    """Run ``main`` (with ``probe`` importable beside it) as a script in ``folder``."""
+    (folder / "probe.py").write_text(probe)
+    (folder / "main.py").write_text(main)
+    out = subprocess.run(
+        [sys.executable, str(folder / "main.py"), *args],
+        capture_output=True,
+        text=True,
+        cwd=folder,
+        env=env,
+        timeout=300,
+        check=False,
+    )
+    assert out.returncode == 0, out.stderr
+    return out
+
+
 @pytest.mark.parametrize("engine", ["processes", "dask"])
 def test_workers_start_from_the_server_and_exit_without_teardown(
     engine: str, tmp_path: Path
@@ -114,21 +133,10 @@ def test_workers_start_from_the_server_and_exit_without_teardown(
     teardown shows works; and a function of the parent's main script runs on the pool."""
     if engine == "dask":
         pytest.importorskip("distributed", reason="the dask extra is not installed")
-    (tmp_path / "probe.py").write_text(_PROBE)
-    (tmp_path / "main.py").write_text(_MAIN)
     marks = tmp_path / "marks"
     marks.mkdir()
     env = {k: v for k, v in os.environ.items() if k != "OPENBLAS_NUM_THREADS"}
-    out = subprocess.run(
-        [sys.executable, str(tmp_path / "main.py"), engine, str(marks)],
-        capture_output=True,
-        text=True,
-        cwd=tmp_path,
-        env=env,
-        timeout=300,
-        check=False,
-    )
-    assert out.returncode == 0, out.stderr
+    out = _run_script(tmp_path, _PROBE, _MAIN, engine, str(marks), env=env)
     doc = json.loads(out.stdout.strip().splitlines()[-1])
     if engine == "processes":  # (Dask's nannies set it in the parent themselves)
         assert doc["env"] is None  # the parent's environment is left as it was
@@ -161,18 +169,10 @@ def test_the_server_exits_without_teardown(quick: bool, tmp_path: Path) -> None:
     """The server holds the batch's stdout and stderr open until it ends, so a reader of
     the batch's output waits for it: it skips its teardown (0.35-0.4 s) when the batch's
     process ends. Without ``_server_exit`` the same server leaves its teardown's marker."""
-    (tmp_path / "probe.py").write_text(_SERVER_PROBE.replace("_sys.argv[-1]", repr(str(tmp_path))))
-    (tmp_path / "main.py").write_text(_SERVER_MAIN)
+    probe = _SERVER_PROBE.replace("_sys.argv[-1]", repr(str(tmp_path)))
     modules = (["underhand_cli._server_exit"] if quick else []) + ["probe"]
-    out = subprocess.run(  # returns when every holder of its stdout, the server too, ends
-        [sys.executable, str(tmp_path / "main.py"), ",".join(modules)],
-        capture_output=True,
-        text=True,
-        cwd=tmp_path,
-        timeout=120,
-        check=False,
-    )
-    assert out.returncode == 0, out.stderr
+    # It returns when every holder of its stdout, the server too, has ended.
+    _run_script(tmp_path, probe, _SERVER_MAIN, ",".join(modules))
     marks = list(tmp_path.glob("teardown-*"))  # only the server imports the probe
     assert len(marks) == (0 if quick else 1)
 
