@@ -49,6 +49,14 @@ def test_start_early_reads_the_engine_from_the_arguments(
     assert calls == ([] if started is None else [started])
 
 
+def test_start_early_knows_the_batch_commands() -> None:
+    """The server's module reads the batch commands before the batch package can load (it
+    is standard library only), so it keeps its own list: the same as the batch's."""
+    from underhand_cli.batch import COMMANDS
+
+    assert workers._COMMANDS == COMMANDS
+
+
 _PROBE = '''
 import os
 import sys

@@ -146,7 +146,6 @@ def _release_memory() -> None:
     this, a worker's peak grew by about 5 MiB over its first four jobs). No
     ``gc.collect()``: it found nothing to collect after a job and took 65 ms."""
     if sys.platform.startswith("linux"):
-        import contextlib
         import ctypes
 
         with contextlib.suppress(OSError, AttributeError):  # not glibc
