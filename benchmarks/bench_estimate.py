@@ -35,9 +35,9 @@ from underhand_cli.estimate.settings import EstimatorSettings
 from underhand_cli.logio.session import Session
 from underhand_cli.model.hand_file import load_hand
 from underhand_cli.model.motion import MotionModel
-from underhand_cli.model.sim import SimulatedHand, noise_profile
-from underhand_cli.model.simulate import session_in_memory, simulate_session
 from underhand_cli.se3 import Pose
+from underhand_cli.sim.hardware import SimulatedHand, noise_profile
+from underhand_cli.sim.session import session_in_memory, simulate_session
 
 
 def _session(seed: int, steps: int) -> Session:

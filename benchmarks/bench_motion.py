@@ -21,9 +21,9 @@ import time
 import numba
 import numpy as np
 
-from underhand_cli.model.grasps import sample_grasps
 from underhand_cli.model.hand_file import load_hand
 from underhand_cli.model.motion import MotionModel
+from underhand_cli.sim.grasps import sample_grasps
 
 
 def main() -> None:

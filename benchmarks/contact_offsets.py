@@ -2,7 +2,7 @@
 
 Run: ``python benchmarks/contact_offsets.py`` (a few seconds). For every grasp of the
 Table 1 protocol (``benchmarks/table1.py``: its objects, 5 grasps each, the same seeds) the
-simulated physical hand is closed on the object (``underhand_cli/model/closing.py``) and
+simulated physical hand is closed on the object (``underhand_cli/sim/closing.py``) and
 each finger touches it where its pad meets it; the estimator's model puts every contact at
 the hand file's point instead. Printed per hand: the mean and std of the difference, per
 contact, in the distal link's frame (mm), and the median and largest distance. This is model
@@ -18,7 +18,7 @@ import numpy as np
 
 from underhand_cli.model.hand_file import load_hand
 from underhand_cli.model.motion import MotionModel
-from underhand_cli.model.sim import SimulatedHand, noise_profile
+from underhand_cli.sim.hardware import SimulatedHand, noise_profile
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from table1 import OBJECTS

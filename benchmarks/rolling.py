@@ -5,7 +5,7 @@ Run from the repository root (the estimates use both cores; the lock keeps bench
     flock /tmp/underhand-bench.lock .venv/bin/python benchmarks/rolling.py
     flock /tmp/underhand-bench.lock .venv/bin/python benchmarks/rolling.py --seeds 2 --no-write
 
-Three measurements, every grasp fresh (closed on its object, ``model/closing.py``):
+Three measurements, every grasp fresh (closed on its object, ``sim/closing.py``):
 
 * **Migration per mm of object travel, twiddle sessions.** ``--grasps`` sessions per hand and
   object as ``underhand simulate`` makes them (paper noise, 40 twiddles of 0.05 rad), on the
@@ -14,12 +14,12 @@ Three measurements, every grasp fresh (closed on its object, ``model/closing.py`
   distal-link frame) over the path length of the object's centre. Beside it, the same ratio
   that the *fixed*-contact hand's own kinematics imply on sessions of the same seeds: its
   object moves rigidly with the fixed contact points, and the point where its pad is tangent
-  to the object (``rolling.pad_contact``) moves by that much while the model holds the
+  to the object (``profile.pad_contact``) moves by that much while the model holds the
   contact still.
 * **Migration along each finger over a sweep.** From ``--sweep-grasps`` grasps per hand, the
   motors are driven apart in steps of 0.02 rad (T42: ``(+s, -s)`` then ``(-s, +s)``; Model O:
   the same on fingers 1 and 2, finger 3 held) until a step fails or 60 steps: the range of
-  each contact's position along the finger's surface profile (``rolling.pad_arc_position``)
+  each contact's position along the finger's surface profile (``profile.pad_arc_position``)
   and the range of the object centre, to compare with the recording's 17-22 mm of rolling.
 * **What ``estimate`` (the fixed-contact model) does on rolling-hand sessions.** ``--seeds``
   seeds per hand: ``underhand simulate --seed S [--contacts rolling]`` then ``underhand
@@ -51,17 +51,17 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 from underhand_cli.logio import make_metadata
-from underhand_cli.model import (
+from underhand_cli.model import load_hand
+from underhand_cli.model.kinematics import contact_points
+from underhand_cli.model.profile import pad_arc_position, pad_contact
+from underhand_cli.se3 import Pose, fit_pose
+from underhand_cli.sim import (
     SimulatedHand,
-    load_hand,
     noise_profile,
     parse_object,
     simulate_session,
     write_simulated_session,
 )
-from underhand_cli.model.kinematics import contact_points
-from underhand_cli.model.rolling import fit_pose, pad_arc_position, pad_contact
-from underhand_cli.se3 import Pose
 
 RESULTS = ROOT / "docs" / "results.md"
 START, END = "<!-- rolling:start -->", "<!-- rolling:end -->"
@@ -302,7 +302,7 @@ def section(
         "## Rolling contacts (issue 11)",
         "",
         f"`{cmd.strip()}` (shipped hands and defaults, every grasp fresh; the rolling hand is",
-        '`simulate --contacts rolling`, `model/rolling.py`, docs/hands.md "Rolling contacts").',
+        '`simulate --contacts rolling`, `sim/rolling.py`, docs/hands.md "Rolling contacts").',
         f"Load average at the start {load[0]:.2f} / {load[1]:.2f} / {load[2]:.2f} (2 cores shared",
         "with other work; no figure here is a timing).",
         "",

@@ -4,7 +4,7 @@ Run: ``python benchmarks/table1.py`` (full protocol; about 3 min on the 2-core m
 ``python benchmarks/table1.py --twiddles 0.05,0.06,0.08`` (the same protocol at each
 excitation, plus a table comparing them; about 8 min) or
 ``python benchmarks/table1.py --grasps 2 --particles-o 3000`` (a quick look).
-Sessions are simulated on the physical hand of ``underhand_cli/model/sim.py`` (grasps closed on
+Sessions are simulated on the physical hand of ``underhand_cli/sim/hardware.py`` (grasps closed on
 an object, mechanical joint stops, slack tendons), as the estimator's motion model now is;
 ``--ideal`` uses the ideal hand (no stops, two-sided tendons) instead.
 
@@ -55,11 +55,11 @@ import numpy as np
 from underhand_cli.batch import EngineSpec, map_ordered
 from underhand_cli.estimate.run import run_estimator
 from underhand_cli.estimate.settings import EstimatorSettings
-from underhand_cli.model.grasps import GraspSpec
 from underhand_cli.model.hand_file import load_hand
 from underhand_cli.model.motion import MotionModel
-from underhand_cli.model.sim import SimulatedHand, noise_profile
-from underhand_cli.model.simulate import session_in_memory, simulate_session
+from underhand_cli.sim.grasps import GraspSpec
+from underhand_cli.sim.hardware import SimulatedHand, noise_profile
+from underhand_cli.sim.session import session_in_memory, simulate_session
 
 ROOT = Path(__file__).resolve().parents[1]
 RESULTS = ROOT / "docs" / "results.md"
@@ -174,8 +174,8 @@ def run_one(
             np.all(np.abs(last.mean - truth[last.state]) <= 3.0 * last.spread)
         )
     refined = result.final_config
-    # The simulated hand has no joint stops by default (underhand_cli/model/sim.py): count the true
-    # states that are past a joint limit of the hand description, and by how much.
+    # The simulated hand has no joint stops by default (underhand_cli/sim/hardware.py): count
+    # the true states that are past a joint limit of the hand description, and by how much.
     lim = hand.joint_limits
     excess = np.maximum(lim[:, 0] - truth, 0.0) + np.maximum(truth - lim[:, 1], 0.0)
     return Run(

@@ -68,12 +68,8 @@ from underhand_cli.estimate.run import run_estimator
 from underhand_cli.estimate.settings import EstimatorSettings
 from underhand_cli.logio import read_log
 from underhand_cli.logio.session import make_metadata, session_from_log
-from underhand_cli.model.grasps import Grasp
 from underhand_cli.model.hand_file import load_hand
 from underhand_cli.model.motion import MotionModel
-from underhand_cli.model.sim import SimulatedHand, noise_profile
-from underhand_cli.model.simulate import simulate_session, write_simulated_session
-from underhand_cli.model.stops import JOINT_STOP_TOLERANCE_RAD
 from underhand_cli.plan.font import letter_path
 from underhand_cli.plan.paths import WaypointKind, Waypoints, random_se3_path
 from underhand_cli.plan.planfile import as_loaded
@@ -82,6 +78,10 @@ from underhand_cli.plan.replay import Replay, ReplaySettings, replay_plan
 from underhand_cli.plan.settings import PlannerSettings, StepMethod
 from underhand_cli.plan.start import PlanStart, load_plan_start
 from underhand_cli.se3 import Pose, geodesic_angle, matrix_from_rotvec
+from underhand_cli.sim.grasps import Grasp
+from underhand_cli.sim.hardware import SimulatedHand, noise_profile
+from underhand_cli.sim.session import simulate_session, write_simulated_session
+from underhand_cli.sim.stops import JOINT_STOP_TOLERANCE_RAD
 
 START = "<!-- table2:start -->"
 END = "<!-- table2:end -->"
@@ -527,7 +527,7 @@ def stops_sentence(letter_trials: dict[str, list[Trial]], se3_trials: list[Trial
     if STOPS["replay"]:
         text = (
             "The replays run on a simulated hand with mechanical joint stops and tendons that "
-            "go slack instead of pushing (`underhand_cli/model/stops.py`, `solve_with_stops`): "
+            "go slack instead of pushing (`underhand_cli/sim/stops.py`, `solve_with_stops`): "
             "a joint a command pushes into its limit stays there while the rest of the hand "
             "moves on. "
         )

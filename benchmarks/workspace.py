@@ -19,15 +19,15 @@ from typing import Any
 
 import numpy as np
 
-from underhand_cli.model.closing import close_grasps, parse_object
 from underhand_cli.model.hand import HandModel
 from underhand_cli.model.hand_file import load_hand, parse_hand
 from underhand_cli.model.kinematics import fingertip_markers
 from underhand_cli.model.motion import MotionModel
-from underhand_cli.model.sim import SQUEEZE_TENSION_N, SimulatedHand, noise_profile
-from underhand_cli.model.simulate import simulate_session
-from underhand_cli.model.workspace import letter_fits, measure_workspace, trace_letters
 from underhand_cli.plan import letter_path
+from underhand_cli.sim.closing import close_grasps, parse_object
+from underhand_cli.sim.hardware import SQUEEZE_TENSION_N, SimulatedHand, noise_profile
+from underhand_cli.sim.session import simulate_session
+from underhand_cli.sim.workspace import letter_fits, measure_workspace, trace_letters
 
 ROOT = Path(__file__).resolve().parents[1]
 RESULTS = ROOT / "docs" / "results.md"
@@ -273,8 +273,8 @@ def main(argv: list[str] | None = None) -> int:
         "## Workspace of the physical simulated hand (issue 11)",
         "",
         f"`{command}` (shipped hands and defaults; every grasp fresh:",
-        f"closed on its object, `model/closing.py`, squeeze {SQUEEZE_TENSION_N:g} N; lines of 1 mm",
-        "steps on the hand with stops and slack tendons, `model/workspace.py`; the T42's",
+        f"closed on its object, `sim/closing.py`, squeeze {SQUEEZE_TENSION_N:g} N; lines of 1 mm",
+        "steps on the hand with stops and slack tendons, `sim/workspace.py`; the T42's",
         "planar hand moves the object only in its finger plane xz, so the recording's",
         "hand-frame y, along the fingers, is this palm frame's z). Load average at the start "
         f"{load[0]:.2f} / {load[1]:.2f} / {load[2]:.2f} (2 cores shared with other work; no",

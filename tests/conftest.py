@@ -10,10 +10,10 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from underhand_cli.model.grasps import Grasp, sample_grasps
 from underhand_cli.model.hand import SHIPPED_HANDS, HandModel
 from underhand_cli.model.hand_file import load_hand
 from underhand_cli.model.motion import MotionModel
+from underhand_cli.sim.grasps import Grasp, sample_grasps
 
 #: Grasps sampled per shipped hand.
 N_GRASPS = 1000

@@ -14,12 +14,12 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt
 import numpy as np
 
-from underhand_cli.model.closing import close_on_object, parse_object
 from underhand_cli.model.hand import UP
 from underhand_cli.model.hand_file import load_hand
 from underhand_cli.model.kinematics import fingertip_markers
 from underhand_cli.model.motion import MotionModel
-from underhand_cli.model.sim import DEFAULT_OBJECTS, SQUEEZE_TENSION_N
+from underhand_cli.sim.closing import close_on_object, parse_object
+from underhand_cli.sim.hardware import DEFAULT_OBJECTS, SQUEEZE_TENSION_N
 
 OUT = Path(__file__).resolve().parents[1] / "docs" / "figures"
 

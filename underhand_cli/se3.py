@@ -16,6 +16,7 @@ import numpy.typing as npt
 __all__ = [
     "Pose",
     "compose",
+    "fit_pose",
     "geodesic_angle",
     "grasp_frame",
     "invert",
@@ -130,3 +131,14 @@ def rotvec_from_matrix(R: FloatArray) -> FloatArray:
     shape = R.shape[:-2]
     v = Rotation.from_matrix(R.reshape(-1, 3, 3)).as_rotvec()
     return np.asarray(v.reshape(*shape, 3), dtype=np.float64)
+
+
+def fit_pose(local: FloatArray, palm: FloatArray) -> Pose:
+    """The rigid transform ``T`` with ``palm ~ T local`` (least squares, Kabsch), from
+    ``(K, 3)`` corresponding points, K >= 3 not on one line."""
+    mu_l, mu_p = local.mean(axis=0), palm.mean(axis=0)
+    H = (local - mu_l).T @ (palm - mu_p)
+    U, _, Vt = np.linalg.svd(H)
+    D = np.diag([1.0, 1.0, float(np.sign(np.linalg.det(Vt.T @ U.T)))])
+    R = Vt.T @ D @ U.T
+    return Pose(R, mu_p - R @ mu_l)

@@ -15,8 +15,8 @@ from underhand_cli.estimate.settings import EstimatorSettings
 from underhand_cli.logio.session import Session
 from underhand_cli.model.hand_file import load_hand
 from underhand_cli.model.motion import MotionModel
-from underhand_cli.model.sim import SimulatedHand, noise_profile
-from underhand_cli.model.simulate import session_in_memory, simulate_session
+from underhand_cli.sim.hardware import SimulatedHand, noise_profile
+from underhand_cli.sim.session import session_in_memory, simulate_session
 
 
 def make_session(hand_name: str, noise: str, seed: int, steps: int = 30) -> Session:

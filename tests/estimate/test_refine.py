@@ -15,8 +15,8 @@ from underhand_cli.logio.session import Session
 from underhand_cli.model.hand_file import load_hand
 from underhand_cli.model.kinematics import contact_points
 from underhand_cli.model.motion import MotionModel
-from underhand_cli.model.sim import SimulatedHand, noise_profile
-from underhand_cli.model.simulate import session_in_memory, simulate_session
+from underhand_cli.sim.hardware import SimulatedHand, noise_profile
+from underhand_cli.sim.session import session_in_memory, simulate_session
 
 #: Where the simulated hand touches its object, against the hand file, per finger, m:
 #: towards the distal pivot by up to 9 mm, as the T42's objects do on the physical hand.

@@ -17,9 +17,9 @@ from underhand_cli.model._kin_numba import (
 from underhand_cli.model.hand_file import load_hand
 from underhand_cli.model.kinematics import grasp_frames, hand_arrays
 from underhand_cli.model.motion import MotionModel
-from underhand_cli.model.sim import SimulatedHand, noise_profile
-from underhand_cli.model.simulate import session_in_memory, simulate_session
 from underhand_cli.se3 import Pose, compose, geodesic_angle, matrix_from_rotvec, relative
+from underhand_cli.sim.hardware import SimulatedHand, noise_profile
+from underhand_cli.sim.session import session_in_memory, simulate_session
 
 
 @pytest.mark.parametrize("name", ["model_o", "t42"])

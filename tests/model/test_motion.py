@@ -24,13 +24,13 @@ import pytest
 from scipy.optimize import minimize
 
 from underhand_cli.errors import MotionModelError
-from underhand_cli.model.grasps import Grasp, sample_grasps
 from underhand_cli.model.hand import HandModel
 from underhand_cli.model.hand_file import load_hand, parse_hand
 from underhand_cli.model.kinematics import HandArrays, contact_centres, contact_points
 from underhand_cli.model.motion import MotionModel
 from underhand_cli.model.types import MotionResult, SolverSettings
 from underhand_cli.se3 import Pose, compose, invert
+from underhand_cli.sim.grasps import Grasp, sample_grasps
 
 FloatArray = npt.NDArray[np.float64]
 

@@ -12,17 +12,19 @@ from scene_frames import chain_of, check_scene_frames_reach_palm, to_palm
 from underhand_cli.model import (
     LINKS,
     TOPIC_HAND_SCENE,
-    NoiseProfile,
-    SimulatedHand,
     frame_transforms,
     hand_scene,
     kinematic_chain,
     load_hand,
+)
+from underhand_cli.model.kinematics import link_poses
+from underhand_cli.sim import (
+    NoiseProfile,
+    SimulatedHand,
     noise_profile,
     simulate_session,
     write_simulated_session,
 )
-from underhand_cli.model.kinematics import link_poses
 
 SAMPLES = Path(__file__).resolve().parents[2] / "sample_logs"
 

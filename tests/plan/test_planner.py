@@ -14,7 +14,6 @@ from scene_frames import check_scene_frames_reach_palm
 
 from underhand_cli.errors import LogReadError, LogSchemaError, LogWriteError, UsageError
 from underhand_cli.logio.session import make_metadata
-from underhand_cli.model.grasps import sample_grasps
 from underhand_cli.model.hand_file import load_hand
 from underhand_cli.model.motion import MotionModel
 from underhand_cli.plan.font import STROKE_FONT, SUPPORTED_CHARACTERS, letter_path
@@ -26,6 +25,7 @@ from underhand_cli.plan.result import REASONS
 from underhand_cli.plan.settings import PlannerSettings, StepMethod
 from underhand_cli.plan.start import PlanStart
 from underhand_cli.se3 import Pose, compose, matrix_from_rotvec, rotvec_from_matrix
+from underhand_cli.sim.grasps import sample_grasps
 
 
 @pytest.fixture(scope="module")

@@ -11,12 +11,8 @@ from scene_frames import check_scene_frames_reach_palm
 
 from underhand_cli.errors import UsageError
 from underhand_cli.logio.session import load_session, make_metadata
-from underhand_cli.model.grasps import sample_grasps
 from underhand_cli.model.hand_file import load_hand
 from underhand_cli.model.motion import MotionModel
-from underhand_cli.model.sim import noise_profile
-from underhand_cli.model.simulate import real_hand_parameters
-from underhand_cli.model.stops import JOINT_STOP_TOLERANCE_RAD
 from underhand_cli.model.types import SolverSettings
 from underhand_cli.plan.figures import plot_replay
 from underhand_cli.plan.font import letter_path
@@ -30,6 +26,10 @@ from underhand_cli.plan.result import REASONS, Plan
 from underhand_cli.plan.settings import PlannerSettings
 from underhand_cli.plan.start import PlanStart, PlanTruth, default_estimate, load_plan_start
 from underhand_cli.se3 import Pose, compose, matrix_from_rotvec
+from underhand_cli.sim.grasps import sample_grasps
+from underhand_cli.sim.hardware import noise_profile
+from underhand_cli.sim.session import real_hand_parameters
+from underhand_cli.sim.stops import JOINT_STOP_TOLERANCE_RAD
 
 
 @pytest.fixture(scope="module")

@@ -183,7 +183,7 @@ class ReplayOptions:
     def validate(self) -> None:
         """Raise an error for a value the command refuses (an unknown noise profile)."""
         if self.noise is not None:
-            from underhand_cli.model import noise_profile
+            from underhand_cli.sim import noise_profile
 
             noise_profile(self.noise)
 

@@ -116,7 +116,8 @@ def hands_show(
         hand = load_hand(name)
         d = hand.to_dict()
         if plot is not None:
-            from underhand_cli.model import MotionModel, plot_hand, sample_grasps
+            from underhand_cli.model import MotionModel, plot_hand
+            from underhand_cli.sim import sample_grasps
 
             check_output_path(plot, force=force)
             grasp = sample_grasps(MotionModel(hand), 1, np.random.default_rng(0))[0]
@@ -219,7 +220,7 @@ def simulate(
 
     def body() -> dict[str, Any]:
         from underhand_cli.logio import make_metadata
-        from underhand_cli.model import (
+        from underhand_cli.sim import (
             CONTACT_MODELS,
             SimulatedHand,
             noise_profile,

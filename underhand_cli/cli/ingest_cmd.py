@@ -19,38 +19,41 @@ from __future__ import annotations
 
 import math
 import os
-from collections.abc import Sequence
 from pathlib import Path
 from typing import TYPE_CHECKING, Annotated, Any
 
 import typer
-from rich.markup import escape
 from rich.progress import (
     BarColumn,
     MofNCompleteColumn,
     Progress,
-    ProgressColumn,
-    Task,
     TextColumn,
     TimeElapsedColumn,
 )
-from rich.text import Text
 
 from underhand_cli.cli.common import (
-    Ctx,
     ForceOpt,
     JsonOpt,
-    Table,
     Typer,
     _ctx,
     console,
     run,
     warn,
 )
+from underhand_cli.cli.ingest_common import (
+    FramesPerSecond,
+    merge,
+    merge_rows,
+    metadata,
+    print_summary,
+    read_motors,
+    relay,
+    write_log,
+)
 from underhand_cli.errors import UsageError
 
 if TYPE_CHECKING:
-    from underhand_cli.ingest import MotorSeries, PoseSeries, SessionRecords
+    pass
 
 __all__ = ["ingest_app", "register"]
 
@@ -85,138 +88,6 @@ WORKERS = max(1, min(os.cpu_count() or 2, 8))
 def register(app: typer.Typer) -> None:
     """Add the ``ingest`` sub-app (``frames``, ``poses``, ``rosbag``) to ``app``."""
     app.add_typer(ingest_app, name="ingest")
-
-
-# ---------------------------------------------------------------------------------------
-# helpers
-# ---------------------------------------------------------------------------------------
-
-
-def _motor_unit(text: str) -> tuple[str, float | None]:
-    """``--motor-unit`` as ``(unit, ticks_per_rad)``; the unit name is checked by the reader."""
-    unit, sep, count = text.strip().lower().partition(":")
-    if unit != "ticks":
-        if sep:
-            raise UsageError(f"--motor-unit {text!r}: only ticks takes a value (ticks:COUNTS)")
-        return unit, None
-    hint = "e.g. ticks:651.9 for 4096 counts per spool turn"
-    if not sep:
-        raise UsageError(
-            "--motor-unit ticks needs the encoder counts per radian: ticks:COUNTS_PER_RAD, " + hint
-        )
-    try:
-        value = float(count)
-    except ValueError:
-        raise UsageError(
-            f"--motor-unit {text!r}: counts per radian must be a number, {hint}"
-        ) from None
-    return unit, value
-
-
-def _read_motors(path: Path | None, unit_text: str) -> MotorSeries | None:
-    from underhand_cli.ingest import read_motor_csv
-
-    unit, ticks_per_rad = _motor_unit(unit_text)
-    if path is None:
-        if unit_text.strip().lower() != "rad":
-            raise UsageError("--motor-unit is given but --motors is not")
-        return None
-    return read_motor_csv(path, unit=unit, ticks_per_rad=ticks_per_rad)
-
-
-def _write_log(
-    output: Path, records: Sequence[Any], meta: dict[str, str], inputs: list[Path], force: bool
-) -> dict[str, int]:
-    """Write ``records`` into ``output``; returns message counts per topic."""
-    from underhand_cli.logio import LogWriter
-
-    counts: dict[str, int] = {}
-    with LogWriter(output, metadata=meta, force=force, inputs=inputs) as writer:
-        for topic, schema_name, log_time_ns, message in records:
-            writer.write(topic, schema_name, log_time_ns, message)
-            counts[topic] = counts.get(topic, 0) + 1
-    return counts
-
-
-def _metadata(c: Ctx, hand: Any = None, **extra: Any) -> dict[str, str]:
-    """The output's metadata; ``hand`` (a HandModel) when the command was given one."""
-    from underhand_cli.logio import make_metadata
-
-    return make_metadata(c.command, hand, None, None, **{k: v for k, v in extra.items() if v})
-
-
-def _relay(
-    c: Ctx,
-    summary: dict[str, Any],
-    repairs: Sequence[tuple[Path, Sequence[str]]],
-    extra_hint: str = "",
-) -> None:
-    """Print the library's warnings, then each input's repairs prefixed with its file, through
-    :func:`warn` (so the JSON summary has them too)."""
-    from underhand_cli.ingest import IDENTITY_EXTRINSIC_WARNING
-
-    for line in summary.pop("warnings", []):
-        if line == IDENTITY_EXTRINSIC_WARNING and extra_hint:
-            line = f"{line}; {extra_hint}"
-        warn(c, line)
-    for path, lines in repairs:
-        for line in lines:
-            warn(c, f"{path}: repaired: {line}")
-
-
-def _merge(poses: PoseSeries, motors: MotorSeries | None, path: Path) -> SessionRecords:
-    """:func:`build_pose_log_records`, naming ``path`` in an error about the merge."""
-    from underhand_cli.errors import InputFormatError
-    from underhand_cli.ingest import build_pose_log_records
-
-    try:
-        return build_pose_log_records(poses, motors)
-    except InputFormatError as err:
-        raise InputFormatError(err.message, err.path or path) from err
-
-
-def _seconds(t_ns: int | None) -> str:
-    return "-" if t_ns is None else f"{t_ns / 1e9:.3f}"
-
-
-def _print_summary(title: str, rows: list[tuple[str, str]], summary: dict[str, Any]) -> None:
-    table = Table(title=escape(title), show_header=False)
-    table.add_column("what")
-    table.add_column("value", justify="right")
-    for name, value in rows:
-        table.add_row(name, value)
-    rng = summary.get("time_range_ns")
-    if rng:
-        table.add_row("time range (s)", f"{_seconds(rng[0])} .. {_seconds(rng[1])}")
-    console.print(table)
-    output = summary.get("output")
-    if output is not None:
-        n = sum(summary.get("messages", {}).values())
-        console.print(f"wrote [bold]{escape(str(output))}[/bold]: {n} messages")
-
-
-def _merge_rows(summary: dict[str, Any]) -> list[tuple[str, str]]:
-    rows = [("POM poses", str(summary["poses"]))]
-    if summary["actuations"]:
-        rows += [
-            ("motor samples", str(summary["actuations"])),
-            (
-                "motor samples without a pose (predict-only)",
-                str(summary["motor_samples_without_pose"]),
-            ),
-            ("poses observing no motor state", str(summary["poses_unpaired"])),
-        ]
-    if summary.get("fingertip_markers"):
-        rows.append(("fingertip markers per pose", str(summary["fingertip_markers"])))
-    return rows
-
-
-class _FramesPerSecond(ProgressColumn):
-    """The frame rate of a progress task."""
-
-    def render(self, task: Task) -> Text:
-        speed = task.finished_speed or task.speed
-        return Text("-- frames/s" if speed is None else f"{speed:.0f} frames/s")
 
 
 # ---------------------------------------------------------------------------------------
@@ -336,7 +207,7 @@ def frames(
             if tag_to_pom is None
             else read_extrinsic(tag_to_pom, parent_frame="tag", child_frame="pom")
         )
-        motor_series = _read_motors(motors, motor_unit)
+        motor_series = read_motors(motors, motor_unit)
         frame_source = open_frames(source, fps=fps)
         total = len(frame_source)
         with Progress(
@@ -344,7 +215,7 @@ def frames(
             BarColumn(),
             MofNCompleteColumn(),
             TextColumn("frames"),
-            _FramesPerSecond(),
+            FramesPerSecond(),
             TimeElapsedColumn(),
             console=console,
             transient=True,
@@ -383,7 +254,7 @@ def frames(
             "motors": None if motors is None else str(motors),
             **result.summary,
         }
-        _relay(
+        relay(
             c,
             summary,
             [] if motors is None or motor_series is None else [(motors, motor_series.repairs)],
@@ -393,7 +264,7 @@ def frames(
             warn(c, f"{source}: the tag was found in none of the {summary['frames']} frames")
         summary["messages"] = None  # with -o: the messages written per topic
         if output is not None:
-            meta = _metadata(
+            meta = metadata(
                 c,
                 input=str(source),
                 calibration=str(calib),
@@ -407,7 +278,7 @@ def frames(
                 motors="" if motors is None else str(motors),
                 motor_unit=motor_unit if motors is not None else "",
             )
-            summary["messages"] = _write_log(output, result.records, meta, inputs, force)
+            summary["messages"] = write_log(output, result.records, meta, inputs, force)
         if not c.json:
             err = summary["median_reprojection_error_px"]
             rows = [
@@ -417,10 +288,10 @@ def frames(
                 ("tag ids seen", ", ".join(map(str, summary["tag_ids_seen"])) or "-"),
                 ("frames without a pose (gaps)", str(summary["frames_without_pose"])),
                 ("median reprojection error (px)", "-" if err is None else f"{err:.3f}"),
-                *_merge_rows(summary)[1:],
+                *merge_rows(summary)[1:],
                 ("gaps written", str(summary["gaps"])),
             ]
-            _print_summary(f"ingest frames: {source}", rows, summary)
+            print_summary(f"ingest frames: {source}", rows, summary)
         return summary
 
     run(c, body)
@@ -486,8 +357,8 @@ def poses(
                 "finger, in the hand's finger order",
                 file,
             )
-        motor_series = _read_motors(motors, motor_unit)
-        result = _merge(series, motor_series, motors if motors is not None else file)
+        motor_series = read_motors(motors, motor_unit)
+        result = merge(series, motor_series, motors if motors is not None else file)
         summary: dict[str, Any] = {
             "input": str(file),
             "format": fmt.lower(),
@@ -498,10 +369,10 @@ def poses(
         repairs = [(file, series.repairs)]
         if motors is not None and motor_series is not None:
             repairs.append((motors, motor_series.repairs))
-        _relay(c, summary, repairs)
+        relay(c, summary, repairs)
         summary["messages"] = None  # with -o: the messages written per topic
         if output is not None:
-            meta = _metadata(
+            meta = metadata(
                 c,
                 hand_model,
                 input=str(file),
@@ -509,11 +380,11 @@ def poses(
                 motors="" if motors is None else str(motors),
                 motor_unit=motor_unit if motors is not None else "",
             )
-            summary["messages"] = _write_log(output, result.records, meta, inputs, force)
+            summary["messages"] = write_log(output, result.records, meta, inputs, force)
         if not c.json:
-            _print_summary(
+            print_summary(
                 f"ingest poses: {file}",
-                [*_merge_rows(summary), ("gaps written", str(summary["gaps"]))],
+                [*merge_rows(summary), ("gaps written", str(summary["gaps"]))],
                 summary,
             )
         return summary
@@ -565,7 +436,7 @@ def rosbag(
                 "palm frame; the motion model's eq. (8) is only right in the palm frame "
                 "(shared/docs/modeling-notes.md section 3)",
             )
-        result = _merge(contents.poses, contents.motors, bag)
+        result = merge(contents.poses, contents.motors, bag)
         summary: dict[str, Any] = {
             "input": str(bag),
             "output": None if output is None else str(output),
@@ -579,21 +450,21 @@ def rosbag(
         bag_repairs = list(contents.poses.repairs)
         if contents.motors is not None:
             bag_repairs += contents.motors.repairs
-        _relay(c, summary, [(bag, bag_repairs)])
+        relay(c, summary, [(bag, bag_repairs)])
         summary["messages"] = None  # with -o: the messages written per topic
         if output is not None:
-            meta = _metadata(
+            meta = metadata(
                 c,
                 input=str(bag),
                 pose_topic=pose_topic,
                 motor_topic=motor_topic,
                 pose_frame_id=contents.pose_frame_id,
             )
-            summary["messages"] = _write_log(output, result.records, meta, [bag], force)
+            summary["messages"] = write_log(output, result.records, meta, [bag], force)
         if not c.json:
-            _print_summary(
+            print_summary(
                 f"ingest rosbag: {bag}",
-                [*_merge_rows(summary), ("gaps written", str(summary["gaps"]))],
+                [*merge_rows(summary), ("gaps written", str(summary["gaps"]))],
                 summary,
             )
         return summary

@@ -58,15 +58,15 @@ def workspace(
     c = _ctx(ctx, json_mode)
 
     def body() -> dict[str, Any]:
-        from underhand_cli.model import (
+        from underhand_cli.model import load_hand
+        from underhand_cli.plan import letter_path
+        from underhand_cli.sim import (
             letter_fits,
-            load_hand,
             measure_workspace,
             parse_object,
             trace_letters,
         )
-        from underhand_cli.model.sim import SQUEEZE_TENSION_N
-        from underhand_cli.plan import letter_path
+        from underhand_cli.sim.hardware import SQUEEZE_TENSION_N
 
         if grasps < 1 or grasps > 10_000:
             raise UsageError(f"--grasps must be in 1..10,000, found {grasps}")
@@ -147,7 +147,7 @@ def workspace(
                 )
             )
         if plot is not None:
-            from underhand_cli.model.workspace_figure import plot_workspace
+            from underhand_cli.sim.workspace_figure import plot_workspace
 
             letters = [
                 (

@@ -26,9 +26,8 @@ from __future__ import annotations
 
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
+from functools import cache
 from typing import Any, NamedTuple
-
-from numba.core import event
 
 __all__ = ["CompileStart", "compile_notice"]
 
@@ -45,26 +44,34 @@ class CompileStart(NamedTuple):
     cache_dir: str | None
 
 
-class _FirstCompile(event.Listener):
-    """Calls back on the first ``numba:compile`` start event, then stays quiet."""
+@cache
+def _first_compile_listener() -> type:
+    """The listener class, made on first use so that importing this module (and so
+    :mod:`underhand_cli.model`) does not import numba."""
+    from numba.core import event
 
-    def __init__(self, callback: Callable[[CompileStart], None]) -> None:
-        self._callback = callback
-        self._fired = False
+    class _FirstCompile(event.Listener):
+        """Calls back on the first ``numba:compile`` start event, then stays quiet."""
 
-    def on_start(self, ev: Any) -> None:
-        if self._fired:
-            return
-        self._fired = True
-        dispatcher = ev.data.get("dispatcher") if isinstance(ev.data, dict) else None
-        func = getattr(dispatcher, "py_func", None)
-        kernel = getattr(func, "__qualname__", None) or str(func)
-        cache = getattr(dispatcher, "_cache", None)
-        path = getattr(cache, "cache_path", None)
-        self._callback(CompileStart(kernel, str(path) if path else None))
+        def __init__(self, callback: Callable[[CompileStart], None]) -> None:
+            self._callback = callback
+            self._fired = False
 
-    def on_end(self, ev: Any) -> None:
-        pass
+        def on_start(self, ev: Any) -> None:
+            if self._fired:
+                return
+            self._fired = True
+            dispatcher = ev.data.get("dispatcher") if isinstance(ev.data, dict) else None
+            func = getattr(dispatcher, "py_func", None)
+            kernel = getattr(func, "__qualname__", None) or str(func)
+            cache = getattr(dispatcher, "_cache", None)
+            path = getattr(cache, "cache_path", None)
+            self._callback(CompileStart(kernel, str(path) if path else None))
+
+        def on_end(self, ev: Any) -> None:
+            pass
+
+    return _FirstCompile
 
 
 @contextmanager
@@ -74,5 +81,7 @@ def compile_notice(callback: Callable[[CompileStart], None]) -> Iterator[None]:
     Nothing is called when every kernel the block runs is already compiled in this process
     or loaded from the disk cache.
     """
-    with event.install_listener("numba:compile", _FirstCompile(callback)):
+    from numba.core import event
+
+    with event.install_listener("numba:compile", _first_compile_listener()(callback)):
         yield

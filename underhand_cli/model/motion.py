@@ -397,7 +397,7 @@ class MotionModel:
         limits, rest = self.hand.joint_limits, self.hand.rest_angles
         if self.backend == "numpy":
             return solve_numpy(self.arrays, c, du, self.settings, limits, stretch, rest)
-        from underhand_cli.model._motion_numba import solve_numba
+        from underhand_cli.model._motion_solve import solve_numba
 
         return solve_numba(self.arrays, c, du, self.settings, limits, stretch, rest)
 

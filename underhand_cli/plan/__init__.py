@@ -8,11 +8,14 @@
 * :mod:`~underhand_cli.plan.planner`, :mod:`~underhand_cli.plan.result`: tracing waypoints
   under the hand's limits, and the plan it produces.
 * :mod:`~underhand_cli.plan.planfile`: plan files (write, read back for replay).
-* :mod:`~underhand_cli.plan.replay`, :mod:`~underhand_cli.plan.perception`,
-  :mod:`~underhand_cli.plan.replayfile`: replay against the simulated hand, open or closed loop.
+* :mod:`~underhand_cli.plan.replay`, :mod:`~underhand_cli.plan.replay_records`,
+  :mod:`~underhand_cli.plan.perception`, :mod:`~underhand_cli.plan.replayfile`: replay
+  against the simulated hand, open or closed loop (its settings and records, the pose
+  filter, the replay file).
 * :mod:`~underhand_cli.plan.figures`: the plan and replay figures.
 
-It may use estimate, model, logio and the foundations; never ingest or cli.
+It may use estimate, model, logio and the foundations; sim only to replay (planning itself
+runs on the model alone); never ingest or cli.
 """
 
 from underhand_cli.plan.figures import plot_plan, plot_replay

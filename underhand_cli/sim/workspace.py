@@ -1,7 +1,7 @@
 """The object's workspace within one grasp: straight-line travel along each palm axis.
 
 For a grasp of the physical simulated hand (joint stops, one-sided tendons, rest angles:
-:mod:`~underhand_cli.model.stops`), :func:`line_travel` pushes the POM along one palm axis in
+:mod:`~underhand_cli.sim.stops`), :func:`line_travel` pushes the POM along one palm axis in
 one direction in steps of ``step_m``, holding the other controlled position coordinates where
 they started (Model O: the other two; the planar T42: the other in-plane one; the orientation
 is free), by resolved-rate control on the finite-difference Jacobian of the POM position by
@@ -25,13 +25,13 @@ from typing import Any
 import numpy as np
 import numpy.typing as npt
 
-from underhand_cli.model.closing import GraspObject, close_grasps
-from underhand_cli.model.grasps import Grasp
 from underhand_cli.model.hand import HandModel
 from underhand_cli.model.kinematics import contact_centres
 from underhand_cli.model.motion import MotionModel
-from underhand_cli.model.stops import solve_with_stops
 from underhand_cli.se3 import Pose, compose
+from underhand_cli.sim.closing import GraspObject, close_grasps
+from underhand_cli.sim.grasps import Grasp
+from underhand_cli.sim.stops import solve_with_stops
 
 __all__ = [
     "AXES",

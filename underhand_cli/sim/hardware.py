@@ -28,7 +28,7 @@ meets its stop stays there (within :data:`JOINT_STOP_TOLERANCE_RAD`) while the r
 hand and the object keep moving, as on the real hand; where the equilibrium it follows
 vanishes on the way (a fold), the hand snaps through to the minimum the energy descends to,
 as a real hand does while its motors keep moving. See :func:`solve_with_stops`. Its grasps
-are closed on an object (:mod:`~underhand_cli.model.closing`). ``joint_stops=False``
+are closed on an object (:mod:`~underhand_cli.sim.closing`). ``joint_stops=False``
 (``--ideal``) is the estimator's own model: ``execute`` is the motion model's step and grasps
 are sampled.
 
@@ -44,23 +44,24 @@ import numpy as np
 import numpy.typing as npt
 
 from underhand_cli.errors import UsageError
-from underhand_cli.model.closing import GraspObject, close_on_object, parse_object
-from underhand_cli.model.grasps import Grasp, GraspSpec, sample_grasps
 from underhand_cli.model.hand import HandModel
 from underhand_cli.model.kinematics import (
     contact_centres,
     hand_arrays,
 )
 from underhand_cli.model.motion import MotionModel
-from underhand_cli.model.rolling import CONTACT_MODELS, ROLLING_SHAPES, ContactState, RollingGrasp
-from underhand_cli.model.stops import (
+from underhand_cli.model.profile import ROLLING_SHAPES
+from underhand_cli.model.types import SolverSettings
+from underhand_cli.se3 import Pose, compose, invert, matrix_from_rotvec
+from underhand_cli.sim.closing import GraspObject, close_on_object, parse_object
+from underhand_cli.sim.grasps import Grasp, GraspSpec, sample_grasps
+from underhand_cli.sim.rolling import CONTACT_MODELS, ContactState, RollingGrasp
+from underhand_cli.sim.stops import (
     _settle_with_stops,
     _tendon_stretch,
     physical_tension,
     solve_with_stops,
 )
-from underhand_cli.model.types import SolverSettings
-from underhand_cli.se3 import Pose, compose, invert, matrix_from_rotvec
 
 __all__ = [
     "DEFAULT_OBJECTS",
@@ -151,7 +152,7 @@ class SimulatedHand:
         joint_stops: The physical hand (the default): mechanical joint stops, one-sided
             tendons and springs neutral at the rest angles (module docstring, "Joint
             stops"); ``execute`` solves with :func:`solve_with_stops`, a grasp is closed on
-            ``obj`` (:mod:`~underhand_cli.model.closing`) unless given, and a given grasp
+            ``obj`` (:mod:`~underhand_cli.sim.closing`) unless given, and a given grasp
             is first settled at its motors with the stops (one past a limit is pushed back
             to it). False: the *ideal* hand (``--ideal``), the estimator's own motion model:
             sampled grasps (``spec``), ``execute`` is the motion model's step, which ignores
@@ -160,7 +161,7 @@ class SimulatedHand:
         squeeze_tension: The tendon tension of a closed grasp, N.
         contacts: ``fixed`` (the default, the paper's model: each contact point fixed on
             its link and on the object) or ``rolling`` (the object rolls on the fingertip
-            pads, :mod:`~underhand_cli.model.rolling`; a physical hand closed on a cylinder
+            pads, :mod:`~underhand_cli.sim.rolling`; a physical hand closed on a cylinder
             or sphere only).
 
     Attributes:

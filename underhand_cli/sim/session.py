@@ -38,10 +38,10 @@ from underhand_cli.logio.session import (
 )
 from underhand_cli.model.hand import HandModel
 from underhand_cli.model.kinematics import fingertip_markers
-from underhand_cli.model.rolling import ContactState
 from underhand_cli.model.scene import TOPIC_HAND_SCENE, hand_records
-from underhand_cli.model.sim import NoiseProfile, SimulatedHand
 from underhand_cli.se3 import Pose
+from underhand_cli.sim.hardware import NoiseProfile, SimulatedHand
+from underhand_cli.sim.rolling import ContactState
 
 #: The fingertip markers of a simulated session (``foxglove.PosesInFrame`` in frame
 #: ``palm``: one pose per finger, in the hand's finger order, at the marker on the back of the

@@ -8,7 +8,7 @@ from pathlib import Path
 import numpy as np
 import numpy.typing as npt
 
-from underhand_cli.model.workspace import AXES, GraspWorkspace
+from underhand_cli.sim.workspace import AXES, GraspWorkspace
 
 __all__ = ["plot_workspace"]
 

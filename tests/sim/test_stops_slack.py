@@ -5,7 +5,7 @@ G with stops minimises ``sum 1/2 k (theta - rest)^2 + 1/2 k_t max(s, 0)^2
 state passes a stop by more than the penalty allows, a slack tendon carries no tension, G is
 continuous across the stop and slack boundaries (finite differences), the numpy and numba
 paths agree, and G matches the simulator's exact active-set solver
-(:func:`~underhand_cli.model.stops.solve_with_stops`) on the same parameters.
+(:func:`~underhand_cli.sim.stops.solve_with_stops`) on the same parameters.
 """
 
 from __future__ import annotations
@@ -14,13 +14,13 @@ import numpy as np
 import numpy.typing as npt
 import pytest
 
-from underhand_cli.model.grasps import sample_grasps
 from underhand_cli.model.hand import HandModel
 from underhand_cli.model.hand_file import load_hand
 from underhand_cli.model.motion import MotionModel
-from underhand_cli.model.sim import SimulatedHand, noise_profile
-from underhand_cli.model.stops import solve_with_stops
 from underhand_cli.model.types import SolverSettings
+from underhand_cli.sim.grasps import sample_grasps
+from underhand_cli.sim.hardware import SimulatedHand, noise_profile
+from underhand_cli.sim.stops import solve_with_stops
 
 FloatArray = npt.NDArray[np.float64]
 

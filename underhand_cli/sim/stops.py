@@ -316,7 +316,7 @@ def solve_with_stops(
     (``snap=False``: at the fold itself, the behaviour before snap-throughs were modelled).
     Where no stop is met and every tendon stays
     taut this is the motion model's ``G`` (same energy, same constraints;
-    ``tests/model/test_sim.py`` checks it to 1e-9 rad).
+    ``tests/sim/test_sim.py`` checks it to 1e-9 rad).
 
     Args:
         model: The motion model of the (real) hand: geometry, stiffness, limits, settings.

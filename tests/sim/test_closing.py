@@ -7,16 +7,16 @@ import pytest
 
 from underhand_cli.errors import UsageError
 from underhand_cli.estimate.output import fingertip_errors
-from underhand_cli.model import closing
-from underhand_cli.model.closing import OBJECT_PRESETS, close_on_object, parse_object
-from underhand_cli.model.grasps import Grasp
 from underhand_cli.model.hand import HandModel
 from underhand_cli.model.hand_file import load_hand
 from underhand_cli.model.kinematics import fingertip_ik, fingertip_markers, link_poses
 from underhand_cli.model.motion import MotionModel
-from underhand_cli.model.sim import SimulatedHand, noise_profile
-from underhand_cli.model.stops import JOINT_STOP_TOLERANCE_RAD
-from underhand_cli.model.workspace import letter_fits, line_travel
+from underhand_cli.sim import closing
+from underhand_cli.sim.closing import OBJECT_PRESETS, close_on_object, parse_object
+from underhand_cli.sim.grasps import Grasp
+from underhand_cli.sim.hardware import SimulatedHand, noise_profile
+from underhand_cli.sim.stops import JOINT_STOP_TOLERANCE_RAD
+from underhand_cli.sim.workspace import letter_fits, line_travel
 
 
 @pytest.mark.parametrize(
@@ -167,7 +167,7 @@ def test_a_line_the_planar_hand_cannot_steer_has_no_travel() -> None:
 
 
 def test_letter_fits_inside_the_travel_box() -> None:
-    from underhand_cli.model.workspace import GraspWorkspace, LineTravel
+    from underhand_cli.sim.workspace import GraspWorkspace, LineTravel
 
     ws = GraspWorkspace(
         tuple(LineTravel(a, s, 0.01, "joint stop") for a in ("x", "y", "z") for s in (1, -1))
@@ -179,7 +179,7 @@ def test_letter_fits_inside_the_travel_box() -> None:
 def test_trace_path_follows_a_path_inside_the_travel_and_stops_where_a_line_stops() -> None:
     """A path along one axis is traced exactly as far as line_travel goes along it; a short
     square in the finger plane is traced in full, one far beyond the travel is not."""
-    from underhand_cli.model.workspace import trace_letters, trace_path
+    from underhand_cli.sim.workspace import trace_letters, trace_path
 
     hand = load_hand("t42")
     grasp = close_on_object(  # a grasp with 10 mm of travel each way in x and z (seed 2)

@@ -68,7 +68,7 @@ class Grasp:
         config: ``(n_joints,) float64, rad``: the true joint configuration.
         pom_in_grasp: ``T_grasp_pom``, the fixed POM pose in the grasp frame.
         motors: ``(n_fingers,) float64, rad``: the absolute motor positions that hold it
-            (a grasp closed on an object, :mod:`~underhand_cli.model.closing`); None: derived
+            (a grasp closed on an object, :mod:`~underhand_cli.sim.closing`); None: derived
             from the equilibrium tension.
         contacts: ``(n_contacts, 3) float64, m``: where the pads touch the object, in the
             distal-link frames (closed grasps); None: the hand's own contact points.

@@ -10,14 +10,14 @@ import numpy.typing as npt
 import pytest
 
 from underhand_cli.errors import MotionModelError, UsageError
-from underhand_cli.model.grasps import TAG_DOWN, Grasp, GraspSpec, sample_grasps
 from underhand_cli.model.hand import HandModel
 from underhand_cli.model.hand_file import load_hand
 from underhand_cli.model.kinematics import contact_normals, contact_points
 from underhand_cli.model.motion import MotionModel
-from underhand_cli.model.sim import NoiseName, NoiseProfile, SimulatedHand, noise_profile
-from underhand_cli.model.stops import JOINT_STOP_TOLERANCE_RAD, solve_with_stops
 from underhand_cli.se3 import geodesic_angle, rotvec_from_matrix
+from underhand_cli.sim.grasps import TAG_DOWN, Grasp, GraspSpec, sample_grasps
+from underhand_cli.sim.hardware import NoiseName, NoiseProfile, SimulatedHand, noise_profile
+from underhand_cli.sim.stops import JOINT_STOP_TOLERANCE_RAD, solve_with_stops
 
 FloatArray = npt.NDArray[np.float64]
 
@@ -503,7 +503,7 @@ def test_a_joint_pushed_into_its_stop_stays_there_and_the_object_moves_on() -> N
 
 @pytest.mark.parametrize("name", ["model_o", "t42"])
 def test_a_session_with_stops_never_passes_a_limit(name: str) -> None:
-    from underhand_cli.model.simulate import simulate_session
+    from underhand_cli.sim.session import simulate_session
 
     # Each grasp closed on the shipped hand, then held by a hand whose extension stops sit
     # 0.02 rad below the grasp's lowest proximal joint, so that the twiddles reach them (the
@@ -570,7 +570,7 @@ def test_a_fold_snaps_through_to_a_minimum_downhill() -> None:
     through to a constrained energy minimum below where it was, and its motors move as
     commanded, so the log and the hand keep agreeing. The session (Table 1's object C, seed
     0, no noise) crosses a fold at its 7th twiddle, where the path follower alone fails."""
-    from underhand_cli.model.stops import _equilibrium_with_stops, _tendon_stretch
+    from underhand_cli.sim.stops import _equilibrium_with_stops, _tendon_stretch
 
     hand = load_hand("model_o")
     rng = np.random.default_rng([0, 11])

@@ -9,20 +9,14 @@ lengths (rolling without slipping), while the hand keeps its joint stops and one
 tendons. This module simulates that, for the object shapes whose surface is smooth and
 convex everywhere a pad can touch: ``cylinder`` and ``sphere`` (:data:`ROLLING_SHAPES`).
 
-The contact geometry (``docs/hands.md``, "Rolling contacts"): the distal link's palm-side
-surface is the pad, a cylinder of radius rho about the line ``C + s a`` (``C`` the pad centre,
-``a`` the joint axis), continued towards the distal pivot by its tangent plane (the flat of
-the link, ``inward = pad_centre[1] + rho``). For a sphere of radius R about ``p`` the touching
-point lies on the common normal through the foot ``P`` of ``p`` on the pad axis:
-``n = (p - P) / |p - P|``, pad point ``P + rho n``, object point ``p - R n``, and the pads
-touch when ``|p - P| = rho + R``. For a cylinder of radius R about the line ``q + t e`` the
-normal is along the common perpendicular of the two axes (the closest points ``P``, ``Q``),
-and the pads touch when ``|Q - P| = rho + R``; with parallel axes (the planar T42) the
-contact is a line and ``P`` stays at the contact's lateral position.
+The contact geometry (``docs/hands.md``, "Rolling contacts") is the finger's surface
+profile, :mod:`underhand_cli.model.profile`: the pad arc continued towards the distal
+pivot by the flat of the link, and where a cylinder or sphere touches it
+(:func:`~underhand_cli.model.profile.pad_contact`).
 
 The step (:meth:`RollingGrasp.step`) follows the motor path in sub-steps of at most
 :data:`ROLL_SUBSTEP_RAD`: each is the physical hand's constrained energy minimum
-(:func:`~underhand_cli.model.stops.solve_with_stops`) with the contacts held at their
+(:func:`~underhand_cli.sim.stops.solve_with_stops`) with the contacts held at their
 current touching points (the no-slip velocity constraint at the contact: the material points
 of pad and object that touch move together), after which the touching points are found anew
 from the relative pose of each pad and the object (the geometry above) and the rigid
@@ -30,7 +24,7 @@ distances between them are re-read from the object's surface. A last re-anchorin
 final motors re-solves until the touching points stop moving (the equilibrium with the
 contacts where rolling put them). The relative motion of a sub-step has no slip velocity at
 the contact, so the contact migrates by rolling: the arc lengths it moves on pad and object
-agree to second order in the sub-step (``tests/model/test_rolling.py`` checks it by finite
+agree to second order in the sub-step (``tests/sim/test_rolling.py`` checks it by finite
 steps), and with ``pad_radius = 0`` the result is the fixed-contact hand's.
 
 numpy only: it is the simulator, not the estimator's hot path.
@@ -45,24 +39,19 @@ import numpy as np
 import numpy.typing as npt
 
 from underhand_cli.errors import MotionModelError, UsageError
-from underhand_cli.model.hand import UP, Finger, HandModel
+from underhand_cli.model.hand import HandModel
 from underhand_cli.model.kinematics import contact_points
 from underhand_cli.model.motion import MotionModel
-from underhand_cli.model.stops import solve_with_stops
+from underhand_cli.model.profile import ROLLING_SHAPES, PadContact, pad_contact
 from underhand_cli.model.types import SolverSettings
-from underhand_cli.se3 import Pose, compose, invert
+from underhand_cli.se3 import Pose, compose, fit_pose, invert
+from underhand_cli.sim.stops import solve_with_stops
 
 __all__ = [
     "CONTACT_MODELS",
-    "PAD_ARC_END_RAD",
-    "ROLLING_SHAPES",
     "ROLL_SUBSTEP_RAD",
     "ContactState",
-    "PadContact",
     "RollingGrasp",
-    "fit_pose",
-    "pad_arc_position",
-    "pad_contact",
 ]
 
 FloatArray = npt.NDArray[np.float64]
@@ -70,172 +59,13 @@ FloatArray = npt.NDArray[np.float64]
 #: ``simulate --contacts``: contacts fixed on the links (the paper's model), or rolling.
 CONTACT_MODELS = ("fixed", "rolling")
 
-#: Object shapes the rolling hand supports (smooth, convex surfaces).
-ROLLING_SHAPES = ("cylinder", "sphere")
-
 #: Largest motor change of one rolling sub-step, rad.
 ROLL_SUBSTEP_RAD = 0.01
-
-#: The pad arc's extent from its palm-side end (angle 0, where the flat of the distal link
-#: joins it tangentially) towards the tip, rad: the arc closing grasps touch
-#: (:mod:`~underhand_cli.model.closing`, 100 deg).
-PAD_ARC_END_RAD = math.radians(100.0)
 
 #: Re-anchorings at the final motors of a step: until the touching points move less than
 #: :data:`_ANCHOR_TOL_M`, at most this many.
 _MAX_ANCHOR = 8
 _ANCHOR_TOL_M = 1e-10
-
-#: Axes closer to parallel than this (sine of their angle) make a line contact.
-_PARALLEL_SIN = 1e-6
-
-
-@dataclass(frozen=True)
-class PadContact:
-    """Where one pad touches the object.
-
-    Attributes:
-        local: ``(3,) float64, m``: the touching point on the pad, distal-link frame
-            ``(along, inward, lateral)``.
-        point: ``(3,) float64, m``: that point, palm frame.
-        object_point: ``(3,) float64, m``: the touching point on the object's surface, palm
-            frame (equal to ``point`` when they touch: ``gap = 0``).
-        normal: ``(3,) float64``: unit contact normal, palm frame, from the pad into the
-            object.
-        gap: Signed distance between the surfaces along ``normal``, m (negative: overlap).
-        on_arc: The point is on the pad arc (False: on the flat of the distal link).
-        angle: Pad angle of the point, rad: from the link's palm-side direction towards the
-            tip (negative: on the flat).
-    """
-
-    local: FloatArray
-    point: FloatArray
-    object_point: FloatArray
-    normal: FloatArray
-    gap: float
-    on_arc: bool
-    angle: float
-
-
-def _distal_frame(
-    finger: Finger, tp: float, td: float
-) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray]:
-    """Origin (the distal pivot), ``along``, ``inward`` and ``axis`` of the distal link in
-    the palm frame, ``(3,)`` each (``model.kinematics``'s convention)."""
-    flex, axis = finger.flex_in_palm, finger.axis_in_palm
-    lp = finger.proximal_length
-    origin = finger.base_in_palm + lp * math.sin(tp) * flex + lp * math.cos(tp) * UP
-    phi = tp + td
-    along = math.cos(phi) * UP + math.sin(phi) * flex
-    inward = -math.sin(phi) * UP + math.cos(phi) * flex
-    return origin, along, inward, axis
-
-
-def pad_contact(
-    finger: Finger,
-    theta: FloatArray,
-    shape: str,
-    radius: float,
-    T_palm_object: Pose,
-    lateral: float,
-) -> PadContact | None:
-    """The touching point of finger ``finger``'s distal surface and the object.
-
-    Args:
-        theta: ``(2,) float64, rad``: the finger's ``(theta_p, theta_d)``.
-        shape: ``cylinder`` (axis along the object frame's z) or ``sphere`` (centre at the
-            object frame's origin).
-        radius: The object's radius R, m.
-        T_palm_object: The object's pose.
-        lateral: The contact's current position along the joint axis, m (a line contact of
-            parallel axes keeps it).
-
-    Returns:
-        The contact, or None when it is off the modelled surface (past the tip end of the
-        pad arc, behind the distal pivot, or on the flat for crossed cylinder axes).
-    """
-    rho = float(finger.pad_radius)
-    o, along, inward, a = _distal_frame(finger, float(theta[0]), float(theta[1]))
-    centre = o + finger.pad_centre[0] * along + finger.pad_centre[1] * inward
-    p = T_palm_object.t
-    if shape == "sphere":
-        foot = centre + float((p - centre) @ a) * a
-        axis_point = p
-        crossed = False
-    elif shape == "cylinder":
-        e = T_palm_object.R[:, 2]
-        b = float(a @ e)
-        crossed = math.sqrt(max(0.0, 1.0 - b * b)) > _PARALLEL_SIN
-        if crossed:
-            w0 = centre - p
-            d, f = float(a @ w0), float(e @ w0)
-            s = (b * f - d) / (1.0 - b * b)
-            t = (f - b * d) / (1.0 - b * b)
-            foot, axis_point = centre + s * a, p + t * e
-        else:
-            foot = centre + (lateral - float((centre - o) @ a)) * a
-            axis_point = p + float((foot - p) @ e) * e
-    else:
-        raise UsageError(
-            f"rolling contacts support {', '.join(ROLLING_SHAPES)} objects, not '{shape}'"
-        )
-    v = axis_point - foot
-    dist = float(np.linalg.norm(v))
-    if dist < 1e-12:
-        return None
-    n = v / dist
-    angle = math.atan2(float(n @ along), float(n @ inward))
-    if angle > PAD_ARC_END_RAD:
-        return None
-    if angle >= 0.0:
-        point = foot + rho * n
-        gap = dist - rho - radius
-        on_arc = True
-    else:
-        if crossed:
-            return None
-        # The flat of the distal link: the plane inward = pad_centre[1] + rho, normal inward.
-        rim = float(finger.pad_centre[1]) + rho
-        height = float((axis_point - o) @ inward)
-        n = inward.copy()
-        point = axis_point - (height - rim) * inward
-        gap = height - rim - radius
-        on_arc = False
-    rel = point - o
-    local = np.array([float(rel @ along), float(rel @ inward), float(rel @ a)])
-    if local[0] < 0.0:
-        return None
-    return PadContact(
-        local=local,
-        point=point,
-        object_point=axis_point - radius * n,
-        normal=n,
-        gap=float(gap),
-        on_arc=on_arc,
-        angle=float(angle),
-    )
-
-
-def pad_arc_position(finger: Finger, local: FloatArray) -> FloatArray:
-    """Where points ``(..., 3)`` (distal-link frame, on the palm-side surface) lie along the
-    finger's surface profile, m: the arc length from the junction of the flat and the pad
-    arc (positive on the arc towards the tip, ``rho * angle``; negative on the flat, towards
-    the distal pivot)."""
-    p = np.asarray(local, dtype=np.float64)
-    da = p[..., 0] - finger.pad_centre[0]
-    angle = np.arctan2(da, p[..., 1] - finger.pad_centre[1])
-    return np.asarray(np.where(da > 0.0, finger.pad_radius * angle, da), dtype=np.float64)
-
-
-def fit_pose(local: FloatArray, palm: FloatArray) -> Pose:
-    """The rigid transform ``T`` with ``palm ~ T local`` (least squares, Kabsch), from
-    ``(K, 3)`` corresponding points, K >= 3 not on one line."""
-    mu_l, mu_p = local.mean(axis=0), palm.mean(axis=0)
-    H = (local - mu_l).T @ (palm - mu_p)
-    U, _, Vt = np.linalg.svd(H)
-    D = np.diag([1.0, 1.0, float(np.sign(np.linalg.det(Vt.T @ U.T)))])
-    R = Vt.T @ D @ U.T
-    return Pose(R, mu_p - R @ mu_l)
 
 
 @dataclass(frozen=True)

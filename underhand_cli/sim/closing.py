@@ -7,7 +7,7 @@ up, held by its stops) until its palm-side surface touches the object, and stops
 touch point on the fingertip pad becomes that finger's contact point. The motors are then wound
 on until every tendon carries the set squeeze tension, and the object is let go: the grasp is
 the quasi-static equilibrium of the physical hand (joint stops, one-sided tendons, springs
-neutral at the rest angles, :func:`~underhand_cli.model.stops.solve_with_stops`) at those motor
+neutral at the rest angles, :func:`~underhand_cli.sim.stops.solve_with_stops`) at those motor
 positions. A grasp whose finger meets the object with its proximal link (a power grasp, which
 the fingertip-contact model does not describe), misses it, or has no stable equilibrium once
 let go is discarded and another placement is drawn.
@@ -25,13 +25,12 @@ import numpy as np
 import numpy.typing as npt
 
 from underhand_cli.errors import MotionModelError, UsageError
-from underhand_cli.model.grasps import TAG_DOWN, Grasp
 from underhand_cli.model.hand import UP, HandModel
 from underhand_cli.model.kinematics import contact_centres, contact_points, hand_arrays
 from underhand_cli.model.motion import MotionModel
-from underhand_cli.model.rolling import fit_pose
-from underhand_cli.model.stops import solve_with_stops
-from underhand_cli.se3 import Pose, matrix_from_rotvec
+from underhand_cli.se3 import Pose, fit_pose, matrix_from_rotvec
+from underhand_cli.sim.grasps import TAG_DOWN, Grasp
+from underhand_cli.sim.stops import solve_with_stops
 
 __all__ = [
     "OBJECT_PRESETS",

@@ -1,4 +1,4 @@
-"""Rolling contacts of the simulated hand (``model/rolling.py``, docs/hands.md "Rolling contacts").
+"""Rolling contacts of the simulated hand (``sim/rolling.py``, docs/hands.md "Rolling contacts").
 
 Checked here, independently of the module's own contact geometry where it matters: the
 touching point stays on both surfaces (pad centre to object at ``rho + R`` on the arc, the
@@ -19,16 +19,16 @@ import numpy.typing as npt
 import pytest
 
 from underhand_cli.errors import UsageError
-from underhand_cli.model.closing import parse_object
 from underhand_cli.model.hand import HandModel
 from underhand_cli.model.hand_file import load_hand
 from underhand_cli.model.kinematics import contact_points, link_poses
 from underhand_cli.model.motion import MotionModel
-from underhand_cli.model.rolling import ContactState, RollingGrasp, fit_pose, pad_contact
-from underhand_cli.model.sim import SimulatedHand, noise_profile
-from underhand_cli.model.simulate import simulate_session
-from underhand_cli.model.stops import JOINT_STOP_TOLERANCE_RAD, solve_with_stops
-from underhand_cli.se3 import Pose, invert
+from underhand_cli.se3 import Pose, fit_pose, invert
+from underhand_cli.sim.closing import parse_object
+from underhand_cli.sim.hardware import SimulatedHand, noise_profile
+from underhand_cli.sim.rolling import ContactState, RollingGrasp
+from underhand_cli.sim.session import simulate_session
+from underhand_cli.sim.stops import JOINT_STOP_TOLERANCE_RAD, solve_with_stops
 
 FloatArray = npt.NDArray[np.float64]
 
@@ -320,8 +320,6 @@ def test_unsupported_shapes_and_models_are_refused() -> None:
         SimulatedHand(hand, noise_profile("none"), rng, joint_stops=False, contacts="rolling")
     with pytest.raises(UsageError, match="unknown contact model 'sliding'"):
         SimulatedHand(hand, noise_profile("none"), rng, contacts="sliding")
-    with pytest.raises(UsageError, match="not 'prism'"):
-        pad_contact(hand.fingers[0], np.zeros(2), "prism", 0.02, Pose(np.eye(3), np.zeros(3)), 0.0)
 
 
 def test_planar_rolling_law_on_the_arc() -> None:
