@@ -57,3 +57,19 @@ def test_a_kernel_loaded_from_the_disk_cache_is_not_a_compilation(
         assert fresh(4.0) == 16.0
     assert len(seen) == 1
     assert fresh.stats.cache_hits
+
+
+def test_importing_the_model_or_the_simulator_does_not_import_numba() -> None:
+    """``hands`` and ``info`` need the hand description, not a kernel: the model package
+    (and the simulator's, which imports it) load numba only on the first G step."""
+    import subprocess
+    import sys
+
+    code = (
+        "import sys, underhand_cli.model, underhand_cli.sim\n"
+        "from underhand_cli.model import load_hand, MotionModel\n"
+        "load_hand('model_o'); load_hand('t42')\n"
+        "print(sorted(m for m in sys.modules if m == 'numba' or m.startswith('numba.')))\n"
+    )
+    run = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert run.stdout.strip() == "[]"
