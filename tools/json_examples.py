@@ -97,6 +97,7 @@ def examples(tmp: Path) -> dict[str, list[list[str]]]:
                 "--require-converged",
             ],
             ["estimate", f"{t}/ing-tum.mcap", "--particles", "100", "--no-refine"],
+            ["estimate", f"{t}/sim.mcap", "--particles", "200", "--contacts-in-state"],
         ],
         "plan": [
             ["plan", "--letter", "I", "--size", "0.006", "--spacing", "0.0012", "--from", est],

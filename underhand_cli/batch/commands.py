@@ -93,6 +93,9 @@ def estimate_file(
         refine=options.refine,
         estimate_stiffness=options.estimate_stiffness,
         estimate_contacts=options.estimate_contacts,
+        contact_state=options.contacts_in_state,
+        rolling=options.rolling,
+        object_shape=options.object or _logged_object(session.metadata),
     )
     settings.validate()
     model = MotionModel(model_hand)
@@ -204,6 +207,29 @@ def plan_waypoints(options: PlanOptions, seed: int) -> tuple[Any, str]:
         f"{o.random_se3} random SE(3) waypoints (+-5 mm, +-0.2 rad roll and pitch around the "
         f"pose reached at the previous one, seed {seed})"
     )
+
+
+def _logged_object(metadata: dict[str, str]) -> str | None:
+    """The object a simulated log records (``underhand simulate``'s ``object`` metadata,
+    ``{"name": "cylinder:0.035", ...}``), or None."""
+    import json
+
+    text = metadata.get("object")
+    if not text:
+        return None
+    try:
+        name = json.loads(text).get("name")
+    except (ValueError, AttributeError):
+        return None
+    if not isinstance(name, str) or not name:
+        return None
+    from underhand_cli.model.objects import parse_object
+
+    try:
+        parse_object(name)
+    except UsageError:
+        return None
+    return name
 
 
 def _check_input(path: Path, warn: Warn) -> None:

@@ -80,11 +80,20 @@ class EstimateOptions:
     refine: bool = True
     estimate_stiffness: bool = False
     estimate_contacts: bool = True
+    contacts_in_state: bool = False
+    rolling: bool = False
+    object: str | None = None
     pair_tolerance: float = 1.0
     strict: bool = False
 
     def validate(self) -> None:
         """Raise :class:`UsageError` for a value the command refuses."""
+        if self.rolling and not self.contacts_in_state:
+            raise UsageError("--rolling rolls the contacts of --contacts-in-state; give both")
+        if self.object is not None:
+            from underhand_cli.model.objects import parse_object
+
+            parse_object(self.object)
         if self.particles < 1:
             raise UsageError(f"--particles must be a positive count, found {self.particles}")
         check_positive("--pair-tolerance", self.pair_tolerance, at_most=MAX_PAIR_TOLERANCE_S)
@@ -112,6 +121,9 @@ class EstimateOptions:
             "--refine" if self.refine else "--no-refine",
             *(["--estimate-stiffness"] if self.estimate_stiffness else []),
             "--estimate-contacts" if self.estimate_contacts else "--fixed-contacts",
+            *(["--contacts-in-state"] if self.contacts_in_state else []),
+            *(["--rolling"] if self.rolling else []),
+            *_flag("--object", self.object),
             "--pair-tolerance",
             str(self.pair_tolerance),
             *(["--strict"] if self.strict else []),

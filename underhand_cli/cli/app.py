@@ -423,6 +423,29 @@ def estimate(
             "contact point along its distal link); --fixed-contacts keeps the hand file's.",
         ),
     ] = True,
+    contacts_in_state: Annotated[
+        bool,
+        typer.Option(
+            "--contacts-in-state",
+            help="Filter: carry where each finger touches the object (its place on the pad "
+            "and flat) in the particles, instead of the hand file's contacts.",
+        ),
+    ] = False,
+    rolling: Annotated[
+        bool,
+        typer.Option(
+            "--rolling",
+            help="With --contacts-in-state: the contacts roll without slip after each step.",
+        ),
+    ] = False,
+    object_text: Annotated[
+        str | None,
+        typer.Option(
+            "--object",
+            help="The object's shape for --rolling: SHAPE:SIZE_M (cylinder:0.035) or a "
+            "preset; default: the log's, else a flat face.",
+        ),
+    ] = None,
     pair_tolerance: PairToleranceOpt = 1.0,
     plot: Annotated[Path | None, typer.Option("--plot", help="Write a Fig. 8-style PNG.")] = None,
     strict: StrictOpt = False,
@@ -439,7 +462,7 @@ def estimate(
 
         from underhand_cli.batch import EstimateOptions, Gates, estimate_file, options_from
 
-        options = options_from(EstimateOptions, ctx.params)
+        options = options_from(EstimateOptions, ctx.params, object="object_text")
         gates = options_from(Gates, ctx.params)
         gates.validate("estimate")
         with Progress(
@@ -534,6 +557,16 @@ def _print_estimate(summary: dict[str, Any], hand: HandModel) -> None:
                 else "the refinement fits no better, so the filter's estimate is kept"
             )
         )
+    coords, coord_spread = summary["contact_coords_mm"], summary["contact_spread_mm"]
+    if coords is not None and coord_spread is not None:
+        console.print(
+            "filter's contacts (mm along the pad and flat from their junction, + towards the "
+            "tip; lateral): "
+            + ", ".join(
+                f"{f.name} {c[0]:+.1f} ± {d[0]:.1f}, {c[1]:+.1f} ± {d[1]:.1f}"
+                for f, c, d in zip(hand.fingers, coords, coord_spread, strict=True)
+            )
+        )
     shifts = summary["contact_shifts_mm"]
     if has_refined and shifts is not None:
         console.print(
@@ -548,6 +581,17 @@ def _print_estimate(summary: dict[str, Any], hand: HandModel) -> None:
             f"normalised residual {fit['normalised_residual']:.2f}; "
             f"{fit['states_outside_limits']} of {fit['states']} states outside the joint limits"
         )
+        test = fit["contact_test"]
+        if test is not None:
+            console.print(
+                f"contact test: fitting each finger's contact lowers the cost by "
+                f"{test['statistic']:.1f} (chi-square 0.1% level {test['threshold']:.1f}): "
+                + (
+                    "the held contacts do not fit the log"
+                    if test["rejected"]
+                    else "the held contacts fit the log"
+                )
+            )
     if has_truth:
         console.print(f"max joint error (estimate): {summary['max_joint_error_rad']:.4f} rad")
     spi = summary["seconds_per_iteration"]

@@ -267,6 +267,29 @@ def batch_estimate(
             help="Also fit each finger's contact point along its distal link (refinement).",
         ),
     ] = True,
+    contacts_in_state: Annotated[
+        bool,
+        typer.Option(
+            "--contacts-in-state",
+            help="Filter: carry where each finger touches the object (its place on the pad "
+            "and flat) in the particles, instead of the hand file's contacts.",
+        ),
+    ] = False,
+    rolling: Annotated[
+        bool,
+        typer.Option(
+            "--rolling",
+            help="With --contacts-in-state: the contacts roll without slip after each step.",
+        ),
+    ] = False,
+    object_text: Annotated[
+        str | None,
+        typer.Option(
+            "--object",
+            help="The object's shape for --rolling: SHAPE:SIZE_M (cylinder:0.035) or a "
+            "preset; default: the log's, else a flat face.",
+        ),
+    ] = None,
     pair_tolerance: PairToleranceOpt = 1.0,
     strict: StrictOpt = False,
     require_converged: RequireConvergedOpt = False,
@@ -285,7 +308,7 @@ def batch_estimate(
     """Estimate every input session: DIR/<stem>.estimate.mcap each."""
     from underhand_cli.batch import EstimateOptions
 
-    _launch(ctx, "estimate", EstimateOptions)
+    _launch(ctx, "estimate", EstimateOptions, object="object_text")
 
 
 @batch_app.command("replay")

@@ -30,6 +30,15 @@ weight update (before resampling and roughening) is below ``convergence_spread``
 ``tracking_particles`` (100, as in the paper) and the configuration is tracked to the end of
 the log.
 
+**Contacts in the state** (``EstimatorSettings.contact_state``). Each particle also carries
+where each finger touches the object, ``(s, w)`` per finger (:mod:`underhand_cli.model.contacts`):
+drawn uniformly over the whole pad and flat and ``contact_lateral_m`` either side of the hand
+file's lateral place, held during each G step (each hypothesis' own rigid grasp) and, with
+``rolling``, rolled without slip after it; roughened with the joints. The POM anchor
+``T_grasp_pom`` is kept in the grasp frame of the current contacts: when a contact rolls, the
+grasp frame (made of the touching points) moves on the object, and the anchor is re-expressed
+in it, ``inv(G(c_t, s_t)) G(c_t, s_{t-1}) T_grasp_pom``.
+
 **Degenerate weights.** If every particle failed, or the observation is farther than
 ``outlier_sigma`` standard deviations from every prediction (e.g. a pose 10 cm off), the
 observation is not used (the step is predict-only) and a warning event is logged; after
@@ -49,7 +58,9 @@ from underhand_cli.errors import LogSchemaError, UsageError
 from underhand_cli.estimate.resampling import ess, normalise, systematic
 from underhand_cli.estimate.settings import EstimatorSettings
 from underhand_cli.logio.session import Session
+from underhand_cli.model.contacts import ObjectSurface
 from underhand_cli.model.motion import MotionModel
+from underhand_cli.model.objects import parse_object
 from underhand_cli.se3 import (
     Pose,
     compose,
@@ -87,6 +98,9 @@ class StepReport:
         events: Warnings raised in this step.
         contacts_mean: ``(C, 3) m``: contact points of the weighted mean.
         contacts_sample: ``(S, C, 3) m``: contact points of a subsample of particles.
+        contact_coords: ``(F, 2) m``: weighted mean contact coordinates ``(s, w)`` (None:
+            the hand file's contacts, not in the state).
+        contact_spread: ``(F, 2) m``: their weighted standard deviation (None likewise).
     """
 
     state: int
@@ -106,6 +120,8 @@ class StepReport:
     events: tuple[str, ...]
     contacts_mean: FloatArray
     contacts_sample: FloatArray
+    contact_coords: FloatArray | None = None
+    contact_spread: FloatArray | None = None
 
 
 def _temper(lw: FloatArray, ll: FloatArray, target: float) -> float:
@@ -171,9 +187,7 @@ class ParticleFilter(Iterator[StepReport]):
                 raise UsageError(f"the prior bounds must have {self.n} values each")
             if not np.all(self.prior_low < self.prior_high):
                 raise UsageError("every prior lower bound must be below its upper bound")
-        self.c = self._sample_prior(settings.particles)
-        self.s = self._free_stretch(len(self.c))
-        self.lw = np.zeros(len(self.c))
+        self._respread(settings.particles)
         if session.observed[0]:
             self._set_anchor(0, self._obs(0))
 
@@ -200,6 +214,7 @@ class ParticleFilter(Iterator[StepReport]):
         self.c = np.array(particles, dtype=np.float64)
         self.s = self._free_stretch(len(self.c))
         self.lw = np.zeros(len(self.c))
+        self.contacts = self._sample_contacts(len(self.c))
         self._set_anchor(0, obs)
         return self
 
@@ -230,6 +245,11 @@ class ParticleFilter(Iterator[StepReport]):
         # (hypotheses, observation, their anchor there) from the last likelihood
         self._next_anchor: tuple[FloatArray, Pose, Pose] | None = None
         self.anchor_state = -1
+        self.contacts: FloatArray | None = None  # (N, F, 2) m with settings.contact_state
+        self.surface: ObjectSurface | None = None
+        if settings.contact_state:
+            obj = parse_object(settings.object_shape) if settings.object_shape else None
+            self.surface = ObjectSurface.of(obj, hand, settings.object_shape or "")
 
     # -- helpers ---------------------------------------------------------------------
 
@@ -246,6 +266,73 @@ class ParticleFilter(Iterator[StepReport]):
         pair = on_stop.reshape(len(on_stop), -1, 2)
         held = pair[:, :, 0] | pair[:, :, 1]
         return np.where(held, s, np.nan)
+
+    def _sample_contacts(self, N: int) -> FloatArray | None:
+        """``(N, F, 2) m`` contact coordinates drawn from their prior (module docstring), or
+        None when the contacts are not in the state."""
+        if not self.settings.contact_state:
+            return None
+        prof = self.model.profile
+        F = prof.n_fingers
+        s = self.rng.uniform(prof.s_range[:, 0], prof.s_range[:, 1], size=(N, F))
+        half = self.settings.contact_lateral_m
+        w = prof.file_coords[:, 1] + self.rng.uniform(-half, half, size=(N, F))
+        return np.stack([s, w], axis=-1)
+
+    def _respread(self, N: int) -> None:
+        """Every particle drawn afresh from the prior, with equal weights."""
+        self.c = self._sample_prior(N)
+        self.s = self._free_stretch(N)
+        self.lw = np.zeros(N)
+        self.contacts = self._sample_contacts(N)
+
+    def _locals(self, contacts: FloatArray | None) -> FloatArray | None:
+        """Per-particle contacts ``(N, C, 3)`` in the distal-link frames, or None."""
+        return None if contacts is None else self.model.contact_locals(contacts, len(contacts))
+
+    def _roughened_contacts(
+        self, contacts: FloatArray | None, move: float | None
+    ) -> FloatArray | None:
+        """Roughening of resampled contact coordinates, as :meth:`_roughened` does the
+        joints (std per coordinate, the floor ``contact_roughening_floor``), clipped to
+        the profile and to the lateral prior."""
+        if contacts is None:
+            return None
+        s = self.settings
+        N = len(contacts)
+        flat = contacts.reshape(N, -1)
+        dev = flat - flat.mean(axis=0)
+        std = np.sqrt(np.einsum("ij,ij->j", dev, dev) / N)
+        factor = s.roughening * N ** (-1.0 / self.n) if move is None else move
+        scale = np.maximum(factor * std, s.contact_roughening_floor)
+        out = (flat + self.rng.standard_normal(flat.shape) * scale).reshape(contacts.shape)
+        prof = self.model.profile
+        np.clip(out[..., 0], prof.s_range[:, 0], prof.s_range[:, 1], out=out[..., 0])
+        w0 = prof.file_coords[:, 1]
+        half = s.contact_lateral_m
+        np.clip(out[..., 1], w0 - half, w0 + half, out=out[..., 1])
+        return out
+
+    def _roll(
+        self, c_prev: FloatArray, contacts_prev: FloatArray | None, ok: npt.NDArray[np.bool_]
+    ) -> None:
+        """After a step from ``c_prev`` to ``self.c`` with the contacts held at
+        ``contacts_prev``: the contacts roll (``settings.rolling``), and the anchor is
+        re-expressed in the grasp frames of the new contacts (module docstring)."""
+        if contacts_prev is None:
+            self.contacts = None
+            return
+        if not self.settings.rolling or self.surface is None:
+            self.contacts = contacts_prev
+            return
+        rolled = self.model.roll(c_prev, self.c, contacts_prev, self.surface)
+        rolled = np.where(ok[:, None, None], rolled, contacts_prev)
+        if self.anchor is not None:
+            old = self.model.grasp_frames(self.c, contacts_prev)
+            new = self.model.grasp_frames(self.c, rolled)
+            self.anchor = compose(relative(new, old), self.anchor)
+            self._next_anchor = None
+        self.contacts = rolled
 
     def _sample_prior(self, N: int) -> FloatArray:
         c = self.rng.uniform(self.prior_low, self.prior_high, size=(N, self.n))
@@ -278,12 +365,14 @@ class ParticleFilter(Iterator[StepReport]):
         self.anchor_state = k
 
     def _pom_in_grasp(self, c: FloatArray, obs: Pose) -> Pose:
-        """``inv(G(c)) f``: the observed POM ``obs`` in each hypothesis' grasp frame."""
+        """``inv(G(c)) f``: the observed POM ``obs`` in each hypothesis' grasp frame (at the
+        particles' current contacts)."""
         if self.model.backend == "numpy":
-            return relative(self.model.grasp_frames(c), Pose(obs.R[None], obs.t[None]))
+            g = self.model.grasp_frames(c, self.contacts)
+            return relative(g, Pose(obs.R[None], obs.t[None]))
         from underhand_cli.model._kin_numba import pom_in_grasp_numba
 
-        return pom_in_grasp_numba(self.model.arrays, c, obs)
+        return pom_in_grasp_numba(self.model.arrays, c, obs, self._locals(self.contacts))
 
     def _log_likelihood(
         self, obs: Pose, ok: npt.NDArray[np.bool_]
@@ -296,7 +385,7 @@ class ParticleFilter(Iterator[StepReport]):
         assert self.anchor is not None
         s = self.settings
         if self.model.backend == "numpy":
-            g = self.model.grasp_frames(self.c)
+            g = self.model.grasp_frames(self.c, self.contacts)
             pred = compose(g, self.anchor)
             dp = np.linalg.norm(pred.t - obs.t, axis=-1)
             dr = geodesic_angle(pred.R, obs.R)
@@ -306,7 +395,13 @@ class ParticleFilter(Iterator[StepReport]):
             from underhand_cli.model._kin_numba import pom_chi2_numba
 
             chi2, anchor = pom_chi2_numba(
-                self.model.arrays, self.c, self.anchor, obs, s.sigma_position, s.sigma_rotation
+                self.model.arrays,
+                self.c,
+                self.anchor,
+                obs,
+                s.sigma_position,
+                s.sigma_rotation,
+                self._locals(self.contacts),
             )
         self._next_anchor = (self.c, obs, anchor)
         chi2 = np.where(ok & np.isfinite(chi2), chi2, np.inf)
@@ -351,14 +446,33 @@ class ParticleFilter(Iterator[StepReport]):
         # A copy: a view would keep the whole particle array of every step alive.
         return mean, self.c[int(np.argmax(W))].copy(), spread
 
+    def _contact_summary(self, W: FloatArray) -> tuple[FloatArray | None, FloatArray | None]:
+        """Weighted mean and standard deviation of the contact coordinates ``(F, 2) m``."""
+        if self.contacts is None:
+            return None, None
+        if not np.any(W > 0):
+            W = np.full(len(self.contacts), 1.0 / len(self.contacts))
+        flat = self.contacts.reshape(len(W), -1)
+        mean = W @ flat
+        spread = np.sqrt(np.maximum(W @ (flat - mean) ** 2, 0.0))
+        shape = self.contacts.shape[1:]
+        return mean.reshape(shape), spread.reshape(shape)
+
     def _contacts(self, mean: FloatArray, W: FloatArray) -> tuple[FloatArray, FloatArray]:
         from underhand_cli.model.kinematics import contact_points
 
         S = min(200, len(self.c))
         # A fixed generator: the drawing subsample must not consume the filter's randomness.
         pick = systematic(W, np.random.default_rng(self.k), S) if np.any(W > 0) else np.arange(S)
-        pts = contact_points(self.model.arrays, self.c[pick])
-        return contact_points(self.model.arrays, mean[None])[0], pts
+        if self.contacts is None:
+            pts = contact_points(self.model.arrays, self.c[pick])
+            return contact_points(self.model.arrays, mean[None])[0], pts
+        local = self.model.profile.contacts(self.contacts[pick])
+        pts = contact_points(self.model.arrays, self.c[pick], local)
+        mean_local = self.model.profile.contacts(
+            (W @ self.contacts.reshape(len(W), -1)).reshape(1, -1, 2)
+        )
+        return contact_points(self.model.arrays, mean[None], mean_local)[0], pts
 
     # -- iteration -------------------------------------------------------------------
 
@@ -375,14 +489,15 @@ class ParticleFilter(Iterator[StepReport]):
         s_prev: FloatArray,
         obs: Pose,
         ll: FloatArray,
-    ) -> tuple[float, int, int]:
+    ) -> tuple[float, int, int, FloatArray, FloatArray | None]:
         """Tempered assimilation of observation ``k``, in stages (annealed SMC).
 
         Stage: the largest increment of beta that keeps ESS >= ``temper_target * N`` is
         applied; while beta < 1 the set is resampled, roughened at state ``k - 1`` (before
         its grasp distances and grasp frame are computed, so each hypothesis stays rigid)
         and propagated again, and the remaining likelihood is applied in the next stage.
-        Returns ``(beta, stages, extra_failed_solves)``.
+        Returns ``(beta, stages, extra_failed_solves, c_prev, contacts_prev)``: the last
+        two are the states ``k - 1`` the current particles were propagated from.
         """
         s = self.settings
         beta = 0.0
@@ -396,13 +511,15 @@ class ParticleFilter(Iterator[StepReport]):
             self.lw = self.lw + inc * ll
             beta += inc
             if beta >= 1.0 - 1e-12 or stages >= s.max_stages or gap:
-                return min(beta, 1.0), stages, extra_failed
+                return min(beta, 1.0), stages, extra_failed, c_prev, self.contacts
             idx = systematic(normalise(self.lw), self.rng, len(self.lw))
             c_prev, s_prev = self._roughened(c_prev[idx], s_prev[idx], s.stage_move)
+            if self.contacts is not None:
+                self.contacts = self._roughened_contacts(self.contacts[idx], s.stage_move)
             self.lw = np.zeros(len(idx))
             assert self.anchor_obs is not None
             self._set_anchor(k - 1, self.anchor_obs, c_prev)
-            result = self.model.step(c_prev, du, s_prev)
+            result = self.model.step(c_prev, du, s_prev, self.contacts)
             extra_failed += result.failed
             self.c = result.c
             self.s = self.model.stretch(result)
@@ -425,7 +542,7 @@ class ParticleFilter(Iterator[StepReport]):
         s = self.settings
         k = self.k + 1
         c_prev, s_prev = self.c, self.s
-        result = self.model.step(c_prev, du, s_prev)
+        result = self.model.step(c_prev, du, s_prev, self.contacts)
         self.c = result.c
         self.s = self.model.stretch(result)
         failed = result.failed
@@ -449,9 +566,8 @@ class ParticleFilter(Iterator[StepReport]):
                 )
                 if self.rejected_in_row >= s.respread_after or not np.any(np.isfinite(self.lw)):
                     events.append(f"state {k}: degenerate weights ({why}); particles re-spread")
-                    self.c = self._sample_prior(len(self.c))
-                    self.s = self._free_stretch(len(self.c))
-                    self.lw = np.zeros(len(self.c))
+                    self._respread(len(self.c))
+                    c_prev = self.c
                     self._set_anchor(k, obs)
                     self.rejected_in_row = 0
                     self.converged = False
@@ -459,23 +575,24 @@ class ParticleFilter(Iterator[StepReport]):
                     events.append(f"state {k}: observation rejected ({why}); predict-only")
             else:
                 self.rejected_in_row = 0
-                beta, stages, extra = self._assimilate(k, du, c_prev, s_prev, obs, ll)
+                beta, stages, extra, c_prev, _ = self._assimilate(k, du, c_prev, s_prev, obs, ll)
                 failed += extra
                 self.iteration += 1
                 used = True
         self.failed_solves += failed
+        if self.contacts is not None and c_prev is not self.c:
+            self._roll(c_prev, self.contacts, np.isfinite(self.lw))
         W = normalise(self.lw)
         if not np.any(W > 0):  # every particle failed: re-spread (never NaN)
             events.append(f"state {k}: every particle failed; particles re-spread")
-            self.c = self._sample_prior(len(self.c))
-            self.s = self._free_stretch(len(self.c))
-            self.lw = np.zeros(len(self.c))
+            self._respread(len(self.c))
             W = normalise(self.lw)
             if obs is not None:
                 self._set_anchor(k, obs)
         mean, best_particle, spread = self._summary(W)
         current_ess = ess(self.lw)
         contacts_mean, contacts_sample = self._contacts(mean, W)
+        coords_mean, coords_spread = self._contact_summary(W)
         phase = "track" if self.converged else "estimate"
         if used:
             if not self.converged and float(np.max(spread)) < s.convergence_spread:
@@ -489,6 +606,8 @@ class ParticleFilter(Iterator[StepReport]):
                 resampled = True
             if resampled:
                 self.c, self.s = self._roughened(self.c[idx], self.s[idx])
+                if self.contacts is not None:
+                    self.contacts = self._roughened_contacts(self.contacts[idx], None)
                 self.lw = np.zeros(len(self.c))
             assert obs is not None
             self._set_anchor(k, obs)  # anchored afresh: nothing to carry through resampling
@@ -513,7 +632,17 @@ class ParticleFilter(Iterator[StepReport]):
             events=tuple(events),
             contacts_mean=contacts_mean,
             contacts_sample=contacts_sample,
+            contact_coords=coords_mean,
+            contact_spread=coords_spread,
         )
+
+    def contact_estimate(self) -> tuple[FloatArray, FloatArray] | None:
+        """Weighted mean and spread of the contact coordinates ``(F, 2) m``, or None when
+        the contacts are not in the state."""
+        mean, spread = self._contact_summary(normalise(self.lw))
+        if mean is None or spread is None:
+            return None
+        return mean, spread
 
     def estimate(self) -> tuple[FloatArray, FloatArray]:
         """Current weighted mean and per-joint spread."""

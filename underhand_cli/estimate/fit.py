@@ -7,6 +7,15 @@ pose, the mean of the observations). A model that explains the data must beat it
 baseline's error is the whole motion of the object. The **normalised residual** is the RMS
 of the pose residuals divided by the perception noise (σ_p per position axis, σ_r per
 rotation axis); about 1 when the model explains the data to the noise level.
+
+**The contact test.** A configuration can absorb a model error: on a T42 whose cylinder sits
+on the flat of the links, 7–12 mm from the hand file's contacts, the fit with the hand file's
+contacts is at the noise level while the joints are 0.08–0.19 rad off. The refinement fits
+the log twice, with the contacts held and with each finger's contact fitted too (one more
+unknown per finger); when the contacts are right the second fit lowers the cost (a sum of
+squared normalised residuals) by a ``chi^2(F)`` amount, so a drop above its 0.1% level
+(:data:`CONTACT_TEST_LEVEL`) rejects the held contacts (a likelihood-ratio test, from the
+POM data alone). An estimate that holds rejected contacts is warned about.
 """
 
 from __future__ import annotations
@@ -22,6 +31,8 @@ from underhand_cli.model.motion import MotionModel
 from underhand_cli.se3 import Pose, compose, invert, rotvec_from_matrix
 
 __all__ = [
+    "CONTACT_TEST_LEVEL",
+    "ContactTest",
     "ModelFit",
     "model_fit",
     "trajectory_cost",
@@ -34,6 +45,43 @@ RESIDUAL_WARN = 2.0
 
 #: A state whose estimate is past a joint limit by more than this (rad) is outside the limits.
 LIMIT_SLACK_RAD = 1e-3
+
+#: The contact test's false-alarm rate when the contacts are right (module docstring).
+CONTACT_TEST_LEVEL = 1e-3
+
+
+@dataclass(frozen=True)
+class ContactTest:
+    """The likelihood-ratio test of the held contacts (module docstring).
+
+    Attributes:
+        statistic: The cost with the contacts held minus the cost with them fitted.
+        threshold: The ``chi^2(dof)`` quantile at ``1 - CONTACT_TEST_LEVEL``.
+        dof: Unknowns added by fitting the contacts (one per finger).
+    """
+
+    statistic: float
+    threshold: float
+    dof: int
+
+    @property
+    def rejected(self) -> bool:
+        """The data reject the held contacts."""
+        return self.statistic > self.threshold
+
+    @classmethod
+    def of(cls, held_cost: float, fitted_cost: float, dof: int) -> ContactTest:
+        from scipy.stats import chi2
+
+        return cls(held_cost - fitted_cost, float(chi2.ppf(1.0 - CONTACT_TEST_LEVEL, dof)), dof)
+
+    def as_dict(self) -> dict[str, object]:
+        return {
+            "statistic": self.statistic,
+            "threshold": self.threshold,
+            "dof": self.dof,
+            "rejected": self.rejected,
+        }
 
 
 @dataclass(frozen=True)
@@ -49,6 +97,7 @@ class ModelFit:
         states_outside_limits: States whose estimate is past a joint limit.
         states: States of the trajectory.
         warnings: Plain-language warnings (empty: the fit is acceptable).
+        contact_test: The test of the held contacts (None when the refinement did not run).
     """
 
     rms_position_m: float
@@ -59,6 +108,7 @@ class ModelFit:
     states_outside_limits: int
     states: int
     warnings: tuple[str, ...]
+    contact_test: ContactTest | None = None
 
     @property
     def ok(self) -> bool:
@@ -77,6 +127,7 @@ class ModelFit:
             "states_outside_limits": self.states_outside_limits,
             "states": self.states,
             "warnings": list(self.warnings),
+            "contact_test": None if self.contact_test is None else self.contact_test.as_dict(),
         }
 
 
@@ -123,9 +174,12 @@ def model_fit(
     session: Session,
     sp: float,
     sr: float,
+    contact_test: ContactTest | None = None,
+    holds_contacts: bool = False,
 ) -> ModelFit | None:
     """The fit of ``trajectory`` ``(K+1, n) rad`` to ``session``; None with fewer than two
-    observed states."""
+    observed states. ``contact_test``: the test of the held contacts; ``holds_contacts``:
+    the estimate holds them (a rejection is then a warning)."""
     if int(np.count_nonzero(session.observed[: len(trajectory)])) < 2:
         return None
     obs, pred = _predictions(model, trajectory, session)
@@ -153,6 +207,13 @@ def model_fit(
             f"the normalised residual is {normalised:.2f} (about 1 expected): the model or the "
             "noise levels (--sigma-position/--sigma-rotation) do not match the data"
         )
+    if contact_test is not None and contact_test.rejected and holds_contacts:
+        warnings.append(
+            "the contacts this estimate holds do not fit the log: fitting where each finger "
+            f"touches lowers the cost by {contact_test.statistic:.1f} (the chi-square "
+            f"{CONTACT_TEST_LEVEL:g} level is {contact_test.threshold:.1f}), so its joints "
+            "absorb the model's error; --estimate-contacts or --contacts-in-state fits them"
+        )
     if outside:
         warnings.append(
             f"the estimate is outside the hand's joint limits in {outside} of "
@@ -167,4 +228,5 @@ def model_fit(
         states_outside_limits=outside,
         states=len(trajectory),
         warnings=tuple(warnings),
+        contact_test=contact_test,
     )

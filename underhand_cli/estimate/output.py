@@ -168,6 +168,12 @@ def estimate_summary(
         "contact_shifts_mm": None
         if result.contact_shifts is None
         else [1e3 * float(v) for v in result.contact_shifts],
+        "contact_coords_mm": None
+        if result.contact_coords is None
+        else [[1e3 * float(v) for v in row] for row in result.contact_coords],
+        "contact_spread_mm": None
+        if result.contact_spread is None
+        else [[1e3 * float(v) for v in row] for row in result.contact_spread],
         "failed_solves": result.failed_solves,
         "seconds_per_iteration": result.seconds_per_iteration,
         "seconds_per_tracking_step": result.seconds_per_tracking_step,

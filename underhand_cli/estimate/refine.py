@@ -27,7 +27,7 @@ use the hand with the fitted contacts (:attr:`RefineResult.model`).
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import TYPE_CHECKING
 
 import numpy as np
@@ -75,6 +75,10 @@ class RefineResult:
             distal link, towards the tip positive (None unless estimated).
         model: The motion model of the fitted hand (the input model unless contacts or
             stiffness were estimated): the one :attr:`trajectory` follows.
+        fixed_cost: The cost of the best fit with the hand file's contacts (the first
+            pass), whatever the second pass found.
+        free_cost: The cost of the best fit with each finger's contact fitted too (the
+            second pass), or None when it did not run.
     """
 
     trajectory: FloatArray
@@ -85,6 +89,8 @@ class RefineResult:
     stiffness_ratio: float | None = None
     contact_shifts: FloatArray | None = None
     model: MotionModel | None = None
+    fixed_cost: float | None = None
+    free_cost: float | None = None
 
 
 def contact_shift_bounds(model: MotionModel) -> tuple[FloatArray, FloatArray]:
@@ -261,6 +267,7 @@ def refine_configuration(
     initial_starts: FloatArray | None = None,
     step: float = 1e-5,
     max_nfev: int = 50,
+    check_contacts: bool = False,
 ) -> RefineResult | None:
     """Refine the configuration from each start ``(m, n)``; the best fit wins.
 
@@ -273,7 +280,8 @@ def refine_configuration(
     noise is not differenced. With ``settings.estimate_stiffness`` the log of the spring
     ratio ``k_d / k_p`` is a further unknown (paper sec. 7.2 names the spring constants as
     the main error source). Returns None if no start gives a rollout whose motion solves all
-    succeed.
+    succeed. With ``check_contacts`` the second pass (contacts fitted) also runs when
+    ``settings.estimate_contacts`` is off, for :attr:`RefineResult.free_cost` alone.
     """
     # Bounds: the prior box (which contains every fingertip grasp) widened by REFINE_MARGIN,
     # within the joint limits; it keeps the fit off the far branches (crossed fingers).
@@ -409,14 +417,24 @@ def refine_configuration(
         fitted = fit_from(np.concatenate([c0, np.zeros(6 + int(fit_ratio))]), base, c0)
         if fitted is not None and (best is None or fitted[0].cost < best.cost):
             best, best_x = fitted[0], (fitted[1], base)
+    if best is None:
+        return None
+    fixed_cost = best.cost
+    free_cost: float | None = None
     # Second pass: where the fingers touch, from the best first-pass fit (its optimum and
-    # offset guess), each contact shift started at each of CONTACT_SHIFT_STARTS_M.
-    if settings.estimate_contacts and best is not None and best_x is not None:
+    # offset guess), each contact shift started at each of CONTACT_SHIFT_STARTS_M. It runs
+    # for the contact check too (``check_contacts``) when its result is not kept.
+    if (settings.estimate_contacts or check_contacts) and best_x is not None:
         x_first, base = best_x
         x_first = np.concatenate([best.trajectory[0], x_first[n:]])  # settled onto G(c, 0)
+        free: RefineResult | None = None
         for v in CONTACT_SHIFT_STARTS_M:
             shifts = np.clip(np.full(F, v), shift_lo, shift_hi)
             fitted = fit_from(np.concatenate([x_first, shifts]), base, best.start)
-            if fitted is not None and fitted[0].cost < best.cost:
-                best = fitted[0]
-    return best
+            if fitted is not None and (free is None or fitted[0].cost < free.cost):
+                free = fitted[0]
+        if free is not None:
+            free_cost = min(free.cost, fixed_cost)
+            if settings.estimate_contacts and free.cost < best.cost:
+                best = free
+    return replace(best, fixed_cost=fixed_cost, free_cost=free_cost)

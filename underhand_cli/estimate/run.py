@@ -10,13 +10,14 @@ import numpy as np
 import numpy.typing as npt
 
 from underhand_cli.estimate.filter import ParticleFilter, StepReport
-from underhand_cli.estimate.fit import ModelFit, model_fit, trajectory_cost
+from underhand_cli.estimate.fit import ContactTest, ModelFit, model_fit, trajectory_cost
 from underhand_cli.estimate.settings import EstimatorSettings
 from underhand_cli.logio.session import Session
 from underhand_cli.model.motion import MotionModel
 
 __all__ = [
     "EstimateResult",
+    "contact_model",
     "run_estimator",
 ]
 
@@ -53,6 +54,12 @@ class EstimateResult:
         fit: The model-fit report of the final estimate (:mod:`underhand_cli.estimate.fit`).
         contact_shifts: ``(F,) m`` or None: each finger's contact shift along its distal link
             that the refinement fitted (``estimate_contacts``).
+        contact_coords: ``(F, 2) m`` or None: the filter's estimate of each finger's contact
+            coordinates ``(s, w)`` (``contact_state``; :mod:`underhand_cli.model.contacts`).
+        contact_spread: ``(F, 2) m`` or None: their spread.
+        fixed_contacts_cost: The refinement's best cost with the hand's contacts held
+            (:attr:`RefineResult.fixed_cost`), or None.
+        free_contacts_cost: Its best cost with each finger's contact fitted too, or None.
     """
 
     reports: list[StepReport]
@@ -77,6 +84,10 @@ class EstimateResult:
     refinement_kept: bool = False
     fit: ModelFit | None = None
     contact_shifts: FloatArray | None = None
+    contact_coords: FloatArray | None = None
+    contact_spread: FloatArray | None = None
+    fixed_contacts_cost: float | None = None
+    free_contacts_cost: float | None = None
 
     @property
     def final_config(self) -> FloatArray:
@@ -132,9 +143,15 @@ def run_estimator(
             report = replace(report, contacts_sample=report.contacts_sample[:0].copy())
         reports.append(report)
     mean, spread = pf.estimate()
+    contact = pf.contact_estimate()
+    if contact is not None:
+        # The hand with its contacts where the filter found them: the refinement and the
+        # filter's own fit run on it (each finger's contacts held there).
+        model = contact_model(model, contact[0])
     refined_config = refined_traj = cost = rms = None
     stiffness_ratio: float | None = None
     contact_shifts: FloatArray | None = None
+    fixed_contacts_cost = free_contacts_cost = None
     refined_model = model  # the hand the refined trajectory follows (fitted contacts)
     if settings.refine and session.n_observed >= 2:
         from underhand_cli.estimate.refine import refine_configuration, screen_starts
@@ -162,9 +179,16 @@ def run_estimator(
                 states=settings.refine_screen_states,
             )
         fit = refine_configuration(
-            model, session, starts, settings, start_states=states, initial_starts=screened
+            model,
+            session,
+            starts,
+            settings,
+            start_states=states,
+            initial_starts=screened,
+            check_contacts=True,
         )
         if fit is not None:
+            fixed_contacts_cost, free_contacts_cost = fit.fixed_cost, fit.free_cost
             refined_traj, cost, rms = fit.trajectory, fit.cost, fit.rms
             refined_config = refined_traj[-1]
             stiffness_ratio = fit.stiffness_ratio
@@ -186,8 +210,20 @@ def run_estimator(
     kept = refined_cost is not None and (filter_cost is None or refined_cost < filter_cost)
     final_traj = refined_traj if kept else filter_traj
     final_model = refined_model if kept else model
+    test = None
+    if fixed_contacts_cost is not None and free_contacts_cost is not None:
+        test = ContactTest.of(fixed_contacts_cost, free_contacts_cost, model.hand.n_fingers)
     fit_report = (
-        model_fit(final_model, model.hand, final_traj, session, sp, sr)
+        model_fit(
+            final_model,
+            model.hand,
+            final_traj,
+            session,
+            sp,
+            sr,
+            contact_test=test,
+            holds_contacts=final_model is model,
+        )
         if final_traj is not None
         else None
     )
@@ -214,4 +250,16 @@ def run_estimator(
         refinement_kept=bool(kept),
         fit=fit_report,
         contact_shifts=contact_shifts,
+        contact_coords=None if contact is None else contact[0],
+        contact_spread=None if contact is None else contact[1],
+        fixed_contacts_cost=fixed_contacts_cost,
+        free_contacts_cost=free_contacts_cost,
     )
+
+
+def contact_model(model: MotionModel, coords: FloatArray) -> MotionModel:
+    """The motion model of ``model``'s hand with every finger's contacts at ``coords``
+    ``(F, 2) m`` (:mod:`underhand_cli.model.contacts`), same settings and backend."""
+    local = model.profile.contacts(np.asarray(coords, dtype=np.float64)[None])[0]
+    hand = model.hand.with_contact_offsets(local - model.arrays.contact_local)
+    return MotionModel(hand, backend=model.backend, settings=model.settings)

@@ -57,6 +57,18 @@ class EstimatorSettings:
         estimate_contacts: Also estimate, in the refinement, where each finger touches the
             object: a shift of its contact point along its distal link
             (``docs/estimator.md``, "Refinement").
+        contact_state: Carry each finger's contact coordinates ``(s, w)`` in the particles
+            (:mod:`underhand_cli.model.contacts`): the prior spans the whole pad and flat
+            and ``contact_lateral_m`` either side of the hand file's lateral place;
+            False: every particle holds the hand file's contacts (the paper's model).
+        rolling: With ``contact_state``, the contacts roll without slip after each step
+            (:func:`~underhand_cli.model.contacts.roll`). Off by default: measured on the
+            simulated rolling hand it made the estimate worse than contacts held in the
+            state (``docs/estimator.md``, "Contacts in the state").
+        contact_lateral_m: Half-width of the prior of each contact's lateral place, m.
+        contact_roughening_floor: Minimum roughening std of a contact coordinate, m.
+        object_shape: The object's shape where it touches (``cylinder:0.035``,
+            ``sphere:0.04``, a preset such as ``C``), for the rolling law; None: a flat face.
     """
 
     particles: int = 10_000
@@ -80,6 +92,11 @@ class EstimatorSettings:
     refine_screen_states: int = 100
     estimate_stiffness: bool = False
     estimate_contacts: bool = True
+    contact_state: bool = False
+    rolling: bool = False
+    contact_lateral_m: float = 0.012
+    contact_roughening_floor: float = 1e-4
+    object_shape: str | None = None
 
     def validate(self) -> None:
         """Raise :class:`UsageError` for settings that cannot work."""
@@ -103,3 +120,11 @@ class EstimatorSettings:
             value = getattr(self, name)
             if not 0 < value <= 1:
                 raise UsageError(f"{name} must be in (0, 1], found {value}")
+        for name in ("contact_lateral_m", "contact_roughening_floor"):
+            value = getattr(self, name)
+            if not (np.isfinite(value) and value >= 0):
+                raise UsageError(f"{name} must be a number >= 0, found {value}")
+        if self.object_shape is not None:
+            from underhand_cli.model.objects import parse_object
+
+            parse_object(self.object_shape)

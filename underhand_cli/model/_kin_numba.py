@@ -50,19 +50,21 @@ _PER_THREAD = 4096
 @numba.njit(inline="always", **_JIT)
 def _frame(c, i, bases, flex, axes, lp, local, finger, p, R, t):  # type: ignore[no-untyped-def]
     """The grasp frame of hypothesis ``i`` of ``c`` into ``R (3, 3)``, ``t (3,)``; ``p``
-    ``(3, 3)`` scratch (the three contacts)."""
+    ``(3, 3)`` scratch (the three contacts); ``local`` ``(1 or N, C, 3)``: the contacts in
+    their distal-link frames, of every hypothesis or one row for all."""
+    li = i if local.shape[0] > 1 else 0
     for j in range(3):
         f = finger[j]
         tp = c[i, 2 * f]
         phi = tp + c[i, 2 * f + 1]
         sf = math.sin(phi)
         cf = math.cos(phi)
-        along = local[j, 0]
-        inward = local[j, 1]
+        along = local[li, j, 0]
+        inward = local[li, j, 1]
         X = lp[f] * math.sin(tp) + along * sf + inward * cf
         Z = lp[f] * math.cos(tp) + along * cf - inward * sf
         for a in range(3):
-            p[j, a] = bases[f, a] + X * flex[f, a] + local[j, 2] * axes[f, a]
+            p[j, a] = bases[f, a] + X * flex[f, a] + local[li, j, 2] * axes[f, a]
         p[j, 2] += Z
     rx0 = p[1, 0] - p[0, 0]
     rx1 = p[1, 1] - p[0, 1]
@@ -94,28 +96,30 @@ def _frame(c, i, bases, flex, axes, lp, local, finger, p, R, t):  # type: ignore
         t[a] = (p[0, a] + p[1, a] + p[2, a]) / 3.0
 
 
-def _geometry(arrays: HandArrays) -> tuple[FloatArray, ...]:
-    """The hand arrays the kernels read, contiguous (bases, flex, axes, lp, local, finger)."""
+def _geometry(arrays: HandArrays, local: FloatArray | None) -> tuple[FloatArray, ...]:
+    """The hand arrays the kernels read, contiguous (bases, flex, axes, lp, local, finger);
+    ``local`` ``(N, C, 3)``: per-hypothesis contacts (default the hand file's, one row)."""
+    contacts = arrays.contact_local[None] if local is None else local
     return tuple(
-        np.ascontiguousarray(a)
+        np.ascontiguousarray(a, dtype=a.dtype)
         for a in (
             arrays.bases,
             arrays.flex,
             arrays.axes,
             arrays.lp,
-            arrays.contact_local,
+            np.asarray(contacts, dtype=np.float64),
             arrays.contact_finger,
         )
     )
 
 
-def grasp_frames_numba(arrays: HandArrays, c: FloatArray) -> Pose:
+def grasp_frames_numba(arrays: HandArrays, c: FloatArray, local: FloatArray | None = None) -> Pose:
     """``T_palm_grasp`` for configurations ``c (N, n_joints) float64, rad``.
 
     Same contract as :func:`underhand_cli.model.kinematics.grasp_frames`: ``R (N, 3, 3)``,
-    ``t (N, 3) m``, palm frame.
+    ``t (N, 3) m``, palm frame; ``local`` ``(N, C, 3) m``: per-hypothesis contacts.
     """
-    return _run_terms(arrays, c, None, None, 1.0, 1.0)[1]
+    return _run_terms(arrays, c, None, None, 1.0, 1.0, local)[1]
 
 
 @numba.njit(**_JIT)
@@ -216,6 +220,7 @@ def _run_terms(
     obs: Pose | None,
     sp: float,
     sr: float,
+    local: FloatArray | None = None,
 ) -> tuple[FloatArray, Pose]:
     """:func:`_pom_terms` over ``c``: the grasp frames (no ``obs``), the anchor of ``obs``
     (no ``anchor``) or the chi-square and the anchor; returns ``(chi2, poses)``."""
@@ -233,7 +238,7 @@ def _run_terms(
     if obs is not None:
         oR = np.ascontiguousarray(np.reshape(obs.R, (3, 3)), dtype=np.float64)
         ot = np.ascontiguousarray(np.reshape(obs.t, (3,)), dtype=np.float64)
-    args = (*_geometry(arrays), mR, mt, oR, ot, 1.0 / sp**2, 1.0 / sr**2, mode)
+    args = (*_geometry(arrays, local), mR, mt, oR, ot, 1.0 / sp**2, 1.0 / sr**2, mode)
     out = (out_chi2, out_R, out_t)
     workers = max(1, min(numba.get_num_threads(), N // _PER_THREAD))
     if workers == 1:
@@ -247,14 +252,17 @@ def _run_terms(
     return out_chi2, Pose(out_R, out_t)
 
 
-def pom_in_grasp_numba(arrays: HandArrays, c: FloatArray, obs: Pose) -> Pose:
+def pom_in_grasp_numba(
+    arrays: HandArrays, c: FloatArray, obs: Pose, local: FloatArray | None = None
+) -> Pose:
     """``T_grasp_pom = inv(G(c)) f`` per hypothesis: ``R (N, 3, 3)``, ``t (N, 3) m``.
 
     Args:
         c: ``(N, n_joints) float64, rad``.
         obs: The observed ``T_palm_pom``, ``R (3, 3)``, ``t (3,) m``.
+        local: ``(N, C, 3) m``: per-hypothesis contacts (default the hand file's).
     """
-    return _run_terms(arrays, c, None, obs, 1.0, 1.0)[1]
+    return _run_terms(arrays, c, None, obs, 1.0, 1.0, local)[1]
 
 
 def pom_chi2_numba(
@@ -264,6 +272,7 @@ def pom_chi2_numba(
     obs: Pose,
     sigma_position: float,
     sigma_rotation: float,
+    local: FloatArray | None = None,
 ) -> tuple[FloatArray, Pose]:
     """``(N,) float64``: ``|dp|^2 / sigma_p^2 + theta^2 / sigma_r^2`` per hypothesis, and
     the anchor of ``obs`` (:func:`pom_in_grasp_numba`, from the same grasp frames).
@@ -274,7 +283,8 @@ def pom_chi2_numba(
         pom_in_grasp: ``T_grasp_pom`` per hypothesis, ``R (N, 3, 3)``, ``t (N, 3) m``.
         obs: The observed ``T_palm_pom``, ``R (3, 3)``, ``t (3,) m``.
         sigma_position: m. sigma_rotation: rad.
+        local: ``(N, C, 3) m``: per-hypothesis contacts (default the hand file's).
 
     A non-finite input gives a non-finite entry (the caller maps it to weight 0).
     """
-    return _run_terms(arrays, c, pom_in_grasp, obs, sigma_position, sigma_rotation)
+    return _run_terms(arrays, c, pom_in_grasp, obs, sigma_position, sigma_rotation, local)

@@ -227,8 +227,11 @@ def _kink_limit(c, c0, dc, s0, du, frac, jlo, jhi, par, fac):  # type: ignore[no
 @numba.njit(**_JIT_INLINE)
 def _io_views(region, F, P):  # type: ignore[no-untyped-def]
     """The first views of one thread's scratch ``region``, a hypothesis's input and output:
-    ``c0`` (2F), ``du`` (F), ``s_in`` (F), the result ``c`` (2F) and its tensions ``tens``
-    (F), and the offset after them. :func:`_carve` lays out the rest after these."""
+    ``c0`` (2F), ``du`` (F), ``s_in`` (F), its contact centres ``qc`` (3F: the proximal
+    pivot moved along the joint axis by the centre's lateral coordinate), ``cx``, ``cy``
+    (F each: their along and inward coordinates in the distal-link frame), the result ``c``
+    (2F) and its tensions ``tens`` (F), and the offset after them. :func:`_carve` lays out
+    the rest after these."""
     n = 2 * F
     off = 0
     c0 = numba.carray(_address(region, off), n)  # type: ignore[call-arg]
@@ -237,22 +240,28 @@ def _io_views(region, F, P):  # type: ignore[no-untyped-def]
     off += F
     s_in = numba.carray(_address(region, off), F)  # type: ignore[call-arg]
     off += F
+    qc = numba.carray(_address(region, off), 3 * F)  # type: ignore[call-arg]
+    off += 3 * F
+    cx = numba.carray(_address(region, off), F)  # type: ignore[call-arg]
+    off += F
+    cy = numba.carray(_address(region, off), F)  # type: ignore[call-arg]
+    off += F
     c = numba.carray(_address(region, off), n)  # type: ignore[call-arg]
     off += n
     tens = numba.carray(_address(region, off), F)  # type: ignore[call-arg]
     off += F
-    return c0, du, s_in, c, tens, off
+    return (c0, du, s_in, qc, cx, cy), c, tens, off
 
 
 @numba.njit(**_JIT_INLINE)
 def _carve(region, F, P):  # type: ignore[no-untyped-def]
-    """The views of one thread's scratch ``region``: ``(c0, du, s_in)``, the state and
+    """The views of one thread's scratch ``region``: ``(c0, du, s_in, qc, cx, cy)``, the state and
     term arrays ``ws1``, the linear-algebra arrays ``ws2``, and the length used (which
     :func:`_scratch_size` must match)."""
     n = 2 * F
     m = n + P
     nu = F + P
-    c0, du, s_in, c, tens, off = _io_views(region, F, P)
+    io, c, tens, off = _io_views(region, F, P)
     lam = numba.carray(_address(region, off), P)  # type: ignore[call-arg]
     off += P
     lam0 = numba.carray(_address(region, off), P)  # type: ignore[call-arg]
@@ -305,7 +314,7 @@ def _carve(region, F, P):  # type: ignore[no-untyped-def]
     off += max(n, nu)
     ws1 = (c, lam, lam0, s0, tens, d, q, J, kin, gram, ab, h, As, he)
     ws2 = (H, L, Dv, B, S, t, K, R, rhs, E, e, G, gv)
-    return (c0, du, s_in), ws1, ws2, off
+    return io, ws1, ws2, off
 
 
 # The terms as separate (not inlined) functions, for the once-per-hypothesis evaluations of
@@ -327,13 +336,13 @@ def _newton_iteration(region, geom, par, frac, first):  # type: ignore[no-untype
     A separate (not inlined) function with few arguments: the terms, the Hessian and the
     KKT solve are inlined here once each, where inlining each twice into one large
     function was most of the kernel's compile time; one call per iteration costs little."""
-    qc, flex, lp, cx, cy, pf, pg, jlo, jhi, jrest = geom
+    flex, lp, pf, pg, jlo, jhi, jrest = geom
     r0, r1, kp, kd, kt, rm, tol_h, tol_g, max_step, _jump_check, k_stop, one_sided = par
     F = len(lp)
     P = len(pf)
     n = 2 * F
     io, ws1, ws2, _ = _carve(region, F, P)
-    c0, du, _s_in = io
+    c0, du, _s_in, qc, cx, cy = io
     c, lam, _lam0, s0, _tens, d, q, J, kin, gram, ab, h, As, he = ws1
     H, L, Dv, B, S, t, K, _R, rhs, _E, _e, _G, _gv = ws2
     if not first:
@@ -410,7 +419,7 @@ def _solve_one(region, geom, par, ipar):  # type: ignore[no-untyped-def]
     ``k_stop`` > 0 turns the joint stops on (a one-sided penalty
     ``1/2 k_stop max(0, lo - theta, theta - hi)^2`` per joint); ``one_sided`` 1.0 makes the
     tendons one-sided (tension ``k_t max(s, 0)``)."""
-    qc, flex, lp, cx, cy, pf, pg, _jlo, _jhi, jrest = geom
+    flex, lp, pf, pg, _jlo, _jhi, jrest = geom
     r0, r1, kp, kd, kt, rm, _tol_h, _tol_g, _max_step, jump_check, _k_stop, _one_sided = par
     max_iter, substeps, use_s = ipar
     F = len(lp)
@@ -419,7 +428,7 @@ def _solve_one(region, geom, par, ipar):  # type: ignore[no-untyped-def]
     io, ws1, ws2, used = _carve(region, F, P)
     if used != region.shape[0]:
         raise AssertionError("scratch layout out of step with _scratch_size")
-    c0, du, s_in = io
+    c0, du, s_in, qc, cx, cy = io
     c, lam, lam0, s0, tens, d, q, J, kin, gram, ab, h, As, he = ws1
     H, _L, Dv, _B, _S, t, _K, R, rhs, E, e, G, gv = ws2
     for i in range(n):

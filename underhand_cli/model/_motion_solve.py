@@ -36,7 +36,7 @@ def _scratch_size(F, P):  # type: ignore[no-untyped-def]
     n = 2 * F
     m = n + P
     nu = F + P
-    state = 2 * n + 4 * F + 2 * P  # c0, c; du, s_in, s0, tens; lam, lam0
+    state = 2 * n + 9 * F + 2 * P  # c0, c; du, s_in, s0, tens; qc, cx, cy; lam, lam0
     terms = 2 * P + 16 * F + 8 * P + 3 * F  # d; q, J, kin, gram; ab, h, As; he
     linalg = 3 * n * n + 2 * n + n * (P + 1) + P * P + max(n, P) + m * m + m  # H, L, R .. rhs
     equil = max(F * P, n * nu) + max(F, nu) + max(P * P, nu * nu) + max(n, nu)  # E, e, G, gv
@@ -70,7 +70,7 @@ def _claim(typingctx, counter):  # type: ignore[no-untyped-def]
 
 @numba.njit(nogil=True, **_JIT)
 def _solve_chunks(  # type: ignore[no-untyped-def]
-    c0s, dus, s_ins, geom, par, ipar, out_c, out_ok, out_it, out_t, buf, off, counter, n_chunks
+    c0s, dus, s_ins, cen, geom, par, ipar, out_c, out_ok, out_it, out_t, buf, off, counter, n_chunks
 ):
     """The work of one thread: claim chunks of the hypotheses from the shared ``counter``
     until none are left (dynamic load balance: a thread slowed down by another process on
@@ -78,9 +78,10 @@ def _solve_chunks(  # type: ignore[no-untyped-def]
     scratch arrays carved out of ``buf[off:]``. The arrays handed to the per-hypothesis
     solve carry no meminfo, so no reference counting happens per hypothesis. Runs without
     the GIL, on the threads of :func:`_run_threads`. geom, par, ipar: see
-    :func:`_solve_one`."""
-    lp = geom[2]
-    pf = geom[5]
+    :func:`_solve_one`; ``cen`` ``(1 or N, 5F)``: the contact centres (``qc``, ``cx``,
+    ``cy`` of :func:`_io_views`) of every hypothesis, or one row for all."""
+    lp = geom[1]
+    pf = geom[2]
     F = len(lp)
     P = len(pf)
     n = 2 * F
@@ -90,7 +91,13 @@ def _solve_chunks(  # type: ignore[no-untyped-def]
         raise AssertionError("scratch buffer too small")
     region, _ = _view(buf, off, size)
     # Only the input and output views here: carving all thirty cost a second of compilation.
-    c0, du, s_in, c, tens, _ = _io_views(region, F, P)
+    (c0, du, s_in, qc, cx, cy), c, tens, _ = _io_views(region, F, P)
+    each = cen.shape[0] > 1
+    for i in range(3 * F):
+        qc[i] = cen[0, i]
+    for f in range(F):
+        cx[f] = cen[0, 3 * F + f]
+        cy[f] = cen[0, 4 * F + f]
     while True:
         chunk: int = _claim(counter)  # type: ignore[call-arg]
         if chunk >= n_chunks:
@@ -101,6 +108,12 @@ def _solve_chunks(  # type: ignore[no-untyped-def]
             for f in range(F):
                 du[f] = dus[p, f]
                 s_in[f] = s_ins[p, f]
+            if each:
+                for i in range(3 * F):
+                    qc[i] = cen[p, i]
+                for f in range(F):
+                    cx[f] = cen[p, 3 * F + f]
+                    cy[f] = cen[p, 4 * F + f]
             ok, it = _solve_one(region, geom, par, ipar)
             out_ok[p] = ok
             out_it[p] = it
@@ -125,8 +138,10 @@ def solve_numba(
     limits: FloatArray,
     stretch: FloatArray | None = None,
     rest: FloatArray | None = None,
+    centres: FloatArray | None = None,
 ) -> MotionResult:
-    """Numba implementation of G; same contract as :func:`underhand_cli.model.motion.solve_numpy`.
+    """Numba implementation of G; same contract as :func:`underhand_cli.model.motion.solve_numpy`
+    (``centres`` ``(N, F, 3) m``: per-hypothesis contact centres, distal-link frames).
 
     A hypothesis whose rigid distances or equilibrium are degenerate (coincident contact
     centres, a singular equilibrium system) is returned unchanged with ``ok = False`` and
@@ -159,12 +174,21 @@ def solve_numba(
     use_s = stretch is not None
     s_in = np.ascontiguousarray(stretch, dtype=np.float64) if use_s else np.zeros((N, F))
     ipar = (int(settings.max_iterations), int(settings.substeps), 1 if use_s else 0)
+    cl = arrays.centre_local[None] if centres is None else centres  # (1 or N, F, 3)
+    cen = np.ascontiguousarray(
+        np.concatenate(
+            [
+                (arrays.bases + cl[..., 2, None] * arrays.axes).reshape(len(cl), 3 * F),
+                cl[..., 0],
+                cl[..., 1],
+            ],
+            axis=1,
+        ),
+        dtype=np.float64,
+    )
     geom = (
-        _floats(arrays.bases + arrays.centre_local[:, 2, None] * arrays.axes),  # (F*3,)
         _floats(arrays.flex),  # (F*3,)
         _floats(arrays.lp),
-        _floats(arrays.centre_local[:, 0]),
-        _floats(arrays.centre_local[:, 1]),
         tuple(int(i) for i in arrays.pairs[:, 0]),
         tuple(int(i) for i in arrays.pairs[:, 1]),
         _floats(limits[:, 0]),
@@ -181,13 +205,15 @@ def solve_numba(
         # a hand shape also runs here, so that numba compiles (or loads) the kernels in
         # this thread, not in a pool thread while the others wait for its compiler lock.
         _COMPILED.add(shape)
-        _solve_chunks(c0, du, s_in, geom, par, ipar, *out, buf, 0, np.zeros(1, np.int64), 1)
+        _solve_chunks(c0, du, s_in, cen, geom, par, ipar, *out, buf, 0, np.zeros(1, np.int64), 1)
     else:
         counter = np.zeros(1, dtype=np.int64)  # chunks claimed so far
         n_chunks = max(n_workers, -(-N // _CHUNK))
 
         def work(w: int) -> None:
-            _solve_chunks(c0, du, s_in, geom, par, ipar, *out, buf, w * stride, counter, n_chunks)
+            _solve_chunks(
+                c0, du, s_in, cen, geom, par, ipar, *out, buf, w * stride, counter, n_chunks
+            )
 
         _run_threads(n_workers, work)
     return MotionResult(c=out_c, ok=out_ok, iterations=out_it, tension=out_t)

@@ -126,26 +126,42 @@ def planar_terms(
 
 
 def _points(arrays: HandArrays, c: FloatArray, local: FloatArray, finger: IntArray) -> FloatArray:
+    """Palm-frame points ``(N, K, 3)`` of distal-link points ``local`` ``(K, 3)`` (or, per
+    hypothesis, ``(N, K, 3)``) on fingers ``finger (K,)``."""
     theta_p = c[:, 2 * finger]
     theta_d = c[:, 2 * finger + 1]
-    X, Z, *_ = planar_terms(theta_p, theta_d, arrays.lp[finger], local[:, 0], local[:, 1])
+    X, Z, *_ = planar_terms(theta_p, theta_d, arrays.lp[finger], local[..., 0], local[..., 1])
     return np.asarray(
         arrays.bases[finger]
         + X[..., None] * arrays.flex[finger]
         + Z[..., None] * UP
-        + local[:, 2, None] * arrays.axes[finger],
+        + local[..., 2, None] * arrays.axes[finger],
         dtype=np.float64,
     )
 
 
-def contact_points(arrays: HandArrays, c: FloatArray) -> FloatArray:
-    """Contact points ``(N, C, 3) m`` in the palm frame for configurations ``(N, n_joints)``."""
-    return _points(arrays, c, arrays.contact_local, arrays.contact_finger)
+def contact_points(
+    arrays: HandArrays, c: FloatArray, local: FloatArray | None = None
+) -> FloatArray:
+    """Contact points ``(N, C, 3) m`` in the palm frame for configurations ``(N, n_joints)``;
+    ``local`` ``(N, C, 3) m``: per-hypothesis contacts in their distal-link frames (default
+    the hand file's, :mod:`~underhand_cli.model.contacts`)."""
+    return _points(
+        arrays, c, arrays.contact_local if local is None else local, arrays.contact_finger
+    )
 
 
-def contact_centres(arrays: HandArrays, c: FloatArray) -> FloatArray:
-    """Per-finger contact centres ``(N, F, 3) m``, the points the rigidity acts on."""
-    return _points(arrays, c, arrays.centre_local, np.arange(len(arrays.lp), dtype=np.int64))
+def contact_centres(
+    arrays: HandArrays, c: FloatArray, local: FloatArray | None = None
+) -> FloatArray:
+    """Per-finger contact centres ``(N, F, 3) m``, the points the rigidity acts on;
+    ``local`` ``(N, F, 3) m``: per-hypothesis centres in the distal-link frames."""
+    return _points(
+        arrays,
+        c,
+        arrays.centre_local if local is None else local,
+        np.arange(len(arrays.lp), dtype=np.int64),
+    )
 
 
 def fingertip_markers(hand: HandModel, c: FloatArray) -> FloatArray:
@@ -211,9 +227,10 @@ def contact_normals(hand: HandModel, c: FloatArray) -> FloatArray:
     )
 
 
-def grasp_frames(arrays: HandArrays, c: FloatArray) -> Pose:
-    """The grasp frame ``T_palm_grasp`` of eq. (5) from the first three contacts."""
-    p = contact_points(arrays, c)
+def grasp_frames(arrays: HandArrays, c: FloatArray, local: FloatArray | None = None) -> Pose:
+    """The grasp frame ``T_palm_grasp`` of eq. (5) from the first three contacts (``local``:
+    per-hypothesis contacts, as :func:`contact_points`)."""
+    p = contact_points(arrays, c, local)
     return grasp_frame(p[:, 0], p[:, 1], p[:, 2])
 
 

@@ -46,10 +46,11 @@ import numpy as np
 import numpy.typing as npt
 
 from underhand_cli.errors import MotionModelError
+from underhand_cli.model.contacts import ContactProfile, ObjectSurface, contact_profile, roll
 from underhand_cli.model.hand import UP, HandModel
 from underhand_cli.model.kinematics import HandArrays, grasp_frames, hand_arrays, planar_terms
 from underhand_cli.model.types import MotionResult, SolverSettings
-from underhand_cli.se3 import Pose, compose, invert
+from underhand_cli.se3 import Pose, compose, invert, rotvec_from_matrix
 
 __all__ = [
     "MotionModel",
@@ -69,18 +70,21 @@ class _Terms:
     dist: FloatArray  # (N, P) m: current distances
 
 
-def _constraint_terms(arrays: HandArrays, c: FloatArray, d: FloatArray) -> _Terms:
-    """Rigidity constraints ``h_k = (|q_f - q_g|^2 - d_k^2) / (2 d_k)`` and derivatives."""
+def _constraint_terms(
+    arrays: HandArrays, c: FloatArray, d: FloatArray, centres: FloatArray | None = None
+) -> _Terms:
+    """Rigidity constraints ``h_k = (|q_f - q_g|^2 - d_k^2) / (2 d_k)`` and derivatives;
+    ``centres`` ``(N, F, 3) m``: per-hypothesis contact centres, distal-link frames (default
+    the hand file's)."""
     N, n = c.shape
     tp, td = c[:, 0::2], c[:, 1::2]
-    X, Z, dX, dZ, d2X, d2Z = planar_terms(
-        tp, td, arrays.lp, arrays.centre_local[:, 0], arrays.centre_local[:, 1]
-    )
+    cl = arrays.centre_local if centres is None else centres
+    X, Z, dX, dZ, d2X, d2Z = planar_terms(tp, td, arrays.lp, cl[..., 0], cl[..., 1])
     q = (
         arrays.bases
         + X[..., None] * arrays.flex
         + Z[..., None] * UP
-        + arrays.centre_local[:, 2, None] * arrays.axes
+        + cl[..., 2, None] * arrays.axes
     )  # (N, F, 3)
     J = (
         arrays.flex[None, :, :, None] * dX[:, :, None, :]
@@ -116,23 +120,29 @@ def _constraint_terms(arrays: HandArrays, c: FloatArray, d: FloatArray) -> _Term
     return _Terms(h=h, A=A, Hc=Hc, dist=dist)
 
 
-def _pair_distances(arrays: HandArrays, c: FloatArray) -> FloatArray:
+def _pair_distances(
+    arrays: HandArrays, c: FloatArray, centres: FloatArray | None = None
+) -> FloatArray:
     from underhand_cli.model.kinematics import contact_centres
 
-    q = contact_centres(arrays, c)
+    q = contact_centres(arrays, c, centres)
     f, g = arrays.pairs[:, 0], arrays.pairs[:, 1]
     return np.asarray(np.linalg.norm(q[:, f] - q[:, g], axis=-1), dtype=np.float64)
 
 
 def _equilibrium_numpy(
-    arrays: HandArrays, c: FloatArray, rest: FloatArray | None = None
+    arrays: HandArrays,
+    c: FloatArray,
+    rest: FloatArray | None = None,
+    centres: FloatArray | None = None,
 ) -> tuple[FloatArray, FloatArray]:
     """Tensions ``(N, F) N`` and multipliers ``(N, P)`` that make ``c`` stationary (springs
-    neutral at ``rest``, ``(n,) rad``, default 0)."""
+    neutral at ``rest``, ``(n,) rad``, default 0; contacts at ``centres``, as
+    :func:`_constraint_terms`)."""
     N, n = c.shape
     F, P = len(arrays.lp), len(arrays.pairs)
-    d = _pair_distances(arrays, c)
-    A = _constraint_terms(arrays, c, d).A
+    d = _pair_distances(arrays, c, centres)
+    A = _constraint_terms(arrays, c, d, centres).A
     M = np.zeros((N, n, F + P))
     for f in range(F):
         M[:, 2 * f, f] = -arrays.radii[0]
@@ -226,12 +236,14 @@ def solve_numpy(
     limits: FloatArray | None = None,
     stretch: FloatArray | None = None,
     rest: FloatArray | None = None,
+    centres: FloatArray | None = None,
 ) -> MotionResult:
     """Batched numpy reference of G (no sub-step retry, used by tests).
 
     ``limits`` ``(n, 2) rad``: the joint stops (none by default); ``stretch`` ``(N, F) m``:
     the tendon stretch at ``c0`` (default, and where NaN: the equilibrium one); ``rest``
-    ``(n,) rad``: the springs' neutral angles (default 0).
+    ``(n,) rad``: the springs' neutral angles (default 0); ``centres`` ``(N, F, 3) m``: each
+    hypothesis' contact centres in the distal-link frames (default the hand file's).
     """
     if limits is None:
         limits = np.tile([[-np.inf, np.inf]], (c0.shape[1], 1))
@@ -239,7 +251,7 @@ def solve_numpy(
         rest = np.zeros(c0.shape[1])
     N, n = c0.shape
     F, P = len(arrays.lp), len(arrays.pairs)
-    d = _pair_distances(arrays, c0)
+    d = _pair_distances(arrays, c0, centres)
     degenerate = np.any(d < 1e-9, axis=1)  # coinciding contact centres: no rigid grasp
     if np.any(degenerate):
         if np.all(degenerate):
@@ -248,12 +260,16 @@ def solve_numpy(
                 c=c0.copy(), ok=~degenerate, iterations=zeros, tension=np.zeros((N, F))
             )
         # Solve the good rows with placeholders (a good row) in the degenerate ones.
-        c_safe = np.where(degenerate[:, None], c0[np.flatnonzero(~degenerate)[0]], c0)
+        good = np.flatnonzero(~degenerate)[0]
+        c_safe = np.where(degenerate[:, None], c0[good], c0)
         s_safe = None
         if stretch is not None:
-            s_safe = np.where(degenerate[:, None], stretch[np.flatnonzero(~degenerate)[0]], stretch)
+            s_safe = np.where(degenerate[:, None], stretch[good], stretch)
+        cen_safe = None
+        if centres is not None:
+            cen_safe = np.where(degenerate[:, None, None], centres[good], centres)
         inner = solve_numpy(
-            arrays, np.ascontiguousarray(c_safe), du, settings, limits, s_safe, rest
+            arrays, np.ascontiguousarray(c_safe), du, settings, limits, s_safe, rest, cen_safe
         )
         ok = inner.ok & ~degenerate
         return MotionResult(
@@ -262,7 +278,7 @@ def solve_numpy(
             iterations=inner.iterations,
             tension=np.where(ok[:, None], inner.tension, 0.0),
         )
-    tension0, lam = _equilibrium_numpy(arrays, c0, rest)
+    tension0, lam = _equilibrium_numpy(arrays, c0, rest, centres)
     s0 = tension0 / arrays.k_tendon
     if stretch is not None:
         given = np.asarray(stretch, dtype=np.float64)
@@ -277,7 +293,7 @@ def solve_numpy(
     done = np.zeros(N, dtype=bool)
     iterations = np.zeros(N, dtype=np.int64)
     for _ in range(settings.max_iterations):
-        terms = _constraint_terms(arrays, c, d)
+        terms = _constraint_terms(arrays, c, d, centres)
         dth = (c - c0).reshape(N, F, 2)
         s = s0 + arrays.spool_radius * du - dth @ r
         grad, HEc = _energy_terms(arrays, c, s, limits, settings, rest)
@@ -309,7 +325,7 @@ def solve_numpy(
         iterations += ~done
     ok = done & np.all(np.isfinite(c), axis=1)
     c_end = np.where(ok[:, None], c, c0)
-    terms = _constraint_terms(arrays, c_end, d)
+    terms = _constraint_terms(arrays, c_end, d, centres)
     s_end = s0 + arrays.spool_radius * du - (c_end - c0).reshape(N, F, 2) @ r
     H = _energy_terms(arrays, c_end, s_end, limits, settings, rest)[1] + np.einsum(
         "np,npij->nij", lam, terms.Hc
@@ -345,6 +361,7 @@ class MotionModel:
         self.arrays = hand_arrays(hand)
         self.backend = backend
         self.settings = settings or SolverSettings()
+        self._profile: ContactProfile | None = None
 
     @property
     def n_joints(self) -> int:
@@ -372,8 +389,31 @@ class MotionModel:
             raise MotionModelError("configurations and motor steps must be finite")
         return c, du
 
+    @property
+    def profile(self) -> ContactProfile:
+        """The fingers' contact curves (:mod:`~underhand_cli.model.contacts`)."""
+        if self._profile is None:
+            self._profile = contact_profile(self.hand)
+        return self._profile
+
+    def _centres(self, contacts: FloatArray | None, N: int) -> FloatArray | None:
+        """Per-hypothesis contact centres ``(N, F, 3)`` of contact coordinates, or None."""
+        if contacts is None:
+            return None
+        return np.ascontiguousarray(self.profile.centres(self.profile.check(contacts, N)))
+
+    def contact_locals(self, contacts: FloatArray | None, N: int) -> FloatArray | None:
+        """Per-hypothesis contacts ``(N, C, 3)`` of contact coordinates, or None."""
+        if contacts is None:
+            return None
+        return np.ascontiguousarray(self.profile.contacts(self.profile.check(contacts, N)))
+
     def step(
-        self, c: FloatArray, du: FloatArray, stretch: FloatArray | None = None
+        self,
+        c: FloatArray,
+        du: FloatArray,
+        stretch: FloatArray | None = None,
+        contacts: FloatArray | None = None,
     ) -> MotionResult:
         """``G(c, du)``: configurations after the motor step ``du``.
 
@@ -385,8 +425,12 @@ class MotionModel:
                 equilibrium without stops (exact for a configuration off its stops with
                 taut tendons; a joint held by its stop needs the carried stretch). A NaN
                 entry takes that finger's equilibrium stretch.
+            contacts: ``(N, n_fingers, 2) float64, m``: each hypothesis' contact
+                coordinates ``(s, w)`` (:mod:`~underhand_cli.model.contacts`), held during
+                the step; None: the hand file's contacts.
         """
         c, du = self._check(c, du)
+        centres = self._centres(contacts, c.shape[0])
         if stretch is not None:
             stretch = np.require(
                 np.broadcast_to(np.asarray(stretch, dtype=np.float64), du.shape),
@@ -396,10 +440,10 @@ class MotionModel:
                 raise MotionModelError("tendon stretches must be finite or NaN")
         limits, rest = self.hand.joint_limits, self.hand.rest_angles
         if self.backend == "numpy":
-            return solve_numpy(self.arrays, c, du, self.settings, limits, stretch, rest)
+            return solve_numpy(self.arrays, c, du, self.settings, limits, stretch, rest, centres)
         from underhand_cli.model._motion_solve import solve_numba
 
-        return solve_numba(self.arrays, c, du, self.settings, limits, stretch, rest)
+        return solve_numba(self.arrays, c, du, self.settings, limits, stretch, rest, centres)
 
     def stretch(self, result: MotionResult) -> FloatArray:
         """``(N, F) m``: the signed tendon stretch at a step's result (to carry to the next)."""
@@ -420,13 +464,30 @@ class MotionModel:
             self.arrays, np.asarray(c, dtype=np.float64), self.hand.rest_angles
         )[0]
 
-    def grasp_frames(self, c: FloatArray) -> Pose:
-        """``T_palm_grasp`` (eq. 5) for configurations ``(N, n_joints)``."""
+    def grasp_frames(self, c: FloatArray, contacts: FloatArray | None = None) -> Pose:
+        """``T_palm_grasp`` (eq. 5) for configurations ``(N, n_joints)``, with the contacts at
+        ``contacts`` ``(N, n_fingers, 2) m`` (default the hand file's)."""
+        c = np.asarray(c, dtype=np.float64)
+        local = self.contact_locals(contacts, c.shape[0])
         if self.backend == "numpy":
-            return grasp_frames(self.arrays, np.asarray(c, dtype=np.float64))
+            return grasp_frames(self.arrays, c, local)
         from underhand_cli.model._kin_numba import grasp_frames_numba
 
-        return grasp_frames_numba(self.arrays, np.asarray(c, dtype=np.float64))
+        return grasp_frames_numba(self.arrays, c, local)
+
+    def roll(
+        self, c0: FloatArray, c1: FloatArray, contacts: FloatArray, surface: ObjectSurface
+    ) -> FloatArray:
+        """The contacts after the step ``c0 -> c1`` taken with them held at ``contacts``
+        ``(N, n_fingers, 2) m``: each rolls without slip on its finger
+        (:func:`~underhand_cli.model.contacts.roll`); returns ``(N, n_fingers, 2) m``."""
+        c0 = np.asarray(c0, dtype=np.float64)
+        c1 = np.asarray(c1, dtype=np.float64)
+        coords = self.profile.check(contacts, c0.shape[0])
+        g0 = self.grasp_frames(c0, coords)
+        g1 = self.grasp_frames(c1, coords)
+        omega = rotvec_from_matrix(g1.R @ np.swapaxes(g0.R, -1, -2))
+        return roll(self.hand, self.profile, surface, c0, c1, coords, omega)
 
     def predict_pom(self, c_prev: FloatArray, c_new: FloatArray, pom_prev: Pose) -> Pose:
         """Eq. (8): ``f_t = G_t inv(G_{t-1}) f_{t-1}``, all in the palm frame.

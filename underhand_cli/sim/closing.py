@@ -24,10 +24,17 @@ from dataclasses import dataclass
 import numpy as np
 import numpy.typing as npt
 
-from underhand_cli.errors import MotionModelError, UsageError
+from underhand_cli.errors import MotionModelError
 from underhand_cli.model.hand import UP, HandModel
 from underhand_cli.model.kinematics import contact_centres, contact_points, hand_arrays
 from underhand_cli.model.motion import MotionModel
+from underhand_cli.model.objects import (
+    LENGTH_PER_SIZE,
+    OBJECT_PRESETS,
+    SHAPES,
+    GraspObject,
+    parse_object,
+)
 from underhand_cli.se3 import Pose, fit_pose, matrix_from_rotvec
 from underhand_cli.sim.grasps import TAG_DOWN, Grasp
 from underhand_cli.sim.stops import solve_with_stops
@@ -41,81 +48,6 @@ __all__ = [
 ]
 
 FloatArray = npt.NDArray[np.float64]
-
-#: Object shapes: ``SHAPE:SIZE_M`` with SIZE the diameter (cylinder, sphere), the side of the
-#: square cross-section (cuboid) or of the equilateral triangle (prism), m.
-SHAPES = ("cylinder", "sphere", "cuboid", "prism")
-
-#: Length of an extruded object (cylinder, cuboid, prism) along its axis, per unit size.
-LENGTH_PER_SIZE = 1.5
-
-#: Largest object size accepted, m.
-MAX_OBJECT_SIZE_M = 0.2
-
-
-@dataclass(frozen=True)
-class GraspObject:
-    """An object to close the hand on.
-
-    Attributes:
-        shape: One of :data:`SHAPES`.
-        size: Diameter or side, m.
-        name: Preset name (``C``), or ``SHAPE:SIZE`` as given.
-        pom_height: ``(lo, hi)`` m: the tag's height above the grasp frame origin.
-    """
-
-    shape: str
-    size: float
-    name: str = ""
-    pom_height: tuple[float, float] = (0.015, 0.04)
-
-    def to_dict(self) -> dict[str, object]:
-        return {"name": self.name, "shape": self.shape, "size_m": self.size}
-
-
-#: The paper's objects (Fig. 6). THE PAPER GIVES NO SIZES: these are plausible guesses from its
-#: photographs (hand-sized objects a 3-finger fingertip grasp holds), not measurements.
-OBJECT_PRESETS: dict[str, GraspObject] = {
-    "C": GraspObject("cylinder", 0.050, "C", (0.025, 0.04)),
-    "SC": GraspObject("cylinder", 0.050, "SC", (0.01, 0.02)),
-    "TTP": GraspObject("prism", 0.050, "TTP", (0.015, 0.03)),
-    "TP": GraspObject("prism", 0.045, "TP", (0.015, 0.03)),
-    "DC": GraspObject("cylinder", 0.055, "DC", (0.015, 0.035)),
-    "TC": GraspObject("cuboid", 0.020, "TC"),
-    "MC": GraspObject("cuboid", 0.028, "MC"),
-    "LC": GraspObject("cuboid", 0.036, "LC"),
-}
-
-
-def parse_object(text: str) -> GraspObject:
-    """``SHAPE:SIZE_M`` (``cylinder:0.04``) or a preset name (``C``, ``TC``, ...).
-
-    Raises:
-        UsageError: an unknown shape or preset, or a size that is not a positive number of
-            metres.
-    """
-    value = text.strip()
-    if value in OBJECT_PRESETS:
-        return OBJECT_PRESETS[value]
-    shape, sep, size_text = value.partition(":")
-    presets = ", ".join(OBJECT_PRESETS)
-    if not sep:
-        raise UsageError(
-            f"--object: expected SHAPE:SIZE_M (e.g. cylinder:0.04) or one of {presets}, "
-            f"found '{text}'"
-        )
-    if shape not in SHAPES:
-        raise UsageError(f"--object: unknown shape '{shape}': expected one of {', '.join(SHAPES)}")
-    try:
-        size = float(size_text)
-    except ValueError:
-        raise UsageError(f"--object: size '{size_text}' is not a number (metres)") from None
-    if not (math.isfinite(size) and 0.0 < size <= MAX_OBJECT_SIZE_M):
-        raise UsageError(
-            f"--object: size must be in (0, {MAX_OBJECT_SIZE_M:g}] m, found {size_text} "
-            "(sizes are in metres, not millimetres)"
-        )
-    return GraspObject(shape, size, f"{shape}:{size:g}")
 
 
 @dataclass(frozen=True)

@@ -1,0 +1,167 @@
+"""Contacts in the filter's state against the hand file's contacts (issue 22), through the CLI.
+
+Run from the repository root (the estimates use both cores; the lock keeps benchmarks apart)::
+
+    flock /tmp/underhand-bench.lock .venv/bin/python benchmarks/contacts_in_state.py
+    flock /tmp/underhand-bench.lock .venv/bin/python benchmarks/contacts_in_state.py \\
+        --seeds 501 --no-write
+
+For each hand, simulated hand and seed (seeds fixed before the runs, none of them used by the
+tests): ``underhand simulate --hand H --seed S [--contacts rolling]`` (the physical hand,
+``paper`` noise, 40 twiddles, a grasp closed on the hand's default object), then ``underhand
+estimate --json`` at its shipped defaults, and again with ``--contacts-in-state`` (and with
+``--contacts-in-state --rolling``): the filter's and the reported estimate's max joint error
+against the truth, whether the filter converged, its largest spread and the median time of a
+filter iteration. The section goes into ``docs/results.md`` between
+``<!-- contacts-in-state:start -->`` and ``<!-- contacts-in-state:end -->``; ``--no-write``
+only prints.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import statistics
+import subprocess
+import sys
+import tempfile
+from pathlib import Path
+from typing import Any
+
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+
+ROOT = Path(__file__).resolve().parents[1]
+RESULTS = ROOT / "docs" / "results.md"
+SEEDS = (501, 502, 503, 504)
+#: The estimator's variants: name and extra ``estimate`` flags.
+VARIANTS = (
+    ("file contacts (default)", ()),
+    ("--contacts-in-state", ("--contacts-in-state",)),
+    ("--contacts-in-state --rolling", ("--contacts-in-state", "--rolling")),
+)
+SIMULATED = ("fixed", "rolling")
+
+
+def _cli(*args: str) -> dict[str, Any]:
+    exe = str(Path(sys.executable).with_name("underhand"))
+    out = subprocess.run([exe, *args, "--json"], capture_output=True, text=True, check=False)
+    lines = out.stdout.strip().splitlines()
+    if not lines:
+        raise RuntimeError(f"underhand {' '.join(args)} printed nothing: {out.stderr}")
+    data: dict[str, Any] = json.loads(lines[-1])
+    if "error" in data:
+        raise RuntimeError(f"underhand {' '.join(args)}: {data['error']}")
+    return data
+
+
+def run(seeds: tuple[int, ...], hands: tuple[str, ...]) -> list[dict[str, Any]]:
+    rows = []
+    with tempfile.TemporaryDirectory() as tmp:
+        for hand in hands:
+            for simulated in SIMULATED:
+                for seed in seeds:
+                    log = f"{tmp}/{hand}_{simulated}_{seed}.mcap"
+                    _cli("simulate", "--hand", hand, "--seed", str(seed), "--contacts",
+                         simulated, "-o", log)  # fmt: skip
+                    for name, flags in VARIANTS:
+                        est = _cli("estimate", log, *flags)
+                        row = {
+                            "hand": hand,
+                            "simulated": simulated,
+                            "seed": seed,
+                            "variant": name,
+                            "filter_error": est["filter_max_joint_error_rad"],
+                            "error": est["max_joint_error_rad"],
+                            "source": est["final_source"],
+                            "converged": est["converged"],
+                            "spread": max(est["final_spread"]),
+                            "seconds_per_iteration": est["seconds_per_iteration"],
+                            "contacts_mm": est.get("contact_coords_mm"),
+                        }
+                        rows.append(row)
+                        print(json.dumps(row), flush=True)
+    return rows
+
+
+def _median(values: list[float | None]) -> str:
+    got = [v for v in values if v is not None]
+    return "—" if not got else f"{statistics.median(got):.3f}"
+
+
+def section(rows: list[dict[str, Any]], command: str) -> str:
+    out = [
+        "### Contacts in the filter's state (issue 22)",
+        "",
+        f"Measured with `{command}` on this 2-core machine. "
+        "Protocol: the module docstring of `benchmarks/contacts_in_state.py` (the physical "
+        "simulated hand, `paper` noise, 40 twiddles, shipped defaults: 10,000 particles, "
+        "the refinement on). Errors are max joint errors against the simulated truth at the "
+        'final state, rad; "reported" is the estimate `estimate` reports (filter or '
+        "refinement, its own choice); ms/it is the median `seconds_per_iteration`.",
+        "",
+        "| hand | simulated contacts | estimator | filter error, mean (max) | reported error, "
+        "mean (max) | converged | ms/it (median) |",
+        "|---|---|---|---|---|---|---|",
+    ]
+    keys = sorted({(r["hand"], r["simulated"], r["variant"]) for r in rows}, key=str)
+    order = {name: i for i, (name, _) in enumerate(VARIANTS)}
+    keys.sort(key=lambda k: (k[0], k[1], order[k[2]]))
+    for hand, simulated, variant in keys:
+        sel = [
+            r
+            for r in rows
+            if (r["hand"], r["simulated"], r["variant"]) == (hand, simulated, variant)
+        ]
+        fe = [r["filter_error"] for r in sel]
+        er = [r["error"] for r in sel]
+        conv = sum(bool(r["converged"]) for r in sel)
+        ms = [1e3 * r["seconds_per_iteration"] for r in sel if r["seconds_per_iteration"]]
+        out.append(
+            f"| {hand} | {simulated} | {variant} | {statistics.mean(fe):.3f} ({max(fe):.3f}) | "
+            f"{statistics.mean(er):.3f} ({max(er):.3f}) | {conv}/{len(sel)} | "
+            f"{_median(ms)} |"
+        )
+    out += ["", "Per run (seed: filter / reported error, rad):", ""]
+    for hand, simulated, variant in keys:
+        sel = [
+            r
+            for r in rows
+            if (r["hand"], r["simulated"], r["variant"]) == (hand, simulated, variant)
+        ]
+        runs = ", ".join(f"{r['seed']}: {r['filter_error']:.3f} / {r['error']:.3f}" for r in sel)
+        out.append(f"* {hand}, {simulated}, {variant}: {runs}")
+    return "\n".join(out) + "\n"
+
+
+def _write(text: str) -> None:
+    start, end = "<!-- contacts-in-state:start -->", "<!-- contacts-in-state:end -->"
+    doc = RESULTS.read_text()
+    block = f"{start}\n{text}{end}"
+    if start in doc and end in doc:
+        doc = doc[: doc.index(start)] + block + doc[doc.index(end) + len(end) :]
+    else:
+        doc = doc.rstrip("\n") + "\n\n" + block + "\n"
+    RESULTS.write_text(doc)
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--seeds", default=",".join(str(s) for s in SEEDS))
+    parser.add_argument("--hands", default="t42,model_o")
+    parser.add_argument("--no-write", action="store_true")
+    args = parser.parse_args(argv)
+    seeds = tuple(int(s) for s in args.seeds.split(","))
+    rows = run(seeds, tuple(args.hands.split(",")))
+    command = "python benchmarks/contacts_in_state.py" + (
+        "" if args.seeds == ",".join(str(s) for s in SEEDS) else f" --seeds {args.seeds}"
+    )
+    text = section(rows, command)
+    print(text)
+    if not args.no_write:
+        _write(text)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
