@@ -46,6 +46,54 @@ NULLABLE = {
     "iterations",
 }
 _TYPES = {bool: "boolean", int: "integer", float: "number", str: "string", type(None): "null"}
+_NUMBERS = {"type": ["array", "null"], "items": {"type": "number"}}
+#: Schemas of keys that the examples show only as ``null`` (no example log has two markers
+#: per finger), so that their type is published all the same.
+SHAPES: dict[str, dict[str, Any]] = {
+    "distal_direction_error_deg": {"type": ["null", "number"]},
+    "distal_direction_errors_deg": _NUMBERS,
+    "distal_direction_baseline_deg": {"type": ["null", "number"]},
+}
+#: What a key means, where its name does not say it all (``estimate``'s fingertip check,
+#: ``underhand_cli/estimate/fingertips.py``; docs/schema.md).
+DESCRIPTIONS = {
+    "motion_solves": "The filter's motion-model solves over the run (hypothesis-steps: every "
+    "particle once per step, and once more per tempering stage after the first); "
+    "failed_solves of them failed.",
+    "fingertip_error_mm": "Median over the scored states (observed, with fingertip markers and "
+    "an estimate) of the mean over the fingers of the distance between each finger's first "
+    "marker and where the reported estimate at that state puts the hand file's marker, mm; "
+    "null without /truth/fingertips or scored states.",
+    "fingertip_errors_mm": "Per finger, in the hand's finger order: the median over the "
+    "scored states of that finger's marker distance, mm.",
+    "fingertip_states": "How many states the fingertip check scored (null without "
+    "/truth/fingertips).",
+    "fingertip_state_range": "The first and the last scored state; the held-fingers baseline "
+    "holds the fingertips of the first, ik_config is at the last.",
+    "fingertip_estimate": "Which per-state estimate was scored and is written to "
+    "/estimate/fingertips: refined (the refined trajectory, the estimate), filter (the "
+    "filter's final estimate rolled back over the log), filter_steps (the filter's mean "
+    "after each step, when no trajectory was fitted).",
+    "fingertip_baseline_mm": "The held-fingers baseline: fingertip_error_mm of fingertips "
+    "held where the estimate puts them at the first scored state, over the same states, mm "
+    "(null with fewer than 2 scored states); estimate warns when fingertip_error_mm is not "
+    "below it.",
+    "fingertip_baseline_errors_mm": "The baseline's per-finger medians, mm.",
+    "fingertip_markers_per_finger": "Markers per finger in /truth/fingertips: the first at "
+    "the hand file's marker point, the others on the same distal link.",
+    "distal_direction_error_deg": "With 2 or more markers per finger: median over the scored "
+    "states of the mean over the fingers of the angle, in the finger's plane, between the "
+    "line through its markers and the estimated distal link's axis, degrees (0..90).",
+    "distal_direction_errors_deg": "Its per-finger medians, degrees.",
+    "distal_direction_baseline_deg": "distal_direction_error_deg of the distal links held "
+    "where the estimate puts them at the first scored state, degrees.",
+    "fingertip_markers": "ingest: markers per pose written to /truth/fingertips (the fingers "
+    "times the markers per finger, marker-major); 0 without fingertip-marker columns.",
+    "ik_config": "The joints the first markers determine by inverse kinematics at the last "
+    "scored state (null where a finger's IK does not close).",
+    "ik_max_joint_error_rad": "The estimate's largest joint error against ik_config at that "
+    "state, rad.",
+}
 
 
 def _merge(values: list[Any], key: str = "") -> dict[str, Any]:
@@ -81,8 +129,16 @@ def _object(samples: list[dict[str, Any]]) -> dict[str, Any]:
     for k in keys:
         if k not in common:
             print(f"warning: key {k!r} is missing from some documents", file=sys.stderr)
+    properties = {}
+    for k in keys:
+        prop = _merge([s[k] for s in samples if k in s], k)
+        if not prop and k in SHAPES:
+            prop = dict(SHAPES[k])
+        if k in DESCRIPTIONS:
+            prop["description"] = DESCRIPTIONS[k]
+        properties[k] = prop
     return {
-        "properties": {k: _merge([s[k] for s in samples if k in s], k) for k in keys},
+        "properties": properties,
         "required": common,
         "additionalProperties": False,
     }

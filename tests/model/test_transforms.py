@@ -130,6 +130,8 @@ def test_the_shipped_foxglove_layout_names_topics_the_tools_write() -> None:
     assert {"/hand/scene", "/estimate/scene", "/estimate/contacts", "/pom/pose"} <= set(
         panel["topics"]
     )
+    # the measured fingertip markers and the estimate's, side by side (issue 22)
+    assert {"/truth/fingertips", "/estimate/fingertips"} <= set(panel["topics"])
     for key, config in layout["configById"].items():
         if key.startswith("Plot!"):
             for p in config["paths"]:

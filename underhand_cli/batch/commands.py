@@ -56,7 +56,9 @@ def estimate_file(
     from underhand_cli.estimate import (
         EstimateWriter,
         EstimatorSettings,
+        check_fingertips,
         estimate_summary,
+        estimate_warnings,
         plot_estimate,
         run_estimator,
     )
@@ -81,6 +83,7 @@ def estimate_file(
     model_hand, hand_note = resolve_hand(options.hand, session.metadata, log_file)
     if hand_note is not None:
         warn(f"{log_file}: {hand_note}")
+    check_fingertips(session, model_hand)  # before the run: a bad marker count fails fast
     sp = options.sigma_position
     sr = options.sigma_rotation
     sp = sp if sp is not None else (session.sigma_position or 5e-4)
@@ -135,6 +138,8 @@ def estimate_file(
     if result.fit is not None:
         for w in result.fit.warnings:
             warn(f"model fit: {w}")
+    for w in estimate_warnings(result, session, summary):
+        warn(w)
     return summary, model_hand
 
 

@@ -550,9 +550,38 @@ def _print_estimate(summary: dict[str, Any], hand: HandModel) -> None:
         )
     if has_truth:
         console.print(f"max joint error (estimate): {summary['max_joint_error_rad']:.4f} rad")
+    _print_fingertips(summary)
     spi = summary["seconds_per_iteration"]
     if spi is not None:
         console.print(f"median time per filter iteration: {spi * 1e3:.1f} ms")
+
+
+def _print_fingertips(summary: dict[str, Any]) -> None:
+    """The fingertip-marker check (``estimate/fingertips.py``), when the log has markers."""
+    n = summary["fingertip_states"]
+    if n is None:
+        return
+    err = summary["fingertip_error_mm"]
+    if err is None:
+        console.print(
+            "fingertip markers: no observed state has both markers and an estimate; nothing scored"
+        )
+        return
+    base = summary["fingertip_baseline_mm"]
+    lo, hi = summary["fingertip_state_range"]
+    line = (
+        f"fingertip markers: median error {err:.2f} mm over {n} observed states "
+        f"({lo}..{hi}; estimate: {summary['fingertip_estimate']})"
+    )
+    if base is not None:
+        line += f", {base:.2f} mm for fingertips held where the estimate puts them at state {lo}"
+    direction = summary["distal_direction_error_deg"]
+    if direction is not None:
+        line += f"; distal-link direction {direction:.2f} deg"
+        held = summary["distal_direction_baseline_deg"]
+        if held is not None:
+            line += f" (held: {held:.2f} deg)"
+    console.print(line)
 
 
 def _check_render_folder(folder: Path, output: Path) -> None:

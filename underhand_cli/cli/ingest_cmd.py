@@ -312,7 +312,8 @@ def poses(
             "--format",
             help="tum (t tx ty tz qx qy qz qw) | csv (header t,x,y,z,qx,qy,qz,qw; optional "
             "fingertip-marker columns fingertipN_x,fingertipN_y,fingertipN_z in m, N = 1..F "
-            "in the hand's finger order, written to /truth/fingertips) | jsonl.",
+            "in the hand's finger order, and further markers on the same distal link "
+            "fingertipN_M_x,.. for M = 2, 3, ..; written to /truth/fingertips) | jsonl.",
         ),
     ],
     motors: MotorsOpt = None,
@@ -322,7 +323,8 @@ def poses(
         typer.Option(
             "--hand",
             help="Hand (model_o | t42 | PATH.toml) the log was recorded on: the fingertip-marker "
-            "columns must give one marker per finger; recorded in the output's metadata.",
+            "columns must give the same markers for each of its fingers; recorded in the "
+            "output's metadata.",
         ),
     ] = None,
     output: OutputOpt = None,
@@ -332,8 +334,9 @@ def poses(
     """Convert a POM pose log (TUM, CSV or JSON lines) and a motor CSV into a session log.
 
     A CSV may carry fingertip-marker columns (fingertip1_x, fingertip1_y, fingertip1_z,
-    fingertip2_x, ...: the marker on the back of each fingertip, m, in the poses' frame);
-    they become /truth/fingertips, against which estimate reports fingertip_error_mm.
+    fingertip2_x, ...: the marker on the back of each fingertip, m, in the poses' frame), and
+    more markers on each distal link (fingertip1_2_x, ...); they become /truth/fingertips,
+    against which estimate reports fingertip_error_mm and distal_direction_error_deg.
     """
     c = _ctx(ctx, json_mode)
 
@@ -349,12 +352,17 @@ def poses(
         hand_model = None if hand is None else load_hand(hand)
         series = read_pose_log(file, fmt)
         tips = series.fingertips
-        if hand_model is not None and tips is not None and tips.shape[1] != hand_model.n_fingers:
-            k = tips.shape[1]
+        per_finger = series.markers_per_finger
+        if (
+            hand_model is not None
+            and tips is not None
+            and tips.shape[1] != hand_model.n_fingers * per_finger
+        ):
+            k = tips.shape[1] // per_finger
             raise InputFormatError(
                 f"fingertip-marker columns: {k} marker(s) (fingertip1 .. fingertip{k}), but "
                 f"hand '{hand_model.name}' has {hand_model.n_fingers} fingers: one marker per "
-                "finger, in the hand's finger order",
+                "finger (and the same further markers on each), in the hand's finger order",
                 file,
             )
         motor_series = read_motors(motors, motor_unit)

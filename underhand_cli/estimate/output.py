@@ -13,6 +13,9 @@ topic                      schema                           content
                                                             frames ``estimate/<finger>/...``
 ``/estimate/scene``        ``foxglove.SceneUpdate``         the estimated hand's links (once)
 ``/estimate/refined``      ``underhand.HandConfiguration``  refined configuration per state
+``/estimate/fingertips``   ``foxglove.PosesInFrame``        the reported estimate's fingertip
+                                                            markers per state (beside
+                                                            ``/truth/fingertips``)
 ``/estimate/summary``      ``underhand.EstimateSummary``    the final result, once
 ``/events``                ``foxglove.Log``                 degenerate-weight recoveries etc.
 =========================  ===============================  ================================
@@ -31,23 +34,40 @@ from typing import Any
 import numpy as np
 
 from underhand_cli.estimate.filter import StepReport
+from underhand_cli.estimate.fingertips import (
+    estimate_trajectory,
+    estimated_fingertips,
+    fingertip_report,
+    fingertip_warnings,
+)
 from underhand_cli.estimate.run import EstimateResult
 from underhand_cli.logio import LogFile, LogWriter, schema_names
-from underhand_cli.logio.messages import LOG_WARNING, configuration, log_event, scene_update, stamp
+from underhand_cli.logio.messages import (
+    LOG_WARNING,
+    configuration,
+    log_event,
+    poses_in_frame,
+    scene_update,
+    stamp,
+)
 from underhand_cli.logio.session import TOPIC_EVENTS, Session
 from underhand_cli.model.hand import HandModel
 from underhand_cli.model.scene import ESTIMATE_COLOUR, hand_records
+from underhand_cli.se3 import Pose
 
 __all__ = [
     "RESULT_METADATA",
     "TOPIC_CONTACTS",
     "TOPIC_ESTIMATE",
+    "TOPIC_FINGERTIPS_EST",
     "TOPIC_REFINED",
     "TOPIC_SCENE_EST",
     "TOPIC_SUMMARY",
     "TOPIC_TRANSFORMS_EST",
     "EstimateWriter",
     "estimate_summary",
+    "estimate_warnings",
+    "motion_solves",
     "plot_estimate",
     "write_estimate",
 ]
@@ -59,6 +79,10 @@ TOPIC_TRANSFORMS_EST = "/estimate/transforms"
 TOPIC_SCENE_EST = "/estimate/scene"
 TOPIC_REFINED = "/estimate/refined"
 TOPIC_SUMMARY = "/estimate/summary"
+#: Where the reported estimate puts each finger's marker (the hand file's ``marker``), per
+#: state: ``foxglove.PosesInFrame`` in frame ``palm``, one pose per finger, orientation
+#: identity, as ``/truth/fingertips`` (whose first ``F`` poses are the same markers).
+TOPIC_FINGERTIPS_EST = "/estimate/fingertips"
 
 #: Metadata record an estimate file ends with: ``failed_solves``, ``converged``,
 #: ``iterations_to_converge`` (JSON values as strings).
@@ -175,11 +199,45 @@ def estimate_summary(
         "repairs": list(session.repairs),
         "salvaged": session.salvaged,
     }
+    summary["motion_solves"] = motion_solves(result)
     summary.update(_errors(result, session))
-    summary.update(dict.fromkeys(_FINGERTIP_KEYS))
-    if session.truth_fingertips is not None:
-        summary.update(fingertip_errors(hand, final, session.truth_fingertips[-1]))
+    summary.update(fingertip_report(result, session, hand))
     return summary
+
+
+def motion_solves(result: EstimateResult) -> int:
+    """The filter's motion-model solves over the run (hypothesis-steps): each step propagates
+    every particle once, and once more for each tempering stage after the first."""
+    return int(sum(r.particles * max(1, r.stages) for r in result.reports))
+
+
+def estimate_warnings(
+    result: EstimateResult, session: Session, summary: dict[str, Any]
+) -> list[str]:
+    """What ``estimate`` warns about its result, beyond the model fit's own warnings: a
+    refinement that returned nothing, failed motion solves, and fingertips no better than
+    the held-fingers baseline (``summary``: :func:`estimate_summary`'s)."""
+    out: list[str] = []
+    if result.settings.refine and result.refined_config is None:
+        why = (
+            f"the log has {session.n_observed} observed state(s) and it needs 2"
+            if session.n_observed < 2
+            else "no start gave a rollout over the log whose motion solves all succeeded"
+        )
+        out.append(f"the refinement returned no result ({why}); the filter's estimate is reported")
+    if result.failed_solves > 0:
+        total = summary.get("motion_solves") or motion_solves(result)
+        share = (
+            f" ({100.0 * result.failed_solves / total:.2g}% of the hypothesis-steps)"
+            if total
+            else ""
+        )
+        out.append(
+            f"the motion model failed {result.failed_solves} of {total} solves in the "
+            f"filter{share}; a hypothesis whose solve fails gets weight 0"
+        )
+    out += fingertip_warnings(summary)
+    return out
 
 
 class EstimateWriter:
@@ -299,6 +357,18 @@ class EstimateWriter:
                     "underhand.HandConfiguration",
                     ns,
                     configuration(ns, self._names, c),
+                )
+        trajectory, _ = estimate_trajectory(result, session.n_states)
+        tips = estimated_fingertips(self._hand, trajectory)
+        eye = np.broadcast_to(np.eye(3), (self._hand.n_fingers, 3, 3))
+        for k, p in enumerate(tips):
+            if np.all(np.isfinite(p)):
+                ns = int(session.t_ns[k]) + 2
+                self._put(
+                    TOPIC_FINGERTIPS_EST,
+                    "foxglove.PosesInFrame",
+                    ns,
+                    poses_in_frame(ns, "palm", Pose(eye, p)),
                 )
         ns_end = int(session.t_ns[-1]) + 3
         final = result.final_config

@@ -18,8 +18,11 @@ Formats
     a recording without joint encoders, ``docs/schema.md``): ``fingertipN_x``,
     ``fingertipN_y``, ``fingertipN_z`` (m, in the same frame as the poses) for ``N = 1 .. F``,
     one marker per finger in the hand's finger order, on the back of the fingertip where the
-    hand file's ``marker`` puts it. Each marker needs all three columns, the fingers are
-    numbered from 1 with no gap, and every row gives every marker.
+    hand file's ``marker`` puts it. Further markers of a finger, on the same distal link
+    (the distal-link direction check), are ``fingertipN_M_x``, ``fingertipN_M_y``,
+    ``fingertipN_M_z`` for ``M = 2, 3, ...``. Each marker needs all three columns, the fingers
+    are numbered from 1 with no gap, every finger carries the same markers (``1 .. M``, no
+    gap), and every row gives every marker.
 ``jsonl``
     One JSON object per line with the same keys as the CSV columns, numbers as JSON
     numbers. Blank lines are skipped.
@@ -37,7 +40,7 @@ Repairs and refusals
   the field: a value that is not a number, NaN or Inf, a zero-norm quaternion, two samples
   with the same time and different values, a missing column, a short line, and a file
   without poses; a fingertip-marker column without its partners (``fingertip2_x`` without
-  ``fingertip2_z``) or fingers not numbered ``1 .. F``.
+  ``fingertip2_z``), fingers not numbered ``1 .. F``, or fingers with different markers.
 """
 
 from __future__ import annotations
@@ -68,7 +71,7 @@ IntArray = npt.NDArray[np.int64]
 
 _POSE_FIELDS = ("x", "y", "z", "qx", "qy", "qz", "qw")
 #: A fingertip-marker column of a pose CSV: ``fingertipN_x`` (module docstring).
-_FINGERTIP_COLUMN = re.compile(r"fingertip(\d+)_([xyz])")
+_FINGERTIP_COLUMN = re.compile(r"fingertip(\d+)(?:_(\d+))?_([xyz])")
 _UNIT_TOLERANCE = 1e-6
 _ZERO_NORM = 1e-12
 
@@ -94,7 +97,10 @@ class PoseSeries:
         lines: ``(N,) int64``: the 1-based source line of each sample (0 if not from text).
         fingertips: ``(N, F, 3) float64``, m: the fingertip markers of each sample, one per
             finger in the hand's finger order, in the frame of ``position``; None when the
-            log has no fingertip-marker columns.
+            log has no fingertip-marker columns. ``(N, F * M, 3)`` for ``M`` markers per
+            finger, marker-major: the first ``F`` are each finger's first marker (at the hand
+            file's ``marker``), the next ``F`` each finger's second, and so on.
+        markers_per_finger: ``M``, the markers per finger of :attr:`fingertips` (1 without).
 
     The arrays are made read-only.
     """
@@ -105,6 +111,7 @@ class PoseSeries:
     repairs: tuple[str, ...] = ()
     lines: IntArray | None = None
     fingertips: FloatArray | None = None
+    markers_per_finger: int = 1
 
     def __post_init__(self) -> None:
         t = np.array(self.t_ns, dtype=np.int64).reshape(-1)
@@ -125,6 +132,11 @@ class PoseSeries:
             tips = np.array(self.fingertips, dtype=np.float64)
             if tips.ndim != 3 or tips.shape[0] != n or tips.shape[2] != 3:
                 raise ValueError(f"PoseSeries.fingertips must have shape ({n}, F, 3)")
+            if self.markers_per_finger < 1 or tips.shape[1] % self.markers_per_finger:
+                raise ValueError(
+                    f"PoseSeries.fingertips: {tips.shape[1]} markers are not "
+                    f"{self.markers_per_finger} per finger"
+                )
             tips.setflags(write=False)
             object.__setattr__(self, "fingertips", tips)
         object.__setattr__(self, "repairs", tuple(self.repairs))
@@ -154,13 +166,14 @@ def read_pose_log_text(
         known = ", ".join(f.value for f in PoseFormat)
         raise InputFormatError(f"unknown pose-log format {fmt!r}; known formats: {known}") from None
     try:
+        per_finger = 1
         if kind is PoseFormat.TUM:
             rows = _rows_tum(text)
         elif kind is PoseFormat.CSV:
-            rows = _rows_csv(text)
+            rows, per_finger = _rows_csv(text)
         else:
             rows = _rows_jsonl(text)
-        return _series(rows)
+        return _series(rows, per_finger)
     except InputFormatError as err:
         raise InputFormatError(err.message, path) from None
 
@@ -185,13 +198,15 @@ def _rows_tum(text: str) -> list[_Row]:
     return rows
 
 
-def _rows_csv(text: str) -> list[_Row]:
+def _rows_csv(text: str) -> tuple[list[_Row], int]:
+    """The rows of a pose CSV and its fingertip markers per finger (1 without any)."""
     lines = _text.content_lines(text, None)
     header: list[str] | None = None
     header_line = 0
     rows: list[_Row] = []
     columns: list[int] = []
     tip_columns: list[str] = []
+    per_finger = 0
     t_index = 0
     t_is_ns = False
     for line, content in lines:
@@ -211,7 +226,7 @@ def _rows_csv(text: str) -> list[_Row]:
                     f"qz, qw; found {', '.join(repr(h) for h in header)}"
                 )
             columns = [header.index(f) for f in _POSE_FIELDS]
-            tip_columns = _fingertip_columns(header, line)
+            tip_columns, per_finger = _fingertip_columns(header, line)
             columns += [header.index(f) for f in tip_columns]
             continue
         if len(fields) != len(header):
@@ -230,32 +245,54 @@ def _rows_csv(text: str) -> list[_Row]:
         raise InputFormatError(
             "no header row; pose CSVs start with a header such as t,x,y,z,qx,qy,qz,qw"
         )
-    return rows
+    return rows, max(per_finger, 1)
 
 
-def _fingertip_columns(header: list[str], line: int) -> list[str]:
-    """The fingertip-marker columns of a CSV header in finger order (``fingertip1_x,
-    fingertip1_y, fingertip1_z, fingertip2_x, ...``), [] without any (module docstring)."""
-    found: dict[int, set[str]] = {}
+def _tip_name(finger: int, marker: int, axis: str) -> str:
+    """The CSV column of one coordinate of a marker (module docstring)."""
+    return f"fingertip{finger}_{axis}" if marker == 1 else f"fingertip{finger}_{marker}_{axis}"
+
+
+def _fingertip_columns(header: list[str], line: int) -> tuple[list[str], int]:
+    """The fingertip-marker columns of a CSV header, marker-major (``fingertip1_x, ..,
+    fingertipF_z, fingertip1_2_x, .., fingertipF_2_z, ...``), and the markers per finger;
+    ``([], 0)`` without any (module docstring)."""
+    found: dict[tuple[int, int], set[str]] = {}
     for name in header:
         m = _FINGERTIP_COLUMN.fullmatch(name)
         if m:
-            found.setdefault(int(m.group(1)), set()).add(m.group(2))
-    for finger, axes in sorted(found.items()):
+            if m.group(2) is not None and int(m.group(2)) < 2:
+                raise InputFormatError(
+                    f"line {line}: fingertip-marker column {name}: a finger's first marker is "
+                    f"fingertip{m.group(1)}_{m.group(3)}; further markers are numbered from 2 "
+                    f"(fingertip{m.group(1)}_2_{m.group(3)})"
+                )
+            key = (int(m.group(1)), 1 if m.group(2) is None else int(m.group(2)))
+            found.setdefault(key, set()).add(m.group(3))
+    for (finger, marker), axes in sorted(found.items()):
         if axes != {"x", "y", "z"}:
-            have = ", ".join(f"fingertip{finger}_{a}" for a in sorted(axes))
-            lack = ", ".join(f"fingertip{finger}_{a}" for a in "xyz" if a not in axes)
+            have = ", ".join(_tip_name(finger, marker, a) for a in sorted(axes))
+            lack = ", ".join(_tip_name(finger, marker, a) for a in "xyz" if a not in axes)
             raise InputFormatError(
                 f"line {line}: fingertip-marker column(s) {have} without {lack}: a marker "
-                "needs fingertipN_x, fingertipN_y and fingertipN_z"
+                "needs its _x, _y and _z columns"
             )
-    fingers = sorted(found)
+    fingers = sorted({f for f, _ in found})
     if fingers and fingers != list(range(1, len(fingers) + 1)):
         raise InputFormatError(
             f"line {line}: fingertip-marker columns for fingers {', '.join(map(str, fingers))}: "
             "the fingers are numbered 1 .. F in the hand's finger order, with no gap"
         )
-    return [f"fingertip{k}_{a}" for k in fingers for a in "xyz"]
+    per_finger = {f: sorted(m for g, m in found if g == f) for f in fingers}
+    count = max((m for _, m in found), default=0)
+    for finger, markers in per_finger.items():
+        if markers != list(range(1, count + 1)):
+            raise InputFormatError(
+                f"line {line}: fingertip-marker columns: finger {finger} has marker(s) "
+                f"{', '.join(map(str, markers))}; every finger carries the same markers "
+                f"1 .. {count} (fingertipN_x, then fingertipN_2_x, ...), with no gap"
+            )
+    return [_tip_name(f, m, a) for m in range(1, count + 1) for f in fingers for a in "xyz"], count
 
 
 def _rows_jsonl(text: str) -> list[_Row]:
@@ -311,7 +348,7 @@ def _json_number(value: Any, line: int, key: str) -> float:
     return out
 
 
-def _series(rows: list[_Row]) -> PoseSeries:
+def _series(rows: list[_Row], markers_per_finger: int = 1) -> PoseSeries:
     if not rows:
         raise InputFormatError("no poses found")
     lines = np.array([r[0] for r in rows], dtype=np.int64)
@@ -328,6 +365,7 @@ def _series(rows: list[_Row]) -> PoseSeries:
         repairs=tuple(repairs + order_repairs),
         lines=lines[order],
         fingertips=None if tips is None else tips[order],
+        markers_per_finger=markers_per_finger,
     )
 
 

@@ -21,8 +21,9 @@ topic                    schema                          what
 ``/camera/image``        ``foxglove.CompressedImage``    with ``embed_images``: JPEG per frame
                                                          with the detections drawn
 ``/truth/fingertips``    ``foxglove.PosesInFrame``       per pose-log line with fingertip-marker
-                                                         columns: one marker per finger, frame
-                                                         ``palm``, as ``simulate`` writes them
+                                                         columns: the markers of every finger,
+                                                         marker-major, frame ``palm``, as
+                                                         ``simulate`` writes them
 =======================  ==============================  ======================================
 
 Frames to POM poses
@@ -472,7 +473,13 @@ def build_pose_log_records(
             else np.einsum("ij,nfj->nfi", R_ps, poses.fingertips) + t_ps
         )
         poses = PoseSeries(
-            poses.t_ns, p, quat_xyzw_from_matrix(R), poses.repairs, poses.lines, tips
+            poses.t_ns,
+            p,
+            quat_xyzw_from_matrix(R),
+            poses.repairs,
+            poses.lines,
+            tips,
+            poses.markers_per_finger,
         )
     merged = merge_motors_and_poses(
         poses, motors, window_ns=window_ns, extra=fingertip_records(poses)

@@ -141,6 +141,11 @@ class Session:
         repairs: Human-readable notes on repairs (messages sorted into log-time order,
             exact duplicates dropped, quaternions normalised), one line each.
         salvaged: A note if the file was cut short and salvaged.
+        truth_fingertips: ``(K+1, P, 3) float64, m`` or None: the fingertip markers of
+            ``/truth/fingertips`` paired with the states (NaN rows where a state has none),
+            ``P = F * M`` for ``M`` markers per finger, marker-major (the first ``F`` at the
+            hand file's ``marker`` points; :data:`TOPIC_TRUTH_FINGERTIPS`); None without the
+            topic.
     """
 
     path: Path
@@ -171,16 +176,23 @@ class Session:
         return int(np.count_nonzero(self.observed))
 
 
-#: Fingertip markers, ground truth (``foxglove.PosesInFrame``, frame ``palm``: one pose per
-#: finger in the hand's finger order, the position is the marker; docs/schema.md).
+#: Fingertip markers, ground truth (``foxglove.PosesInFrame``, frame ``palm``, the positions are
+#: the markers; docs/schema.md). ``F * M`` poses for ``M >= 1`` markers per finger, marker-major:
+#: the first ``F`` (one per finger, in the hand's finger order) at the hand file's ``marker``
+#: point, the next ``F`` each finger's second marker on its distal link, and so on.
 TOPIC_TRUTH_FINGERTIPS = "/truth/fingertips"
 
 
 def _fingertips(
     log: LogFile, t_act: IntArray, tolerance_ns: int, repairs: list[str]
 ) -> FloatArray | None:
-    """``(K+1, F, 3) m`` fingertip markers paired with the states (NaN rows where none), or
-    None when the log has no ``/truth/fingertips``."""
+    """``(K+1, P, 3) m`` fingertip markers paired with the states (NaN rows where none), or
+    None when the log has no ``/truth/fingertips``.
+
+    Raises:
+        LogSchemaError: a message without poses, a position that is missing, not a number or
+            not finite, or messages with different numbers of markers.
+    """
     msgs = (
         log.messages.get(TOPIC_TRUTH_FINGERTIPS) if TOPIC_TRUTH_FINGERTIPS in log.channels else None
     )
@@ -189,6 +201,7 @@ def _fingertips(
     tmsgs, tindex = _unique(log, TOPIC_TRUTH_FINGERTIPS, msgs, repairs)
     tpair = _pair(t_act, _times(tmsgs), tolerance_ns)
     rows: list[FloatArray | None] = []
+    width: tuple[int, int] | None = None  # (markers, message index) of the first paired message
     for idx in tpair:
         if idx < 0:
             rows.append(None)
@@ -198,17 +211,42 @@ def _fingertips(
         if not isinstance(poses, list) or not poses:
             raise LogSchemaError(f"{where}: field 'poses': expected a non-empty list", log.path)
         pts = []
-        for pose in poses:
+        for i, pose in enumerate(poses):
             pos = pose.get("position") if isinstance(pose, dict) else None
             if not isinstance(pos, dict):
-                raise LogSchemaError(f"{where}: field 'poses[].position': missing", log.path)
-            pts.append([_number(pos, k, where) for k in "xyz"])
+                raise LogSchemaError(f"{where}: field 'poses[{i}].position': missing", log.path)
+            point = []
+            for k in "xyz":
+                try:
+                    value = _number(pos, k, where)
+                except LogSchemaError as err:
+                    raise LogSchemaError(
+                        err.message.replace(f"field '{k}'", f"field 'poses[{i}].position.{k}'"),
+                        log.path,
+                    ) from err
+                if not np.isfinite(value):
+                    raise LogSchemaError(
+                        f"{where}: field 'poses[{i}].position.{k}' is {value}, expected a "
+                        "finite number (a marker the camera lost is left out of the log, not "
+                        "written as NaN)",
+                        log.path,
+                    )
+                point.append(value)
+            pts.append(point)
+        if width is None:
+            width = (len(pts), tindex[idx])
+        elif len(pts) != width[0]:
+            raise LogSchemaError(
+                f"{where}: field 'poses': {len(pts)} markers, but message {width[1]} has "
+                f"{width[0]}; every message gives the same markers",
+                log.path,
+            )
         rows.append(np.asarray(pts, dtype=np.float64))
-    width = max((len(r) for r in rows if r is not None), default=0)
-    out = np.full((len(rows), width, 3), np.nan)
-    for k, r in enumerate(rows):
-        if r is not None and len(r) == width:
-            out[k] = r
+    n_markers = 0 if width is None else width[0]
+    out = np.full((len(rows), n_markers, 3), np.nan)
+    for state, r in enumerate(rows):
+        if r is not None:
+            out[state] = r
     return out
 
 
