@@ -483,3 +483,29 @@ def test_estimate_says_when_the_refinement_returns_nothing_and_when_solves_fail(
     )  # fmt: skip
     assert code == 0
     assert not any("refinement" in w for w in json.loads(stdout)["warnings"])
+
+
+def test_jsonl_pose_logs_carry_the_same_marker_keys(tmp_path: Path) -> None:
+    pose = {"t": 0.1, "x": 0, "y": 0, "z": 0.15, "qx": 0, "qy": 0, "qz": 0, "qw": 1}
+    tips = {f"fingertip{f}{m}_{a}": 0.01 * f for m in ("", "_2") for f in (1, 2) for a in "xyz"}
+    tips["fingertip2_2_z"] = 0.5
+    path = tmp_path / "poses.jsonl"
+    path.write_text(json.dumps(pose | tips) + "\n" + json.dumps(pose | tips | {"t": 0.2}) + "\n")
+    out = tmp_path / "out.mcap"
+    code, stdout, stderr = invoke(
+        "ingest", "poses", path, "--format", "jsonl", "--hand", "t42", "-o", out, "--json"
+    )  # fmt: skip
+    assert code == 0, stderr
+    assert json.loads(stdout)["fingertip_markers"] == 4
+    got = _positions(read_log(out), "/truth/fingertips")
+    assert got.shape == (2, 4, 3)
+    assert got[0, 3].tolist() == [0.02, 0.02, 0.5]  # marker-major: finger 2's second marker
+    # a line without the markers of the first is refused
+    path.write_text(json.dumps(pose | tips) + "\n" + json.dumps(pose | {"t": 0.2}) + "\n")
+    code, _, stderr = invoke("ingest", "poses", path, "--format", "jsonl", "-o", out, "--force")
+    assert code == 2
+    _one_line_error(
+        stderr,
+        rf"^error: {re.escape(str(path))}: line 2: fingertip-marker keys none differ from line "
+        r"1's \(fingertip1_x, .*\): every line gives every marker$",
+    )

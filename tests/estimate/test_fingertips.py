@@ -288,7 +288,7 @@ def test_warnings_for_an_empty_refinement_and_failed_solves() -> None:
     ]
     one = session(hand, None, np.array([True, False, False, False]))  # type: ignore[arg-type]
     assert estimate_warnings(result(None, refined=False, reports=reports), one, {})[0] == (
-        "the refinement returned no result (the log has 1 observed state(s) and it needs 2); "
+        "the refinement returned no result (the log has 1 observed state(s); it needs 2); "
         "the filter's estimate is reported"
     )
     # --no-refine asked for no refinement, and no solve failed: nothing to say

@@ -229,6 +229,41 @@ def test_fingertip_columns_are_read_in_finger_order_and_sorted_with_their_poses(
     assert read_pose_log_text("t,x,y,z,qx,qy,qz,qw\n0,0,0,0,0,0,0,1\n", "csv").fingertips is None
 
 
+def test_further_markers_per_finger_are_read_marker_major() -> None:
+    """``fingertipN_M_*`` (M >= 2): the first F markers are the fingers' first, then the
+    fingers' second, whatever the column order."""
+    cols = [f"fingertip{f}{m}_{a}" for m in ("_2", "") for f in (2, 1) for a in "xyz"]
+    values = {c: str(i) for i, c in enumerate(cols)}
+    text = (
+        "t,x,y,z,qx,qy,qz,qw,"
+        + ",".join(cols)
+        + "\n0.1,0,0,0.15,0,0,0,1,"
+        + ",".join(values.values())
+        + "\n"
+    )
+    series = read_pose_log_text(text, "csv")
+    assert series.markers_per_finger == 2
+    assert series.fingertips is not None
+    order = [f"fingertip{f}{m}_{a}" for m in ("", "_2") for f in (1, 2) for a in "xyz"]
+    assert series.fingertips[0].reshape(-1).tolist() == [float(values[c]) for c in order]
+    # one marker per finger, as before
+    one = read_pose_log_text("t,x,y,z,qx,qy,qz,qw,fingertip1_x,fingertip1_y,fingertip1_z\n"
+                             "0.1,0,0,0.15,0,0,0,1,1,2,3\n", "csv")  # fmt: skip
+    assert one.markers_per_finger == 1
+    assert one.fingertips is not None
+    assert one.fingertips.shape == (1, 1, 3)
+    with pytest.raises(
+        InputFormatError,
+        match=r"line 1: fingertip-marker column\(s\) fingertip1_2_x without fingertip1_2_y, "
+        r"fingertip1_2_z: a marker needs fingertipN_2_x, fingertipN_2_y and fingertipN_2_z",
+    ):
+        read_pose_log_text(
+            "t,x,y,z,qx,qy,qz,qw,fingertip1_x,fingertip1_y,fingertip1_z,fingertip1_2_x\n"
+            "0.1,0,0,0.15,0,0,0,1,1,2,3,4\n",
+            "csv",
+        )
+
+
 def test_missing_and_binary_files(tmp_path: Path) -> None:
     with pytest.raises(InputFormatError, match="file not found"):
         read_pose_log(tmp_path / "nope.tum", "tum")

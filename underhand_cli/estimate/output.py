@@ -220,7 +220,7 @@ def estimate_warnings(
     out: list[str] = []
     if result.settings.refine and result.refined_config is None:
         why = (
-            f"the log has {session.n_observed} observed state(s) and it needs 2"
+            f"the log has {session.n_observed} observed state(s); it needs 2"
             if session.n_observed < 2
             else "no start gave a rollout over the log whose motion solves all succeeded"
         )

@@ -24,8 +24,8 @@ Formats
     are numbered from 1 with no gap, every finger carries the same markers (``1 .. M``, no
     gap), and every row gives every marker.
 ``jsonl``
-    One JSON object per line with the same keys as the CSV columns, numbers as JSON
-    numbers. Blank lines are skipped.
+    One JSON object per line with the same keys as the CSV columns (the fingertip-marker
+    keys too, the same on every line), numbers as JSON numbers. Blank lines are skipped.
 
 Times given in seconds are converted exactly from their decimal text (no float rounding),
 to integer nanoseconds; times must be >= 0.
@@ -172,7 +172,7 @@ def read_pose_log_text(
         elif kind is PoseFormat.CSV:
             rows, per_finger = _rows_csv(text)
         else:
-            rows = _rows_jsonl(text)
+            rows, per_finger = _rows_jsonl(text)
         return _series(rows, per_finger)
     except InputFormatError as err:
         raise InputFormatError(err.message, path) from None
@@ -273,9 +273,10 @@ def _fingertip_columns(header: list[str], line: int) -> tuple[list[str], int]:
         if axes != {"x", "y", "z"}:
             have = ", ".join(_tip_name(finger, marker, a) for a in sorted(axes))
             lack = ", ".join(_tip_name(finger, marker, a) for a in "xyz" if a not in axes)
+            stem = "fingertipN_" if marker == 1 else f"fingertipN_{marker}_"
             raise InputFormatError(
                 f"line {line}: fingertip-marker column(s) {have} without {lack}: a marker "
-                "needs its _x, _y and _z columns"
+                f"needs {stem}x, {stem}y and {stem}z"
             )
     fingers = sorted({f for f, _ in found})
     if fingers and fingers != list(range(1, len(fingers) + 1)):
@@ -295,8 +296,12 @@ def _fingertip_columns(header: list[str], line: int) -> tuple[list[str], int]:
     return [_tip_name(f, m, a) for m in range(1, count + 1) for f in fingers for a in "xyz"], count
 
 
-def _rows_jsonl(text: str) -> list[_Row]:
+def _rows_jsonl(text: str) -> tuple[list[_Row], int]:
+    """The rows of a JSON-lines pose log and its fingertip markers per finger (1 without)."""
     rows: list[_Row] = []
+    tip_keys: list[str] | None = None
+    tip_line = 0
+    per_finger = 0
     for line, content in _text.content_lines(text, None):
         try:
             obj = json.loads(content, parse_float=Decimal)
@@ -318,8 +323,18 @@ def _rows_jsonl(text: str) -> list[_Row]:
         if missing:
             raise InputFormatError(f"line {line}: missing key(s) {', '.join(missing)}")
         values = [_json_number(obj[f], line, f) for f in _POSE_FIELDS]
+        keys, count = _fingertip_columns([k for k in obj if isinstance(k, str)], line)
+        if tip_keys is None:
+            tip_keys, per_finger, tip_line = keys, count, line
+        elif keys != tip_keys:
+            raise InputFormatError(
+                f"line {line}: fingertip-marker keys {', '.join(keys) or 'none'} differ from "
+                f"line {tip_line}'s ({', '.join(tip_keys) or 'none'}): every line gives every "
+                "marker"
+            )
+        values += [_json_number(obj[f], line, f) for f in keys]
         rows.append((line, t, values))
-    return rows
+    return rows, max(per_finger, 1)
 
 
 def _json_time(value: Any, line: int, key: str) -> int:
