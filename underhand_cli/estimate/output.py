@@ -129,8 +129,9 @@ _ERROR_KEYS = (
     "refined_max_joint_error_at_convergence_rad",
     "max_joint_error_rad",
 )
-#: The summary's keys of errors against fingertip markers (None without ``/truth/fingertips``,
-#: ``ik_*`` None where the markers do not determine the joints).
+#: The keys of :func:`fingertip_errors`, one state's errors against one marker per finger
+#: (``ik_*`` None where the markers do not determine the joints). The summary's fingertip
+#: keys, over the observed states, are :data:`~underhand_cli.estimate.fingertips.FINGERTIP_KEYS`.
 _FINGERTIP_KEYS = (
     "fingertip_error_mm",
     "fingertip_errors_mm",
@@ -140,7 +141,8 @@ _FINGERTIP_KEYS = (
 
 
 def fingertip_errors(hand: HandModel, config: np.ndarray, markers: np.ndarray) -> dict[str, Any]:
-    """The estimate against measured fingertip markers (``/truth/fingertips``, one state):
+    """The estimate against measured fingertip markers at one state (``estimate`` reports
+    them over every observed state: :func:`.fingertips.fingertip_report`):
     ``fingertip_error_mm`` (mean over fingers of the marker distance) and the joints the
     markers determine by inverse kinematics, with the estimate's error against them."""
     from underhand_cli.model.kinematics import fingertip_ik, fingertip_markers
