@@ -4,6 +4,7 @@ Run from the repository root (the estimates use both cores; the lock keeps bench
 
     flock /tmp/underhand-bench.lock .venv/bin/python benchmarks/rolling.py
     flock /tmp/underhand-bench.lock .venv/bin/python benchmarks/rolling.py --seeds 2 --no-write
+    flock /tmp/underhand-bench.lock .venv/bin/python benchmarks/rolling.py --part flat
 
 Three measurements, every grasp fresh (closed on its object, ``sim/closing.py``):
 
@@ -27,6 +28,14 @@ Three measurements, every grasp fresh (closed on its object, ``sim/closing.py``)
   of the fixed-hand and rolling-hand session of each seed. ``--part held`` runs only a
   diagnostic (its own block, ``<!-- rolling-held -->``): the rolling hand's session of each
   seed with its contacts held where the grasp first touches (``RollingGrasp.roll = False``).
+* **The flat grasp** (``--part flat``, its own block ``<!-- rolling-flat -->``; the real
+  hand's kind of grasp, ``simulate --grasp flat``, docs/hands.md "The flat grasp"):
+  ``--grasps`` sessions per hand of 150 twiddles at each of :data:`FLAT_TWIDDLES` (paper
+  noise): where the contacts start along the distal links, how far each rolls along its link
+  over the session (the range of its position), the free finger's motor response of the
+  simulated hardware (``sim.flat.motor_response``, proximal on its stop), and failed steps;
+  then ``underhand simulate --grasp flat --seed S --steps 150 --twiddle 0.03`` and
+  ``underhand estimate`` for ``--seeds`` seeds per hand, as the fixed and rolling rows above.
 
 The section goes into ``docs/results.md`` between ``<!-- rolling:start -->`` and
 ``<!-- rolling:end -->`` (the rest of the file is left alone); ``--no-write`` only prints.
@@ -57,6 +66,7 @@ from underhand_cli.model.profile import pad_arc_position, pad_contact
 from underhand_cli.se3 import Pose, fit_pose
 from underhand_cli.sim import (
     SimulatedHand,
+    motor_response,
     noise_profile,
     parse_object,
     simulate_session,
@@ -284,6 +294,137 @@ def estimates(
     return rows
 
 
+#: The flat grasp's sessions: 150 twiddles (the recording's 150-row segments) of these
+#: amplitudes, rad.
+FLAT_TWIDDLES = (0.03, 0.05)
+FLAT_STEPS = 150
+
+
+def _stop_regime_response(sim: SimulatedHand) -> list[float]:
+    """Each free finger's motor response from distal 0.3 rad, proximal on its stop."""
+    real, nominal = sim.real_hand, sim.nominal
+    r = np.array([real.proximal_pulley_radius, real.distal_pulley_radius])
+    out = []
+    for f, finger in enumerate(real.fingers):
+        theta = np.array([finger.limits[0, 0], 0.3])
+        tension = real.k_distal * 0.3 / real.distal_pulley_radius
+        u = (float(r @ theta) + tension / real.k_tendon) / real.spool_radius
+        out.append(motor_response(real, nominal, f, u))
+    return out
+
+
+def flat_sessions(grasps: int) -> list[dict[str, Any]]:
+    """The flat grasp's placement, rolling and motor response (module docstring)."""
+    rows = []
+    for hand_name in ("t42", "model_o"):
+        hand = load_hand(hand_name)
+        for twiddle in FLAT_TWIDDLES:
+            start, travel, response, failed, kt = [], [], [], 0, []
+            for seed in range(grasps):
+                rng = np.random.default_rng(seed)
+                sim = SimulatedHand(hand, noise_profile("paper"), rng, grasp_kind="flat")
+                response += _stop_regime_response(sim)
+                kt.append(sim.real_hand.k_tendon)
+                s = simulate_session(sim, FLAT_STEPS, twiddle, rng)
+                failed += s.failed_steps
+                assert s.contacts is not None
+                along = 1e3 * np.array([st.pad_local[:, 0] for st in s.contacts])
+                start += along[0].tolist()
+                travel += (along.max(axis=0) - along.min(axis=0)).tolist()
+            assert sim.obj is not None
+            rows.append(
+                {
+                    "hand": hand_name,
+                    "object": sim.obj.name,
+                    "twiddle": twiddle,
+                    "grasps": grasps,
+                    "start_mm": (float(np.min(start)), float(np.max(start))),
+                    "travel_mm": (
+                        float(np.median(travel)),
+                        float(np.min(travel)),
+                        float(np.max(travel)),
+                    ),
+                    "response": (float(np.min(response)), float(np.max(response))),
+                    "k_tendon": (float(np.min(kt)), float(np.max(kt))),
+                    "failed": failed,
+                }
+            )
+            print(rows[-1], flush=True)
+    return rows
+
+
+def flat_estimates(seeds: int) -> list[dict[str, Any]]:
+    rows = []
+    with tempfile.TemporaryDirectory() as tmp:
+        for hand in ("t42", "model_o"):
+            for seed in range(seeds):
+                log = f"{tmp}/{hand}_{seed}_flat.mcap"
+                _cli(
+                    "simulate", "--hand", hand, "--seed", str(seed), "--grasp", "flat",
+                    "--steps", str(FLAT_STEPS), "--twiddle", str(FLAT_TWIDDLES[0]), "-o", log,
+                )  # fmt: skip
+                est = _cli("estimate", log, "-o", f"{tmp}/est.mcap", "--force")
+                if "error" in est:
+                    raise RuntimeError(str(est["error"]))
+                rows.append(
+                    {
+                        "hand": hand,
+                        "seed": seed,
+                        "refined_max_joint_error_rad": est["refined_max_joint_error_rad"],
+                        "fingertip_error_mm": est["fingertip_error_mm"],
+                        "converged": est["converged"],
+                    }
+                )
+                print(rows[-1], flush=True)
+    return rows
+
+
+def flat_section(
+    load: tuple[float, float, float], ses: list[dict[str, Any]], est: list[dict[str, Any]]
+) -> str:
+    cmd = "flock /tmp/underhand-bench.lock .venv/bin/python benchmarks/rolling.py " + " ".join(
+        sys.argv[1:]
+    )
+    lines = [
+        "### The flat grasp (issue 22, item 7)",
+        "",
+        f"`{cmd.strip()}` (load average at the start {load[0]:.2f} / {load[1]:.2f} / "
+        f"{load[2]:.2f}): `simulate --grasp flat`, paper noise, {FLAT_STEPS} twiddles per "
+        'session, every grasp fresh (docs/hands.md "The flat grasp"). *Start*: the contacts\' '
+        "positions along the distal links from the distal pivots at the first state (min–max "
+        "over fingers and grasps; drawn in 19–40 mm). *Rolled*: the range of each contact's "
+        "position along its link over the session (median, min–max; the recording: 4–10 mm "
+        "within 150 rows). *Motor response*: the free finger's, proximal on its stop, against "
+        "the hand file's rigid tendon (min–max over fingers; goal 0.7).",
+        "",
+        "| hand | object | twiddle, rad | grasps | start, mm | rolled, mm | motor response | "
+        "real k_t, N/m | failed steps |",
+        "|---|---|---|---|---|---|---|---|---|",
+    ]
+    for r in ses:
+        a, t, m, k = r["start_mm"], r["travel_mm"], r["response"], r["k_tendon"]
+        lines.append(
+            f"| {r['hand']} | {r['object']} | {r['twiddle']:g} | {r['grasps']} | "
+            f"{a[0]:.1f}–{a[1]:.1f} | {t[0]:.1f} ({t[1]:.1f}–{t[2]:.1f}) | {m[0]:.3f}–{m[1]:.3f} "
+            f"| {k[0]:.0f}–{k[1]:.0f} | {r['failed']} of {FLAT_STEPS * r['grasps']} |"
+        )
+    if est:
+        lines += [
+            "",
+            "`estimate` (shipped defaults) on `underhand simulate --grasp flat --seed S --steps "
+            f"{FLAT_STEPS} --twiddle {FLAT_TWIDDLES[0]:g}`:",
+            "",
+            "| hand | seed | refined max joint error (rad) | fingertip error (mm) | converged |",
+            "|---|---|---|---|---|",
+        ]
+        for r in est:
+            lines.append(
+                f"| {r['hand']} | {r['seed']} | {_fmt(r['refined_max_joint_error_rad'])} | "
+                f"{_fmt(r['fingertip_error_mm'], 1)} | {r['converged']} |"
+            )
+    return "\n".join(lines) + "\n"
+
+
 def _fmt(v: float | None, digits: int = 3) -> str:
     return "—" if v is None else f"{v:.{digits}f}"
 
@@ -444,12 +585,22 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--no-write", action="store_true")
     parser.add_argument(
         "--part",
-        choices=("all", "held"),
+        choices=("all", "held", "flat"),
         default="all",
-        help="held: only the diagnostic estimates with the contacts held (its own block)",
+        help="held: only the diagnostic estimates with the contacts held (its own block); "
+        "flat: only the flat grasp (simulate --grasp flat; its own block)",
     )
     args = parser.parse_args(argv)
     load = os.getloadavg()
+    if args.part == "flat":
+        ses = flat_sessions(args.grasps)
+        fest = flat_estimates(args.seeds)
+        text = flat_section(load, ses, fest)
+        print(text)
+        print(f"load average at the end {os.getloadavg()[0]:.2f}")
+        if not args.no_write:
+            _write("rolling-flat", text)
+        return 0
     if args.part == "held":
         est = estimates(args.seeds, ("tangent",))
         text = held_section(load, est)

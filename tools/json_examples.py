@@ -38,6 +38,7 @@ def examples(tmp: Path) -> dict[str, list[list[str]]]:
         "simulate": [
             ["simulate", "--steps", "6", "--seed", "3", "-o", f"{t}/sim.mcap"],
             ["simulate", "--steps", "3", "-o", f"{t}/r.mcap", "--render", f"{t}/frames"],
+            ["simulate", "--hand", "t42", "--grasp", "flat", "--steps", "2", "-o", f"{t}/f.mcap"],
         ],
         "info": [["info", str(S / "t42_paper.mcap")]],
         "ingest frames": [

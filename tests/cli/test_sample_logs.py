@@ -5,6 +5,8 @@ The sample logs are made by (README, "Examples"):
     underhand simulate --hand model_o --noise paper --seed 7 --steps 40 \
         -o sample_logs/model_o_paper.mcap
     underhand simulate --hand t42 --noise paper --seed 3 --steps 40 -o sample_logs/t42_paper.mcap
+    underhand simulate --hand t42 --grasp flat --noise paper --seed 3 --steps 150 \
+        --twiddle 0.03 -o sample_logs/t42_flat.mcap
     underhand estimate sample_logs/model_o_paper.mcap -o sample_logs/model_o_estimate.mcap
     cp sample_logs/model_o_estimate.mcap underhand_cli/data/   # plan's shipped default
 
@@ -16,6 +18,7 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from underhand_cli.logio import read_log, summarize
@@ -57,6 +60,43 @@ def test_simulated_sample(name: str, hand: str, seed: str, joints: int, failed: 
     assert session.repairs == []
     assert session.truth_fingertips is not None
     assert session.truth_fingertips.shape == (41, joints // 2, 3)
+
+
+def test_flat_sample() -> None:
+    """The rolling sample: a T42 holding the 35 mm cylinder on the flats of its distal links
+    (``--grasp flat``), 150 twiddles of 0.03 rad."""
+    summary = summarize(SAMPLES / "t42_flat.mcap")
+    counts = {t.topic: t.message_count for t in summary.topics.values()}
+    assert counts == {
+        "/hand/actuation": 151,
+        "/pom/pose": 151,
+        "/truth/pom": 151,
+        "/truth/config": 151,
+        "/truth/fingertips": 151,
+        "/truth/contacts": 151,
+        "/hand/transforms": 151,
+        "/hand/scene": 1,
+    }
+    meta = summary.metadata["underhand"]
+    assert meta["hand_name"] == "t42"
+    assert meta["seed"] == "3"
+    assert meta["noise_profile"] == "paper"
+    assert meta["grasp"] == "flat"
+    assert meta["contact_model"] == "rolling"
+    assert meta["twiddle_rad"] == "0.03"
+    assert meta["failed_steps"] == "0"
+    assert json.loads(meta["real_hand_parameters"])["motor_response"] == 0.7
+    contacts = [m.data for m in read_log(SAMPLES / "t42_flat.mcap").messages["/truth/contacts"]]
+    along = np.array([[p[0] for p in m["pad_points"]] for m in contacts if m is not None])
+    # On the flats, 19-40 mm from the distal pivots, rolling 4-10 mm over the 150 steps.
+    assert np.all((along[0] >= 0.019) & (along[0] <= 0.040))
+    assert contacts[0] is not None
+    assert contacts[0]["on_pad_arc"] == [False, False]
+    travel = along.max(axis=0) - along.min(axis=0)
+    assert np.all((travel >= 0.004) & (travel <= 0.010))
+    session = load_session(SAMPLES / "t42_flat.mcap")
+    assert session.n_states == 151
+    assert session.repairs == []
 
 
 def test_estimate_sample() -> None:

@@ -204,14 +204,36 @@ def simulate(
         ),
     ] = False,
     contacts: Annotated[
-        str,
+        str | None,
         typer.Option(
             "--contacts",
             help="fixed: each contact point fixed on its fingertip and on the object (the "
             "paper's model, the default). rolling: the object rolls on the fingertip pads "
-            "(a cylinder or sphere; writes /truth/contacts).",
+            "(a cylinder or sphere; writes /truth/contacts). Default: fixed; rolling with "
+            "--grasp flat.",
         ),
-    ] = "fixed",
+    ] = None,
+    grasp: Annotated[
+        str,
+        typer.Option(
+            "--grasp",
+            help="pad: the object closed on where the fingertip pads meet it (the default). "
+            "flat: the real hand's kind of grasp: the object on the flat of the distal links, "
+            "19-40 mm from the distal pivots, rolling, with a tendon compliance that gives a "
+            "motor response of 0.7 (T42: cylinder:0.035; Model O: sphere:0.05; "
+            "docs/hands.md).",
+        ),
+    ] = "pad",
+    motor_response: Annotated[
+        float | None,
+        typer.Option(
+            "--motor-response",
+            help="The simulated hardware's motor response, in (0, 1): a free finger's distal "
+            "rotation per motor rotation against the hand file's rigid tendon, made by a "
+            "series tendon compliance (recorded in the log's real_hand_parameters, never in "
+            "the hand file). Default: the file's tendon (pad), 0.7 (flat).",
+        ),
+    ] = None,
     force: ForceOpt = False,
     json_mode: JsonOpt = False,
 ) -> None:
@@ -222,6 +244,7 @@ def simulate(
         from underhand_cli.logio import make_metadata
         from underhand_cli.sim import (
             CONTACT_MODELS,
+            GRASPS,
             SimulatedHand,
             noise_profile,
             parse_object,
@@ -240,14 +263,30 @@ def simulate(
             raise UsageError("--object closes a physical hand on an object; --ideal has none")
         obj = parse_object(object_text) if object_text is not None else None
         rng = np.random.default_rng(seed)
-        if contacts not in CONTACT_MODELS:
+        if contacts is not None and contacts not in CONTACT_MODELS:
             raise UsageError(
                 f"--contacts: expected {' or '.join(CONTACT_MODELS)}, found '{contacts}'"
             )
+        if grasp not in GRASPS:
+            raise UsageError(f"--grasp: expected {' or '.join(GRASPS)}, found '{grasp}'")
         if ideal and contacts == "rolling":
             raise UsageError("--contacts rolling is a physical hand's; --ideal has fixed contacts")
+        if ideal and grasp == "flat":
+            raise UsageError("--grasp flat is a physical hand's; --ideal samples its grasps")
+        if ideal and motor_response is not None:
+            raise UsageError(
+                "--motor-response is a property of the physical hand's tendon; --ideal is the "
+                "estimator's own model"
+            )
         sim = SimulatedHand(
-            nominal, profile, rng, joint_stops=not ideal, obj=obj, contacts=contacts
+            nominal,
+            profile,
+            rng,
+            joint_stops=not ideal,
+            obj=obj,
+            contacts=contacts,
+            grasp_kind=grasp,
+            motor_response=motor_response,
         )
         session = simulate_session(sim, steps, twiddle, rng)
         extra = {"twiddle_rad": repr(twiddle), "simulated_hand": "ideal" if ideal else "physical"}
@@ -263,7 +302,12 @@ def simulate(
             "steps": steps,
             "failed_steps": session.failed_steps,
             "simulated_hand": "ideal" if ideal else "physical",
-            "contacts": contacts,
+            "contacts": sim.contacts,
+            "grasp": sim.grasp_kind,
+            "motor_response": sim.motor_response,
+            "flat_along_mm": None
+            if sim.flat_along is None
+            else [round(1e3 * float(v), 3) for v in sim.flat_along],
             "object": None if sim.obj is None else sim.obj.to_dict(),
             "messages": counts,
             "initial_config": [round(float(v), 6) for v in session.truth_config[0]],
@@ -275,6 +319,14 @@ def simulate(
                 f"wrote [bold]{output}[/bold]: {steps} steps of hand {nominal.name}, noise "
                 f"{profile.name}, seed {seed}; {sum(counts.values())} messages"
             )
+            if sim.flat_along is not None and sim.obj is not None:
+                along = ", ".join(f"{1e3 * v:.1f}" for v in sim.flat_along)
+                console.print(
+                    f"flat grasp of {sim.obj.name}: contacts {along} mm along the distal links "
+                    f"from the distal pivots, rolling; motor response {sim.motor_response:g}"
+                )
+            elif sim.motor_response is not None:
+                console.print(f"motor response {sim.motor_response:g} (a tendon compliance)")
         if render is not None:
             from underhand_cli.ingest import write_rendered_frames
             from underhand_cli.logio import SETTLE_NS, START_NS, STEP_NS

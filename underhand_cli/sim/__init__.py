@@ -7,6 +7,9 @@
 * :mod:`~underhand_cli.sim.grasps`: sampled grasps of the estimator's own model (``--ideal``).
 * :mod:`~underhand_cli.sim.closing`: grasps made by closing the motors on an object.
 * :mod:`~underhand_cli.sim.rolling`: the simulated hand's optional rolling contacts.
+* :mod:`~underhand_cli.sim.flat`: the real hand's kind of grasp (``--grasp flat``): the
+  object on the flat of the distal links, rolling, and the tendon compliance that sets the
+  motor response.
 * :mod:`~underhand_cli.sim.session`: simulated sessions, written in the common schema.
 * :mod:`~underhand_cli.sim.workspace`, :mod:`~underhand_cli.sim.workspace_figure`: the
   object's straight-line travel within a grasp, and its figure.
@@ -22,6 +25,16 @@ from underhand_cli.sim.closing import (
     GraspObject,
     close_grasps,
     parse_object,
+)
+from underhand_cli.sim.flat import (
+    FLAT_ALONG_M,
+    FLAT_MOTOR_RESPONSE,
+    FLAT_OBJECTS,
+    GRASPS,
+    close_on_flat,
+    free_joints,
+    motor_response,
+    tendon_for_response,
 )
 from underhand_cli.sim.grasps import Grasp, GraspSpec, sample_grasps
 from underhand_cli.sim.hardware import NoiseProfile, SimulatedHand, noise_profile
@@ -48,6 +61,10 @@ from underhand_cli.sim.workspace import (
 __all__ = [
     "AXES",
     "CONTACT_MODELS",
+    "FLAT_ALONG_M",
+    "FLAT_MOTOR_RESPONSE",
+    "FLAT_OBJECTS",
+    "GRASPS",
     "JOINT_STOP_TOLERANCE_RAD",
     "OBJECT_PRESETS",
     "REASONS",
@@ -62,8 +79,11 @@ __all__ = [
     "SimulatedHand",
     "SimulatedSession",
     "close_grasps",
+    "close_on_flat",
+    "free_joints",
     "letter_fits",
     "measure_workspace",
+    "motor_response",
     "noise_profile",
     "parse_object",
     "real_hand_from_metadata",
@@ -72,6 +92,7 @@ __all__ = [
     "session_in_memory",
     "simulate_session",
     "solve_with_stops",
+    "tendon_for_response",
     "trace_letters",
     "write_simulated_session",
 ]

@@ -37,6 +37,7 @@ __all__ = [
     "SHAPES",
     "GraspObject",
     "close_grasps",
+    "finish_grasp",
     "parse_object",
 ]
 
@@ -313,7 +314,6 @@ def close_on_object(
     """
     hand = model.hand
     F = hand.n_fingers
-    arrays = hand_arrays(hand)
     for _ in range(max_tries):
         place = _placement(hand, obj, rng)
         touches = [_touch(hand, f, obj, place) for f in range(F)]
@@ -325,45 +325,81 @@ def close_on_object(
             assert t is not None
             for c in hand.fingers[f].contacts_local:  # keep each contact's lateral offset
                 contacts.append([t[1][0], t[1][1], c[2]])
-        real = hand.with_contacts(np.array(contacts))
-        real_model = MotionModel(real, backend="numpy", settings=model.settings)
-        q = contact_centres(real_model.arrays, config[None])[0]
-        pairs = arrays.pairs
-        distances = np.linalg.norm(q[pairs[:, 0]] - q[pairs[:, 1]], axis=-1)
-        r = arrays.radii
-        stretch = squeeze_tension / hand.k_tendon
-        motors = (r[0] * config[0::2] + r[1] * config[1::2] + stretch) / hand.spool_radius
-        # The fingers' own tension at touch must be below the squeeze (else they never touched).
-        settled = solve_with_stops(real_model, config, motors, np.zeros(F), distances=distances)
-        if not settled.ok or np.any(settled.tension <= 0.05 * squeeze_tension):
-            continue
-        c = settled.config
-        g = real_model.grasp_frames(c[None])
-        if np.any(contact_centres(real_model.arrays, c[None])[0][:, 2] < 0.04):
-            continue
-        height = rng.uniform(*obj.pom_height)
-        lateral = rng.uniform(-0.005, 0.005, size=2)
-        pom_t_palm = g.t[0] + np.array([lateral[0], lateral[1], height])
-        pom_R_palm = TAG_DOWN @ matrix_from_rotvec(rng.uniform(-0.2, 0.2, size=3))
-        pom_in_grasp = Pose(g.R[0].T @ pom_R_palm, g.R[0].T @ (pom_t_palm - g.t[0]))
-        # The object moved rigidly with the contact points while the grasp settled.
-        settle = fit_pose(
-            contact_points(real_model.arrays, config[None])[0],
-            contact_points(real_model.arrays, c[None])[0],
-        )
         R0 = np.stack([place.across, np.cross(place.axis, place.across), place.axis], axis=1)
-        object_pose = Pose(settle.R @ R0, settle.R @ place.centre + settle.t)
-        return Grasp(
-            config=c.copy(),
-            pom_in_grasp=pom_in_grasp,
-            motors=motors,
-            contacts=np.array(contacts),
-            object_name=obj.name,
-            object_pose=object_pose,
-        )
+        grasp = finish_grasp(
+            model, obj, config, np.array(contacts), Pose(R0, place.centre), rng,
+            squeeze_tension=squeeze_tension,
+        )  # fmt: skip
+        if grasp is not None:
+            return grasp
     raise MotionModelError(
         f"hand '{hand.name}': no stable fingertip grasp of {obj.name or obj.shape} "
         f"({obj.size * 1000:.0f} mm) in {max_tries} placements"
+    )
+
+
+def finish_grasp(
+    model: MotionModel,
+    obj: GraspObject,
+    config: FloatArray,
+    contacts: FloatArray,
+    object_pose: Pose,
+    rng: np.random.Generator,
+    *,
+    squeeze_tension: float,
+) -> Grasp | None:
+    """Squeeze a hand that touches ``obj`` and let the object go (module docstring).
+
+    Args:
+        model: The motion model of the (real) hand.
+        obj: The object.
+        config: ``(n,) float64, rad``: the joints at first touch.
+        contacts: ``(n_contacts, 3) float64, m``: the touch points, distal-link frames.
+        object_pose: ``T_palm_object`` at ``config``.
+        rng: The only source of randomness (the tag's place on the object).
+        squeeze_tension: Tendon tension every motor winds to, N.
+
+    Returns:
+        The grasp, or None when the squeezed grasp has no stable equilibrium, a finger does
+        not press on the object, or a contact is below 40 mm above the palm.
+    """
+    hand = model.hand
+    F = hand.n_fingers
+    arrays = hand_arrays(hand)
+    real = hand.with_contacts(contacts)
+    real_model = MotionModel(real, backend="numpy", settings=model.settings)
+    q = contact_centres(real_model.arrays, config[None])[0]
+    pairs = arrays.pairs
+    distances = np.linalg.norm(q[pairs[:, 0]] - q[pairs[:, 1]], axis=-1)
+    r = arrays.radii
+    stretch = squeeze_tension / hand.k_tendon
+    motors = (r[0] * config[0::2] + r[1] * config[1::2] + stretch) / hand.spool_radius
+    # The fingers' own tension at touch must be below the squeeze (else they never touched).
+    settled = solve_with_stops(real_model, config, motors, np.zeros(F), distances=distances)
+    if not settled.ok or np.any(settled.tension <= 0.05 * squeeze_tension):
+        return None
+    c = settled.config
+    g = real_model.grasp_frames(c[None])
+    if np.any(contact_centres(real_model.arrays, c[None])[0][:, 2] < 0.04):
+        return None
+    height = rng.uniform(*obj.pom_height)
+    lateral = rng.uniform(-0.005, 0.005, size=2)
+    pom_t_palm = g.t[0] + np.array([lateral[0], lateral[1], height])
+    pom_R_palm = TAG_DOWN @ matrix_from_rotvec(rng.uniform(-0.2, 0.2, size=3))
+    pom_in_grasp = Pose(g.R[0].T @ pom_R_palm, g.R[0].T @ (pom_t_palm - g.t[0]))
+    # The object moved rigidly with the contact points while the grasp settled.
+    settle = fit_pose(
+        contact_points(real_model.arrays, config[None])[0],
+        contact_points(real_model.arrays, c[None])[0],
+    )
+    moved = Pose(settle.R @ object_pose.R, settle.R @ object_pose.t + settle.t)
+    return Grasp(
+        config=c.copy(),
+        pom_in_grasp=pom_in_grasp,
+        motors=motors,
+        contacts=np.array(contacts),
+        object_name=obj.name,
+        object_pose=moved,
     )
 
 

@@ -54,6 +54,14 @@ from underhand_cli.model.profile import ROLLING_SHAPES
 from underhand_cli.model.types import SolverSettings
 from underhand_cli.se3 import Pose, compose, invert, matrix_from_rotvec
 from underhand_cli.sim.closing import GraspObject, close_on_object, parse_object
+from underhand_cli.sim.flat import (
+    FLAT_MOTOR_RESPONSE,
+    FLAT_OBJECTS,
+    GRASPS,
+    check_flat_object,
+    close_on_flat,
+    tendon_for_response,
+)
 from underhand_cli.sim.grasps import Grasp, GraspSpec, sample_grasps
 from underhand_cli.sim.rolling import CONTACT_MODELS, ContactState, RollingGrasp
 from underhand_cli.sim.stops import (
@@ -159,13 +167,30 @@ class SimulatedHand:
             the joint limits, lets a tendon push and has its springs neutral at 0.
         obj: The object a physical hand closes on; default :data:`DEFAULT_OBJECTS`.
         squeeze_tension: The tendon tension of a closed grasp, N.
-        contacts: ``fixed`` (the default, the paper's model: each contact point fixed on
-            its link and on the object) or ``rolling`` (the object rolls on the fingertip
-            pads, :mod:`~underhand_cli.sim.rolling`; a physical hand closed on a cylinder
-            or sphere only).
+        contacts: ``fixed`` (the paper's model: each contact point fixed on its link and
+            on the object) or ``rolling`` (the object rolls on the fingertip pads,
+            :mod:`~underhand_cli.sim.rolling`; a physical hand closed on a cylinder or
+            sphere only). Default: ``fixed`` for the ``pad`` grasp, ``rolling`` for
+            ``flat`` (which has no other).
+        grasp_kind: ``pad`` (the default: the object closed on where the pads meet it,
+            :mod:`~underhand_cli.sim.closing`) or ``flat`` (the real hand's kind of grasp,
+            :mod:`~underhand_cli.sim.flat`: the object on the flat of the distal links,
+            19-40 mm from the distal pivots, rolling; a physical hand only; default
+            object :data:`~underhand_cli.sim.flat.FLAT_OBJECTS`).
+        motor_response: The free finger's motor response of the simulated hardware
+            (:func:`~underhand_cli.sim.flat.motor_response`), made by a series tendon
+            compliance: the real tendon stiffness becomes
+            :func:`~underhand_cli.sim.flat.tendon_for_response` of the real springs, in
+            place of the file's (and the profile's draw). Default: the file's tendon for
+            ``pad``, :data:`~underhand_cli.sim.flat.FLAT_MOTOR_RESPONSE` for ``flat``.
 
     Attributes:
-        real_hand: The hand with the profile's parameter errors applied.
+        real_hand: The hand with the profile's parameter errors applied (and the tendon
+            compliance of ``motor_response``).
+        grasp_kind: ``pad`` or ``flat``.
+        motor_response: The motor response the hardware was given, or None (the file's).
+        flat_along: ``(F,) m``: where a flat grasp's contacts settled along the distal
+            links, from the distal pivots (None for ``pad``).
         config: ``(n_joints,)`` the current true configuration, rad.
         motors: ``(n_fingers,)`` the current true motor positions, rad.
     """
@@ -182,8 +207,30 @@ class SimulatedHand:
         joint_stops: bool = True,
         obj: GraspObject | None = None,
         squeeze_tension: float = SQUEEZE_TENSION_N,
-        contacts: str = "fixed",
+        contacts: str | None = None,
+        grasp_kind: str = "pad",
+        motor_response: float | None = None,
     ) -> None:
+        if grasp_kind not in GRASPS:
+            raise UsageError(f"unknown grasp '{grasp_kind}': expected {' or '.join(GRASPS)}")
+        flat = grasp_kind == "flat"
+        if flat and not joint_stops:
+            raise UsageError("--grasp flat is a physical hand's; --ideal samples its grasps")
+        if flat and grasp is not None:
+            raise UsageError("--grasp flat closes its own grasp on the object")
+        if contacts is None:
+            contacts = "rolling" if flat else "fixed"
+        if flat and contacts != "rolling":
+            raise UsageError(
+                f"--grasp flat rolls its contacts; --contacts {contacts} is the pad grasp's"
+            )
+        if motor_response is not None and not joint_stops:
+            raise UsageError(
+                "--motor-response is a property of the physical hand's tendon; --ideal is the "
+                "estimator's own model"
+            )
+        if flat and motor_response is None:
+            motor_response = FLAT_MOTOR_RESPONSE
         if contacts not in CONTACT_MODELS:
             raise UsageError(
                 f"unknown contact model '{contacts}': expected {' or '.join(CONTACT_MODELS)}"
@@ -191,6 +238,9 @@ class SimulatedHand:
         if contacts == "rolling" and not joint_stops:
             raise UsageError("--contacts rolling is a physical hand's; --ideal has fixed contacts")
         self.contacts = contacts
+        self.grasp_kind = grasp_kind
+        self.motor_response = motor_response
+        self.flat_along: FloatArray | None = None
         self.nominal = nominal
         self.joint_stops = bool(joint_stops)
         self.profile = profile
@@ -211,6 +261,11 @@ class SimulatedHand:
             k_distal=nominal.k_distal * scale[1],
             k_tendon=nominal.k_tendon * scale[2],
         ).with_contact_offsets(offsets)
+        if motor_response is not None:
+            # A series tendon compliance of the simulated hardware (never in the hand file).
+            self.real_hand = self.real_hand.with_parameters(
+                k_tendon=tendon_for_response(self.real_hand, motor_response)
+            )
         # The ideal hand (joint_stops False) follows the stop-free motion model: no stop
         # penalty and tendons that push; the physical hand executes with solve_with_stops.
         self._settings = (
@@ -219,13 +274,23 @@ class SimulatedHand:
         self.model = MotionModel(self.real_hand, backend=backend, settings=self._settings)  # type: ignore[arg-type]
         self.obj: GraspObject | None = None
         if grasp is None and self.joint_stops:
-            self.obj = obj or parse_object(DEFAULT_OBJECTS.get(nominal.name, "C"))
+            defaults = FLAT_OBJECTS if flat else DEFAULT_OBJECTS
+            self.obj = obj or parse_object(
+                defaults.get(nominal.name, "sphere:0.05" if flat else "C")
+            )
+            if flat:
+                check_flat_object(nominal, self.obj)
             if contacts == "rolling" and self.obj.shape not in ROLLING_SHAPES:
                 raise UsageError(
                     f"--contacts rolling supports {', '.join(ROLLING_SHAPES)} objects, not "
                     f"'{self.obj.shape}' (its edges and faces are not modelled)"
                 )
-            grasp = close_on_object(self.model, self.obj, rng, squeeze_tension=squeeze_tension)
+            if flat:
+                grasp, self.flat_along = close_on_flat(
+                    self.model, self.obj, rng, squeeze_tension=squeeze_tension
+                )
+            else:
+                grasp = close_on_object(self.model, self.obj, rng, squeeze_tension=squeeze_tension)
         elif grasp is None:
             grasp = sample_grasps(self.model, 1, rng, spec)[0]
         if grasp.contacts is not None:

@@ -78,6 +78,9 @@ class SimulatedSession:
         failed_steps: steps the real hand could not execute.
         hand: the *real* (perturbed) hand.
         contacts: the rolling contacts per state (``--contacts rolling``), else None.
+        grasp_kind: ``pad`` or ``flat`` (``--grasp``).
+        motor_response: the free finger's motor response the simulated hardware was given
+            (a tendon compliance, ``sim/flat.py``), or None: the hand file's tendon.
     """
 
     motors: FloatArray
@@ -87,6 +90,8 @@ class SimulatedSession:
     failed_steps: int
     hand: HandModel
     contacts: tuple[ContactState, ...] | None = None
+    grasp_kind: str = "pad"
+    motor_response: float | None = None
 
 
 def simulate_session(
@@ -130,20 +135,31 @@ def simulate_session(
         failed_steps=sim.failed_steps,
         hand=sim.real_hand,
         contacts=states if len(states) == len(rolling) else None,
+        grasp_kind=sim.grasp_kind,
+        motor_response=sim.motor_response,
     )
 
 
-def real_hand_parameters(nominal: HandModel, real: HandModel) -> dict[str, Any]:
-    """How a simulated real hand differs from the nominal one (JSON-able)."""
+def real_hand_parameters(
+    nominal: HandModel, real: HandModel, motor_response: float | None = None
+) -> dict[str, Any]:
+    """How a simulated real hand differs from the nominal one (JSON-able).
+
+    ``motor_response`` (the free finger's, ``sim/flat.py``) is recorded beside the tendon
+    stiffness that makes it when the hardware was given one; ``k_tendon`` alone rebuilds the
+    hand (:func:`real_hand_from_metadata`)."""
     offsets = np.concatenate([f.contacts_local for f in real.fingers]) - np.concatenate(
         [f.contacts_local for f in nominal.fingers]
     )
-    return {
+    out: dict[str, Any] = {
         "k_proximal": real.k_proximal,
         "k_distal": real.k_distal,
         "k_tendon": real.k_tendon,
         "contact_offsets_m": offsets.tolist(),
     }
+    if motor_response is not None:
+        out["motor_response"] = motor_response
+    return out
 
 
 def real_hand_from_metadata(nominal: HandModel, metadata: dict[str, str]) -> HandModel | None:
@@ -206,13 +222,18 @@ def write_simulated_session(
         {
             "sigma_position_m": repr(profile.sigma_position),
             "sigma_rotation_rad": repr(profile.sigma_rotation),
-            "real_hand_parameters": json.dumps(real_hand_parameters(nominal, session.hand)),
+            "real_hand_parameters": json.dumps(
+                real_hand_parameters(nominal, session.hand, session.motor_response)
+            ),
             "failed_steps": str(session.failed_steps),
         }
     )
     if session.contacts is not None:
         # Only a rolling hand's log says so: a log without the key had fixed contacts.
         meta["contact_model"] = "rolling"
+    if session.grasp_kind != "pad":
+        # Only a flat grasp's log says so: a log without the key had the pad grasp.
+        meta["grasp"] = session.grasp_kind
 
     with LogWriter(path, metadata=meta, force=force) as writer:
 
