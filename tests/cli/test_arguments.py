@@ -404,6 +404,21 @@ CASES = [
     Case("simulate", ("--twiddle", "inf"), r"^error: --twiddle must be a finite positive number"),
     Case("simulate", ("--noise", "loud"), r"^error: unknown noise profile 'loud': expected none"),
     Case("simulate", ("--seed", "-1"), r"^error: --seed must be a non-negative integer"),
+    Case("simulate", ("--grasp", "palm"), r"^error: --grasp: expected pad or flat, found 'palm'$"),
+    Case("simulate", ("--grasp", "flat", "--ideal"), r"^error: --grasp flat is a physical hand's"),
+    Case(
+        "simulate",
+        ("--grasp", "flat", "--object", "C"),
+        r"^error: --grasp flat: hand 'model_o' holds sphere objects on its flats, not 'cylinder' "
+        r"\(an upright cylinder meets a swivelled finger's flat at an edge; use a sphere\)$",
+    ),
+    Case(
+        "simulate",
+        ("--grasp", "flat", "--contacts", "fixed"),
+        r"^error: --grasp flat rolls its contacts; --contacts fixed is the pad grasp's$",
+    ),
+    Case("simulate", ("--motor-response", "1.5"), r"^error: --motor-response must be in \(0, 1\)"),
+    Case("simulate", ("--motor-response", "nan"), r"^error: --motor-response must be in \(0, 1\)"),
     # replay
     Case("replay", ("--noise", "loud"), r"^error: unknown noise profile 'loud'"),
     Case("replay", ("--seed", "-7"), r"^error: --seed must be a non-negative integer, found -7$"),
