@@ -7,8 +7,10 @@ Run from the repository root (the estimates use both cores; the lock keeps bench
         --seeds 501 --no-write
 
 For each hand, simulated hand and seed (seeds fixed before the runs, none of them used by the
-tests): ``underhand simulate --hand H --seed S [--contacts rolling]`` (the physical hand,
-``paper`` noise, 40 twiddles, a grasp closed on the hand's default object), then ``underhand
+tests): ``underhand simulate --hand H --seed S`` with ``--contacts fixed``, ``--contacts
+rolling`` or ``--grasp flat`` (the physical hand, ``paper`` noise, 40 twiddles of 0.05 rad, a
+grasp closed on the hand's default object; the flat grasp's: a 35 mm cylinder on the T42's
+flats, a 50 mm sphere on Model O's), then ``underhand
 estimate --json`` at its shipped defaults, and again with ``--contacts-in-state`` (and with
 ``--contacts-in-state --rolling``): the filter's and the reported estimate's max joint error
 against the truth, whether the filter converged, its largest spread and the median time of a
@@ -23,7 +25,6 @@ import argparse
 import json
 import os
 import statistics
-import subprocess
 import sys
 import tempfile
 from pathlib import Path
@@ -32,40 +33,37 @@ from typing import Any
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
 ROOT = Path(__file__).resolve().parents[1]
-RESULTS = ROOT / "docs" / "results.md"
-SEEDS = (501, 502, 503, 504)
+sys.path.insert(0, str(ROOT / "benchmarks"))
+
+from results_doc import cli_json, write_section
+
+SEEDS = (501, 502, 503)
 #: The estimator's variants: name and extra ``estimate`` flags.
 VARIANTS = (
     ("file contacts (default)", ()),
     ("--contacts-in-state", ("--contacts-in-state",)),
     ("--contacts-in-state --rolling", ("--contacts-in-state", "--rolling")),
 )
-SIMULATED = ("fixed", "rolling")
-
-
-def _cli(*args: str) -> dict[str, Any]:
-    exe = str(Path(sys.executable).with_name("underhand"))
-    out = subprocess.run([exe, *args, "--json"], capture_output=True, text=True, check=False)
-    lines = out.stdout.strip().splitlines()
-    if not lines:
-        raise RuntimeError(f"underhand {' '.join(args)} printed nothing: {out.stderr}")
-    data: dict[str, Any] = json.loads(lines[-1])
-    if "error" in data:
-        raise RuntimeError(f"underhand {' '.join(args)}: {data['error']}")
-    return data
+#: The simulated hands: name and ``simulate`` flags (the pad grasp with fixed or rolling
+#: contacts; the flat grasp: the object on the flat of the distal links, rolling, and a
+#: tendon that gives 0.7 of the file's motor response, the real T42's kind of grasp).
+SIMULATED = (
+    ("fixed", ("--contacts", "fixed")),
+    ("rolling", ("--contacts", "rolling")),
+    ("flat", ("--grasp", "flat")),
+)
 
 
 def run(seeds: tuple[int, ...], hands: tuple[str, ...]) -> list[dict[str, Any]]:
     rows = []
     with tempfile.TemporaryDirectory() as tmp:
         for hand in hands:
-            for simulated in SIMULATED:
+            for simulated, sim_flags in SIMULATED:
                 for seed in seeds:
                     log = f"{tmp}/{hand}_{simulated}_{seed}.mcap"
-                    _cli("simulate", "--hand", hand, "--seed", str(seed), "--contacts",
-                         simulated, "-o", log)  # fmt: skip
+                    cli_json("simulate", "--hand", hand, "--seed", str(seed), *sim_flags, "-o", log)
                     for name, flags in VARIANTS:
-                        est = _cli("estimate", log, *flags)
+                        est = cli_json("estimate", log, *flags)
                         row = {
                             "hand": hand,
                             "simulated": simulated,
@@ -134,17 +132,6 @@ def section(rows: list[dict[str, Any]], command: str) -> str:
     return "\n".join(out) + "\n"
 
 
-def _write(text: str) -> None:
-    start, end = "<!-- contacts-in-state:start -->", "<!-- contacts-in-state:end -->"
-    doc = RESULTS.read_text()
-    block = f"{start}\n{text}{end}"
-    if start in doc and end in doc:
-        doc = doc[: doc.index(start)] + block + doc[doc.index(end) + len(end) :]
-    else:
-        doc = doc.rstrip("\n") + "\n\n" + block + "\n"
-    RESULTS.write_text(doc)
-
-
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--seeds", default=",".join(str(s) for s in SEEDS))
@@ -159,7 +146,7 @@ def main(argv: list[str] | None = None) -> int:
     text = section(rows, command)
     print(text)
     if not args.no_write:
-        _write(text)
+        write_section("contacts-in-state", text)
     return 0
 
 

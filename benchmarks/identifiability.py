@@ -38,7 +38,6 @@ import argparse
 import json
 import os
 import statistics
-import subprocess
 import sys
 import tempfile
 from pathlib import Path
@@ -50,6 +49,9 @@ import numpy as np
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
+sys.path.insert(0, str(ROOT / "benchmarks"))
+
+from results_doc import cli_json, write_section
 
 from underhand_cli.logio import make_metadata
 from underhand_cli.model import MotionModel, load_hand
@@ -62,7 +64,6 @@ from underhand_cli.sim import (
     write_simulated_session,
 )
 
-RESULTS = ROOT / "docs" / "results.md"
 SEEDS = (601, 602, 603, 604)
 MARKER_SIGMA_M = 0.25e-3
 STEP_RAD = 1e-6  # central-difference step of a joint
@@ -145,15 +146,6 @@ def bound(
     return np.sqrt(np.maximum(np.diag(cov)[: n + 2 * F], 0.0))
 
 
-def _cli(*args: str) -> dict[str, Any]:
-    exe = str(Path(sys.executable).with_name("underhand"))
-    out = subprocess.run([exe, *args, "--json"], capture_output=True, text=True, check=False)
-    data: dict[str, Any] = json.loads(out.stdout.strip().splitlines()[-1])
-    if "error" in data:
-        raise RuntimeError(str(data["error"]))
-    return data
-
-
 def run(seeds: tuple[int, ...], hands: tuple[str, ...]) -> list[dict[str, Any]]:
     rows = []
     with tempfile.TemporaryDirectory() as tmp:
@@ -184,7 +176,7 @@ def run(seeds: tuple[int, ...], hands: tuple[str, ...]) -> list[dict[str, Any]]:
                 for name, markers in (("pom", False), ("pom_markers", True)):
                     b = bound(model, c0, true_contacts, offset, session.motors, sp, sr, markers)
                     row[name] = b.tolist()
-                est = _cli("estimate", log, "--contacts-in-state")
+                est = cli_json("estimate", log, "--contacts-in-state")
                 row["joint_error"] = np.abs(
                     np.array(est["filter_config"]) - session.truth_config[-1]
                 ).tolist()
@@ -238,17 +230,6 @@ def section(rows: list[dict[str, Any]], command: str) -> str:
     return "\n".join(out) + "\n"
 
 
-def _write(text: str) -> None:
-    start, end = "<!-- identifiability:start -->", "<!-- identifiability:end -->"
-    doc = RESULTS.read_text()
-    block = f"{start}\n{text}{end}"
-    if start in doc and end in doc:
-        doc = doc[: doc.index(start)] + block + doc[doc.index(end) + len(end) :]
-    else:
-        doc = doc.rstrip("\n") + "\n\n" + block + "\n"
-    RESULTS.write_text(doc)
-
-
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--seeds", default=",".join(str(s) for s in SEEDS))
@@ -263,7 +244,7 @@ def main(argv: list[str] | None = None) -> int:
     text = section(rows, command)
     print(text)
     if not args.no_write:
-        _write(text)
+        write_section("identifiability", text)
     return 0
 
 

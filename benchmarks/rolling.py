@@ -44,9 +44,7 @@ The section goes into ``docs/results.md`` between ``<!-- rolling:start -->`` and
 from __future__ import annotations
 
 import argparse
-import json
 import os
-import subprocess
 import sys
 import tempfile
 from pathlib import Path
@@ -58,6 +56,9 @@ import numpy as np
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
+sys.path.insert(0, str(ROOT / "benchmarks"))
+
+from results_doc import cli_json, write_section
 
 from underhand_cli.logio import make_metadata
 from underhand_cli.model import load_hand
@@ -73,7 +74,6 @@ from underhand_cli.sim import (
     write_simulated_session,
 )
 
-RESULTS = ROOT / "docs" / "results.md"
 START, END = "<!-- rolling:start -->", "<!-- rolling:end -->"
 CASES = [
     ("t42", "cylinder:0.035"),
@@ -232,16 +232,6 @@ def sweep(grasps: int) -> list[dict[str, Any]]:
     return rows
 
 
-def _cli(*args: str) -> dict[str, Any]:
-    exe = str(Path(sys.executable).with_name("underhand"))
-    out = subprocess.run([exe, *args, "--json"], capture_output=True, text=True, check=False)
-    lines = out.stdout.strip().splitlines()
-    if not lines:
-        raise RuntimeError(f"underhand {' '.join(args)} printed nothing: {out.stderr}")
-    data: dict[str, Any] = json.loads(lines[-1])
-    return data
-
-
 def _tangent_session(hand_name: str, seed: int, path: str) -> None:
     """The rolling hand's session of ``simulate --hand H --seed S --contacts rolling`` with
     its contacts held where the grasp first touches (``RollingGrasp.roll`` False)."""
@@ -276,11 +266,11 @@ def estimates(
                     if contacts == "tangent":
                         _tangent_session(hand, seed, log)
                     else:
-                        _cli(
+                        cli_json(
                             "simulate", "--hand", hand, "--seed", str(seed), "--contacts",
                             contacts, "-o", log,
                         )  # fmt: skip
-                    est = _cli("estimate", log, "-o", f"{tmp}/est.mcap", "--force")
+                    est = cli_json("estimate", log, "-o", f"{tmp}/est.mcap", "--force")
                     if "error" in est:
                         raise RuntimeError(str(est["error"]))
                     row[contacts] = {
@@ -359,11 +349,11 @@ def flat_estimates(seeds: int) -> list[dict[str, Any]]:
         for hand in ("t42", "model_o"):
             for seed in range(seeds):
                 log = f"{tmp}/{hand}_{seed}_flat.mcap"
-                _cli(
+                cli_json(
                     "simulate", "--hand", hand, "--seed", str(seed), "--grasp", "flat",
                     "--steps", str(FLAT_STEPS), "--twiddle", str(FLAT_TWIDDLES[0]), "-o", log,
                 )  # fmt: skip
-                est = _cli("estimate", log, "-o", f"{tmp}/est.mcap", "--force")
+                est = cli_json("estimate", log, "-o", f"{tmp}/est.mcap", "--force")
                 if "error" in est:
                     raise RuntimeError(str(est["error"]))
                 rows.append(
@@ -566,17 +556,6 @@ def held_section(load: tuple[float, float, float], est: list[dict[str, Any]]) ->
     return "\n".join(lines) + "\n"
 
 
-def _write(name: str, text: str) -> None:
-    start, end = f"<!-- {name}:start -->", f"<!-- {name}:end -->"
-    doc = RESULTS.read_text()
-    block = f"{start}\n{text}{end}"
-    if start in doc and end in doc:
-        doc = doc[: doc.index(start)] + block + doc[doc.index(end) + len(end) :]
-    else:
-        doc = doc.rstrip("\n") + "\n\n" + block + "\n"
-    RESULTS.write_text(doc)
-
-
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--grasps", type=int, default=8)
@@ -599,7 +578,7 @@ def main(argv: list[str] | None = None) -> int:
         print(text)
         print(f"load average at the end {os.getloadavg()[0]:.2f}")
         if not args.no_write:
-            _write("rolling-flat", text)
+            write_section("rolling-flat", text)
         return 0
     if args.part == "held":
         est = estimates(args.seeds, ("tangent",))
@@ -607,7 +586,7 @@ def main(argv: list[str] | None = None) -> int:
         print(text)
         print(f"load average at the end {os.getloadavg()[0]:.2f}")
         if not args.no_write:
-            _write("rolling-held", text)
+            write_section("rolling-held", text)
         return 0
     mig = migration(args.grasps)
     swp = sweep(args.sweep_grasps)
@@ -616,7 +595,7 @@ def main(argv: list[str] | None = None) -> int:
     print(text)
     print(f"load average at the end {os.getloadavg()[0]:.2f}")
     if not args.no_write:
-        _write("rolling", text)
+        write_section("rolling", text)
     return 0
 
 

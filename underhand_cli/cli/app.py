@@ -31,9 +31,12 @@ from underhand_cli.cli.common import (
     warn,
 )
 from underhand_cli.cli.estimate_opts import (
+    ContactsInStateOpt,
+    ObjectShapeOpt,
     PairToleranceOpt,
     ParticlesOpt,
     RefineOpt,
+    RollingOpt,
     SigmaPositionOpt,
     SigmaRotationOpt,
     StrictOpt,
@@ -475,29 +478,9 @@ def estimate(
             "contact point along its distal link); --fixed-contacts keeps the hand file's.",
         ),
     ] = True,
-    contacts_in_state: Annotated[
-        bool,
-        typer.Option(
-            "--contacts-in-state",
-            help="Filter: carry where each finger touches the object (its place on the pad "
-            "and flat) in the particles, instead of the hand file's contacts.",
-        ),
-    ] = False,
-    rolling: Annotated[
-        bool,
-        typer.Option(
-            "--rolling",
-            help="With --contacts-in-state: the contacts roll without slip after each step.",
-        ),
-    ] = False,
-    object_text: Annotated[
-        str | None,
-        typer.Option(
-            "--object",
-            help="The object's shape for --rolling: SHAPE:SIZE_M (cylinder:0.035) or a "
-            "preset; default: the log's, else a flat face.",
-        ),
-    ] = None,
+    contacts_in_state: ContactsInStateOpt = False,
+    rolling: RollingOpt = False,
+    object_text: ObjectShapeOpt = None,
     pair_tolerance: PairToleranceOpt = 1.0,
     plot: Annotated[Path | None, typer.Option("--plot", help="Write a Fig. 8-style PNG.")] = None,
     strict: StrictOpt = False,

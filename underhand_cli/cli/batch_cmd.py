@@ -28,9 +28,12 @@ from underhand_cli.cli.common import (
     warn,
 )
 from underhand_cli.cli.estimate_opts import (
+    ContactsInStateOpt,
+    ObjectShapeOpt,
     PairToleranceOpt,
     ParticlesOpt,
     RefineOpt,
+    RollingOpt,
     SigmaPositionOpt,
     SigmaRotationOpt,
     StrictOpt,
@@ -267,29 +270,9 @@ def batch_estimate(
             help="Also fit each finger's contact point along its distal link (refinement).",
         ),
     ] = True,
-    contacts_in_state: Annotated[
-        bool,
-        typer.Option(
-            "--contacts-in-state",
-            help="Filter: carry where each finger touches the object (its place on the pad "
-            "and flat) in the particles, instead of the hand file's contacts.",
-        ),
-    ] = False,
-    rolling: Annotated[
-        bool,
-        typer.Option(
-            "--rolling",
-            help="With --contacts-in-state: the contacts roll without slip after each step.",
-        ),
-    ] = False,
-    object_text: Annotated[
-        str | None,
-        typer.Option(
-            "--object",
-            help="The object's shape for --rolling: SHAPE:SIZE_M (cylinder:0.035) or a "
-            "preset; default: the log's, else a flat face.",
-        ),
-    ] = None,
+    contacts_in_state: ContactsInStateOpt = False,
+    rolling: RollingOpt = False,
+    object_text: ObjectShapeOpt = None,
     pair_tolerance: PairToleranceOpt = 1.0,
     strict: StrictOpt = False,
     require_converged: RequireConvergedOpt = False,

@@ -7,9 +7,12 @@ from typing import Annotated
 import typer
 
 __all__ = [
+    "ContactsInStateOpt",
+    "ObjectShapeOpt",
     "PairToleranceOpt",
     "ParticlesOpt",
     "RefineOpt",
+    "RollingOpt",
     "SigmaPositionOpt",
     "SigmaRotationOpt",
     "StrictOpt",
@@ -35,3 +38,26 @@ PairToleranceOpt = Annotated[
     float, typer.Option("--pair-tolerance", help="Pose-to-actuation pairing window, s.")
 ]
 StrictOpt = Annotated[bool, typer.Option("--strict", help="Refuse a truncated log.")]
+ContactsInStateOpt = Annotated[
+    bool,
+    typer.Option(
+        "--contacts-in-state",
+        help="Filter: carry where each finger touches the object (its place on the pad "
+        "and flat) in the particles, instead of the hand file's contacts.",
+    ),
+]
+RollingOpt = Annotated[
+    bool,
+    typer.Option(
+        "--rolling",
+        help="With --contacts-in-state: the contacts roll without slip after each step.",
+    ),
+]
+ObjectShapeOpt = Annotated[
+    str | None,
+    typer.Option(
+        "--object",
+        help="The object's shape for --rolling: SHAPE:SIZE_M (cylinder:0.035) or a "
+        "preset; default: the log's, else a flat face.",
+    ),
+]
