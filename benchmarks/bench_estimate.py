@@ -17,6 +17,13 @@ for 100 particles (the tracking phase after convergence):
 The CLI's own figure (``seconds_per_iteration`` in ``estimate --json``) is the median over the
 estimation-phase iterations of one session, every tempering stage included.
 
+The estimation phase is run twice per session, interleaved: with the hand file's contacts
+(the default) and with each finger's contacts in the particles (``--contacts-in-state``,
+issue 22). The yardstick ``../shared/bench/yardstick.py`` (a deliberately simple hard-model G
+at ``--particles`` hypotheses, run as it is in a subprocess before and after the filter
+runs; skipped when the folder is not beside the checkout) gives each median as a ratio
+taken in the same run.
+
 Numba compiles before timing starts (one warm-up run).
 """
 
@@ -26,7 +33,10 @@ import argparse
 import os
 import resource
 import statistics
+import subprocess
+import sys
 import time
+from pathlib import Path
 
 import numpy as np
 
@@ -49,6 +59,22 @@ def _session(seed: int, steps: int) -> Session:
     return session_in_memory(simulate_session(sim, steps, 0.05, rng), hand, profile)
 
 
+YARDSTICK = Path(__file__).resolve().parents[2] / "shared" / "bench" / "yardstick.py"
+
+
+def _yardstick(particles: int) -> float | None:
+    """The yardstick's median step, s (None when it is not beside the checkout)."""
+    if not YARDSTICK.exists():
+        return None
+    out = subprocess.run(
+        [sys.executable, str(YARDSTICK), "--particles", str(particles)],
+        capture_output=True,
+        text=True,
+        check=True,
+    )
+    return float(out.stdout.strip().splitlines()[-1]) / 1e3
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__)
     parser.add_argument("--particles", type=int, default=10_000)
@@ -60,22 +86,25 @@ def main() -> None:
     pf = ParticleFilter(model, warm, EstimatorSettings(particles=200), np.random.default_rng(0))
     for _ in pf:
         pass
-    est_times: list[float] = []
-    stage_times: list[float] = []
-    stages: list[int] = []
+    variants = {"hand file's contacts": False, "contacts in the state": True}
+    est_times: dict[str, list[float]] = {v: [] for v in variants}
+    stage_times: dict[str, list[float]] = {v: [] for v in variants}
+    stages: dict[str, list[int]] = {v: [] for v in variants}
     track_times: list[float] = []
+    yard = [_yardstick(args.particles)]
     for seed in range(args.seeds):
         session = _session(seed, args.steps)
-        settings = EstimatorSettings(particles=args.particles)
-        pf = ParticleFilter(model, session, settings, np.random.default_rng(seed))
-        while not pf.done:
-            t0 = time.perf_counter()
-            r = next(pf)
-            dt = time.perf_counter() - t0
-            if r.phase == "estimate":
-                est_times.append(dt)
-                stage_times.append(dt / max(r.stages, 1))
-                stages.append(r.stages)
+        for name, contact_state in variants.items():
+            settings = EstimatorSettings(particles=args.particles, contact_state=contact_state)
+            pf = ParticleFilter(model, session, settings, np.random.default_rng(seed))
+            while not pf.done:
+                t0 = time.perf_counter()
+                r = next(pf)
+                dt = time.perf_counter() - t0
+                if r.phase == "estimate":
+                    est_times[name].append(dt)
+                    stage_times[name].append(dt / max(r.stages, 1))
+                    stages[name].append(r.stages)
         # Tracking phase: 100 particles around the truth, fed step by step.
         mean = session.truth_config[0]
         rng = np.random.default_rng(seed)
@@ -103,19 +132,36 @@ def main() -> None:
         model.step(c, du)
         g_times.append(time.perf_counter() - t0)
     g_step = statistics.median(g_times)
+    yard.append(_yardstick(args.particles))
+    got = [y for y in yard if y is not None]
+    y_step = statistics.median(got) if got else None
     peak_mib = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
-    print(
-        f"estimation, {args.particles} particles: median {statistics.median(est_times) * 1e3:.1f}"
-        f" ms per iteration over {len(est_times)} iterations ({args.seeds} sessions); "
-        f"median {statistics.median(stage_times) * 1e3:.1f} ms per tempering stage, "
-        f"median {statistics.median(stages):g} stages per iteration; mean "
-        f"{statistics.fmean(est_times) * 1e3:.1f} ms per iteration"
-    )
+    for name in variants:
+        t = est_times[name]
+        ratio = "" if y_step is None else f"; {statistics.median(t) / y_step:.1f}x the yardstick"
+        print(
+            f"estimation, {args.particles} particles, {name}: median "
+            f"{statistics.median(t) * 1e3:.1f} ms per iteration over {len(t)} iterations "
+            f"({args.seeds} sessions){ratio}; median "
+            f"{statistics.median(stage_times[name]) * 1e3:.1f} ms per tempering stage, median "
+            f"{statistics.median(stages[name]):g} stages per iteration; mean "
+            f"{statistics.fmean(t) * 1e3:.1f} ms per iteration"
+        )
+    base = est_times["hand file's contacts"]
     print(
         f"G step, {args.particles} hypotheses: median {g_step * 1e3:.1f} ms; filter iteration / "
-        f"G step = {statistics.median(est_times) / g_step:.1f} (median), "
-        f"{statistics.fmean(est_times) / g_step:.1f} (mean)"
+        f"G step = {statistics.median(base) / g_step:.1f} (median), "
+        f"{statistics.fmean(base) / g_step:.1f} (mean), with the hand file's contacts"
     )
+    if y_step is None:
+        print(f"yardstick: not found at {YARDSTICK}")
+    else:
+        print(
+            f"yardstick, {args.particles} hypotheses: median {y_step * 1e3:.2f} ms (before "
+            f"{yard[0] * 1e3 if yard[0] else float('nan'):.2f}, after "
+            f"{yard[1] * 1e3 if yard[1] else float('nan'):.2f}); G step / yardstick = "
+            f"{g_step / y_step:.1f}"
+        )
     print(
         f"tracking, 100 particles: median {statistics.median(track_times) * 1e3:.2f} ms per "
         f"iteration over {len(track_times)} iterations"

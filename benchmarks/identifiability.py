@@ -8,7 +8,10 @@ Run from the repository root::
 
 The state is the estimator's with its contacts in it (``estimate --contacts-in-state``): the
 joints at the first state, and each finger's contact coordinates ``(s, w)`` (place along the
-pad and flat, lateral place; :mod:`underhand_cli.model.contacts`), held during the session.
+pad and flat, lateral place; :mod:`underhand_cli.model.contacts`), held during the session;
+beside it, each finger's motor gain (its motor steps scaled by it: a spool or tendon
+compliance the hand file does not know, which the estimator does not carry), to decide
+whether the data could fix one.
 For each hand and seed (fixed before the runs, none used by the tests) a session is
 simulated on the physical hand as ``underhand simulate --hand H --seed S`` makes it
 (``paper`` noise, 40 twiddles of 0.05 rad, a grasp closed on the hand's default object).
@@ -23,10 +26,13 @@ hypotheses of one batched G step per state):
   file's ``marker`` point) at every state, ``sigma`` 0.25 mm (the real T42 recording's).
 
 The bound of coordinate ``i`` is ``sqrt(inv(J^T J)_ii)``: no unbiased estimator has a smaller
-standard deviation. A coordinate is *fixed by the data* when its bound is below the filter's
-stop rule (0.01 rad for a joint) or 1 mm for a contact coordinate. Beside it, the achieved
-error of ``underhand estimate --contacts-in-state`` on the same session (the filter's
-estimate: the joints at the final state, the contacts).
+standard deviation. It is given with the motor gains unknown, and, for the POM alone, with
+them known (the hand file's motor response right, the estimator's own assumption), and, for
+a joint, with the contacts known too (the hand file's contacts right: the model of today's
+default estimator). A coordinate is *fixed by the data* when its bound is below the filter's
+stop rule (0.01 rad for a joint), 1 mm for a contact coordinate or 0.05 for a motor gain.
+Beside it, the achieved error of ``underhand estimate --contacts-in-state`` on the same
+session (the filter's estimate: the joints at the final state, the contacts).
 
 The section goes into ``docs/results.md`` between ``<!-- identifiability:start -->`` and
 ``<!-- identifiability:end -->``; ``--no-write`` only prints.
@@ -71,17 +77,21 @@ STEP_M = 1e-6  # of a contact coordinate or the POM offset
 
 
 def _rollout(
-    model: MotionModel, c0: np.ndarray, contacts: np.ndarray, motors: np.ndarray
+    model: MotionModel,
+    c0: np.ndarray,
+    contacts: np.ndarray,
+    gains: np.ndarray,
+    motors: np.ndarray,
 ) -> tuple[np.ndarray, np.ndarray]:
     """Configurations ``(B, K+1, n)`` from initial ones ``c0 (B, n)`` with contacts ``(B, F, 2)``
-    held, along the logged motors, and ``ok (B,)``."""
+    held, along the logged motors with each finger's motor steps scaled by ``gains (B, F)``
+    (its motor response relative to the hand file's), and ``ok (B,)``."""
     B = len(c0)
     out = [c0]
     ok = np.ones(B, dtype=bool)
     c, stretch = c0, None
     for k in range(1, len(motors)):
-        step = model.step(c, np.broadcast_to(motors[k] - motors[k - 1], (B, motors.shape[1])),
-                          stretch, contacts)  # fmt: skip
+        step = model.step(c, gains * (motors[k] - motors[k - 1]), stretch, contacts)
         ok &= step.ok
         c, stretch = step.c, model.stretch(step)
         out.append(c)
@@ -96,15 +106,17 @@ def _residuals(
     sr: float,
     markers: bool,
 ) -> np.ndarray:
-    """Normalised predictions ``(B, R)`` for parameter rows ``theta (B, n + 2F + 6)``: joints at
-    the first state, contact coordinates, the POM in the grasp frame (rotation vector, m)."""
+    """Normalised predictions ``(B, R)`` for parameter rows ``theta (B, n + 3F + 6)``: joints at
+    the first state, contact coordinates, motor gains, the POM in the grasp frame (rotation
+    vector, m)."""
     from underhand_cli.se3 import matrix_from_rotvec
 
     n, F = model.n_joints, model.hand.n_fingers
     c0 = theta[:, :n]
     contacts = theta[:, n : n + 2 * F].reshape(-1, F, 2)
-    offset = Pose(matrix_from_rotvec(theta[:, n + 2 * F : n + 2 * F + 3]), theta[:, -3:])
-    traj, ok = _rollout(model, c0, contacts, motors)
+    gains = theta[:, n + 2 * F : n + 3 * F]
+    offset = Pose(matrix_from_rotvec(theta[:, n + 3 * F : n + 3 * F + 3]), theta[:, -3:])
+    traj, ok = _rollout(model, c0, contacts, gains, motors)
     if not np.all(ok):
         raise RuntimeError("a perturbed rollout failed its motion solve")
     B, K1 = traj.shape[:2]
@@ -128,12 +140,22 @@ def bound(
     sp: float,
     sr: float,
     markers: bool,
-) -> np.ndarray:
-    """The Cramér–Rao bound of every coordinate of ``(joints, contacts)`` (module docstring)."""
+) -> tuple[np.ndarray, np.ndarray]:
+    """The Cramér–Rao bound of every coordinate of ``(joints, contacts, motor gains)``, and of
+    ``(joints, contacts)`` with the gains known (module docstring)."""
     n, F = model.n_joints, model.hand.n_fingers
-    theta0 = np.concatenate([c0, contacts.ravel(), rotvec_from_matrix(offset.R), offset.t])
-    steps = np.concatenate([np.full(n, STEP_RAD), np.full(2 * F, STEP_M), np.full(3, STEP_RAD),
-                            np.full(3, STEP_M)])  # fmt: skip
+    theta0 = np.concatenate(
+        [c0, contacts.ravel(), np.ones(F), rotvec_from_matrix(offset.R), offset.t]
+    )
+    steps = np.concatenate(
+        [
+            np.full(n, STEP_RAD),
+            np.full(2 * F, STEP_M),
+            np.full(F, 1e-5),
+            np.full(3, STEP_RAD),
+            np.full(3, STEP_M),
+        ]
+    )
     P = len(theta0)
     rows = np.repeat(theta0[None], 2 * P, axis=0)
     for i in range(P):
@@ -143,7 +165,16 @@ def bound(
     J = ((r[0::2] - r[1::2]) / (2 * steps[:, None])).T  # (R, P)
     info = J.T @ J
     cov = np.linalg.pinv(info)
-    return np.sqrt(np.maximum(np.diag(cov)[: n + 2 * F], 0.0))
+    unknown = np.sqrt(np.maximum(np.diag(cov)[: n + 3 * F], 0.0))
+    # The gains known (the hand file's motor response right): drop their rows and columns.
+    keep = np.r_[0 : n + 2 * F, n + 3 * F : P]
+    cov_known = np.linalg.pinv(info[np.ix_(keep, keep)])
+    known = np.sqrt(np.maximum(np.diag(cov_known)[: n + 2 * F], 0.0))
+    # The contacts known too (the hand file's contacts right: today's estimator's model).
+    joints = np.r_[0:n, n + 3 * F : P]
+    cov_joints = np.linalg.pinv(info[np.ix_(joints, joints)])
+    joints_only = np.sqrt(np.maximum(np.diag(cov_joints)[:n], 0.0))
+    return unknown, np.concatenate([known, joints_only])
 
 
 def run(seeds: tuple[int, ...], hands: tuple[str, ...]) -> list[dict[str, Any]]:
@@ -174,8 +205,11 @@ def run(seeds: tuple[int, ...], hands: tuple[str, ...]) -> list[dict[str, Any]]:
                 sp, sr = profile.sigma_position, profile.sigma_rotation
                 row: dict[str, Any] = {"hand": hand_name, "seed": seed}
                 for name, markers in (("pom", False), ("pom_markers", True)):
-                    b = bound(model, c0, true_contacts, offset, session.motors, sp, sr, markers)
+                    b, b_known = bound(
+                        model, c0, true_contacts, offset, session.motors, sp, sr, markers
+                    )
                     row[name] = b.tolist()
+                    row[name + "_gains_known"] = b_known.tolist()
                 est = cli_json("estimate", log, "--contacts-in-state")
                 row["joint_error"] = np.abs(
                     np.array(est["filter_config"]) - session.truth_config[-1]
@@ -197,11 +231,14 @@ def section(rows: list[dict[str, Any]], command: str) -> str:
         "noise, 40 twiddles; bound at the truth of the estimator's motion model with the "
         "contacts held; achieved: `estimate --contacts-in-state`, the filter's estimate). "
         "Joints in rad, contact coordinates in mm; median over the seeds (max in brackets). "
-        "Fixed by the data: bound below 0.01 rad or 1 mm.",
+        "Fixed by the data: bound below 0.01 rad, 1 mm, or 0.05 for a motor gain (each "
+        "finger's motor steps scaled by it: its motor response relative to the hand file's, "
+        "1 at the truth).",
         "",
-        "| hand | coordinate | bound, POM only | bound, POM + markers | achieved error |"
-        " fixed by POM? | fixed with markers? |",
-        "|---|---|---|---|---|---|---|",
+        "| hand | coordinate | bound, POM, contacts and gains known | bound, POM, gains known |"
+        " bound, POM | bound, POM + markers | achieved error | fixed by POM (gains known)? |"
+        " fixed with markers? |",
+        "|---|---|---|---|---|---|---|---|---|",
     ]
     for hand in sorted({r["hand"] for r in rows}):
         sel = [r for r in rows if r["hand"] == hand]
@@ -209,23 +246,38 @@ def section(rows: list[dict[str, Any]], command: str) -> str:
         names = [*h.joint_names]
         for f in h.fingers:
             names += [f"{f.name}/contact s", f"{f.name}/contact w"]
-        n = h.n_joints
+        names += [f"{f.name}/motor gain" for f in h.fingers]
+        n, F = h.n_joints, h.n_fingers
         for i, name in enumerate(names):
-            scale = 1.0 if i < n else 1e3
-            lim = 0.01 if i < n else 1.0
+            joint, gain = i < n, i >= n + 2 * F
+            scale = 1.0 if joint or gain else 1e3
+            lim = 0.01 if joint else 0.05 if gain else 1.0
             pom = [r["pom"][i] * scale for r in sel]
+            known = [r["pom_gains_known"][i] * scale if not gain else None for r in sel]
+            joints_only = [r["pom_gains_known"][n + 2 * F + i] if joint else None for r in sel]
             mk = [r["pom_markers"][i] * scale for r in sel]
-            ach = [
-                (r["joint_error"][i] if i < n else r["contact_error"][i - n]) * scale for r in sel
-            ]
-            fmt = "{:.4f}" if i < n else "{:.2f}"
+            ach: list[float | None]
+            if joint:
+                ach = [r["joint_error"][i] for r in sel]
+            elif gain:
+                ach = [None for _ in sel]  # the estimator does not carry the gains
+            else:
+                ach = [r["contact_error"][i - n] * scale for r in sel]
+            fmt = "{:.4f}" if joint else "{:.3f}" if gain else "{:.2f}"
 
-            def cell(v: list[float], fmt: str = fmt) -> str:
-                return f"{fmt.format(statistics.median(v))} ({fmt.format(max(v))})"
+            def cell(v: list[float] | list[float | None], fmt: str = fmt) -> str:
+                got = [x for x in v if x is not None]
+                if not got:
+                    return "—"
+                return f"{fmt.format(statistics.median(got))} ({fmt.format(max(got))})"
 
+            fixed_known = (
+                "—" if gain else f"{sum(v is not None and v < lim for v in known)}/{len(known)}"
+            )
             out.append(
-                f"| {hand} | {name} | {cell(pom)} | {cell(mk)} | {cell(ach)} | "
-                f"{sum(v < lim for v in pom)}/{len(pom)} | {sum(v < lim for v in mk)}/{len(mk)} |"
+                f"| {hand} | {name} | {cell(joints_only)} | {cell(known)} | {cell(pom)} | "
+                f"{cell(mk)} | {cell(ach)} | "
+                f"{fixed_known} | {sum(v < lim for v in mk)}/{len(mk)} |"
             )
     return "\n".join(out) + "\n"
 
