@@ -627,6 +627,12 @@ def _print_estimate(summary: dict[str, Any], hand: HandModel) -> None:
                     else "the held contacts fit the log"
                 )
             )
+    bound = summary["refined_std_rad"]
+    if bound is not None:
+        console.print(
+            "what the log can fix (the refinement's standard error at the final state, rad): "
+            + ", ".join(f"{v:.4f}" for v in bound)
+        )
     if has_truth:
         console.print(f"max joint error (estimate): {summary['max_joint_error_rad']:.4f} rad")
     _print_fingertips(summary)

@@ -200,6 +200,9 @@ def estimate_summary(
         "contact_spread_mm": None
         if result.contact_spread is None
         else [[1e3 * float(v) for v in row] for row in result.contact_spread],
+        "refined_std_rad": None
+        if result.refined_std is None
+        else [float(v) for v in result.refined_std],
         "failed_solves": result.failed_solves,
         "seconds_per_iteration": result.seconds_per_iteration,
         "seconds_per_tracking_step": result.seconds_per_tracking_step,
@@ -244,6 +247,18 @@ def estimate_warnings(
             f"the motion model failed {result.failed_solves} of {total} solves in the "
             f"filter{share}; a hypothesis whose solve fails gets weight 0"
         )
+    bound = result.refined_std
+    if result.converged and bound is not None:
+        ratio = result.filter_spread / np.maximum(bound, 1e-12)
+        worst = int(np.argmin(ratio))
+        if ratio[worst] < 1.0 / 3.0:
+            out.append(
+                f"the filter converged with a spread of {result.filter_spread[worst]:.4f} rad "
+                f"on {summary['joint_names'][worst]}, a third or less of what the log can fix "
+                "there (the "
+                f"refinement's standard error, {bound[worst]:.4f} rad): its convergence is "
+                "overconfident"
+            )
     out += fingertip_warnings(summary)
     return out
 

@@ -79,6 +79,10 @@ class RefineResult:
             pass), whatever the second pass found.
         free_cost: The cost of the best fit with each finger's contact fitted too (the
             second pass), or None when it did not run.
+        initial_covariance: ``(n, n) rad^2``: the covariance of the initial configuration
+            at the optimum, ``inv(J^T J)`` of the normalised residuals with every other
+            unknown of the fit (the POM offset, the contact shifts) marginalised: the
+            Cramér–Rao bound evaluated at the estimate.
     """
 
     trajectory: FloatArray
@@ -91,6 +95,7 @@ class RefineResult:
     model: MotionModel | None = None
     fixed_cost: float | None = None
     free_cost: float | None = None
+    initial_covariance: FloatArray | None = None
 
 
 def contact_shift_bounds(model: MotionModel) -> tuple[FloatArray, FloatArray]:
@@ -380,6 +385,13 @@ def refine_configuration(
         if not ok[0]:
             return None
         r = _residuals(session, _grasp_frames(m, traj), unpack(fit.x, base), ok, sp, sr)[0]
+        J = np.asarray(fit.jac, dtype=np.float64)
+        # rcond: a direction the fit cannot move (the T42's initial state off its equilibria,
+        # which the rollout projects back) gets no variance instead of a rounding-sized one.
+        info = J.T @ J
+        covariance = np.asarray(
+            np.linalg.pinv(info, rcond=1e-10, hermitian=True)[:n, :n], dtype=np.float64
+        )
         result = RefineResult(
             trajectory=traj[0],
             cost=float(r @ r),
@@ -389,6 +401,7 @@ def refine_configuration(
             stiffness_ratio=ratio0 * float(np.exp(fit.x[i_ratio])) if fit_ratio else None,
             contact_shifts=fit.x[i_shift : i_shift + F].copy() if contacts else None,
             model=m,
+            initial_covariance=covariance,
         )
         return result, np.asarray(fit.x, dtype=np.float64)
 

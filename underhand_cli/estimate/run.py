@@ -60,6 +60,10 @@ class EstimateResult:
         fixed_contacts_cost: The refinement's best cost with the hand's contacts held
             (:attr:`RefineResult.fixed_cost`), or None.
         free_contacts_cost: Its best cost with each finger's contact fitted too, or None.
+        refined_std: ``(n,) rad`` or None: the standard error of the refined configuration
+            at the final state (the Cramér–Rao bound at the estimate: the refinement's
+            covariance of the initial state carried along its trajectory). A filter
+            spread far below it is overconfident.
     """
 
     reports: list[StepReport]
@@ -88,6 +92,7 @@ class EstimateResult:
     contact_spread: FloatArray | None = None
     fixed_contacts_cost: float | None = None
     free_contacts_cost: float | None = None
+    refined_std: FloatArray | None = None
 
     @property
     def final_config(self) -> FloatArray:
@@ -152,6 +157,7 @@ def run_estimator(
     stiffness_ratio: float | None = None
     contact_shifts: FloatArray | None = None
     fixed_contacts_cost = free_contacts_cost = None
+    refined_std: FloatArray | None = None
     refined_model = model  # the hand the refined trajectory follows (fitted contacts)
     if settings.refine and session.n_observed >= 2:
         from underhand_cli.estimate.refine import refine_configuration, screen_starts
@@ -194,6 +200,10 @@ def run_estimator(
             stiffness_ratio = fit.stiffness_ratio
             contact_shifts = fit.contact_shifts
             refined_model = fit.model or model
+            if fit.initial_covariance is not None:
+                refined_std = _final_std(
+                    refined_model, refined_traj[0], fit.initial_covariance, session.motors
+                )
     # The filter's own fit: its final estimate rolled back over the log.
     sp, sr = settings.sigma_position, settings.sigma_rotation
     filter_traj: FloatArray | None = None
@@ -254,7 +264,28 @@ def run_estimator(
         contact_spread=None if contact is None else contact[1],
         fixed_contacts_cost=fixed_contacts_cost,
         free_contacts_cost=free_contacts_cost,
+        refined_std=refined_std,
     )
+
+
+def _final_std(
+    model: MotionModel, c0: FloatArray, covariance: FloatArray, motors: FloatArray
+) -> FloatArray | None:
+    """``(n,) rad``: the standard error at the final state of a trajectory whose initial
+    state ``c0`` has ``covariance`` ``(n, n)``: ``sqrt(diag(M C M^T))`` with ``M`` the
+    derivative of the final state by the initial one (forward differences of one batched
+    rollout); None if a perturbed rollout fails."""
+    from underhand_cli.estimate.refine import rollout_forward
+
+    n = len(c0)
+    h = 1e-6
+    starts = np.vstack([c0, c0 + h * np.eye(n)])
+    traj, ok = rollout_forward(model, starts, motors)
+    if not np.all(ok):
+        return None
+    M = ((traj[1:, -1] - traj[0, -1]) / h).T  # (n, n): column j = d c_K / d c_0[j]
+    var = np.einsum("ij,jk,ik->i", M, covariance, M)
+    return np.asarray(np.sqrt(np.maximum(var, 0.0)), dtype=np.float64)
 
 
 def contact_model(model: MotionModel, coords: FloatArray) -> MotionModel:
