@@ -21,7 +21,6 @@ only prints.
 
 from __future__ import annotations
 
-import argparse
 import json
 import os
 import statistics
@@ -35,7 +34,7 @@ os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT / "benchmarks"))
 
-from results_doc import cli_json, write_section
+from results_doc import cli_json, seeded_main
 
 SEEDS = (501, 502, 503)
 #: The estimator's variants: name and extra ``estimate`` flags.
@@ -133,21 +132,15 @@ def section(rows: list[dict[str, Any]], command: str) -> str:
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--seeds", default=",".join(str(s) for s in SEEDS))
-    parser.add_argument("--hands", default="t42,model_o")
-    parser.add_argument("--no-write", action="store_true")
-    args = parser.parse_args(argv)
-    seeds = tuple(int(s) for s in args.seeds.split(","))
-    rows = run(seeds, tuple(args.hands.split(",")))
-    command = "python benchmarks/contacts_in_state.py" + (
-        "" if args.seeds == ",".join(str(s) for s in SEEDS) else f" --seeds {args.seeds}"
+    return seeded_main(
+        argv,
+        description=__doc__.splitlines()[0],
+        script="contacts_in_state.py",
+        name="contacts-in-state",
+        seeds=SEEDS,
+        run=run,
+        section=section,
     )
-    text = section(rows, command)
-    print(text)
-    if not args.no_write:
-        write_section("contacts-in-state", text)
-    return 0
 
 
 if __name__ == "__main__":

@@ -40,7 +40,6 @@ The section goes into ``docs/results.md`` between ``<!-- identifiability:start -
 
 from __future__ import annotations
 
-import argparse
 import json
 import os
 import statistics
@@ -57,7 +56,7 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 sys.path.insert(0, str(ROOT / "benchmarks"))
 
-from results_doc import cli_json, write_section
+from results_doc import cli_json, seeded_main
 
 from underhand_cli.logio import make_metadata
 from underhand_cli.model import MotionModel, load_hand
@@ -283,21 +282,15 @@ def section(rows: list[dict[str, Any]], command: str) -> str:
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--seeds", default=",".join(str(s) for s in SEEDS))
-    parser.add_argument("--hands", default="t42,model_o")
-    parser.add_argument("--no-write", action="store_true")
-    args = parser.parse_args(argv)
-    seeds = tuple(int(s) for s in args.seeds.split(","))
-    rows = run(seeds, tuple(args.hands.split(",")))
-    command = "python benchmarks/identifiability.py" + (
-        "" if args.seeds == ",".join(str(s) for s in SEEDS) else f" --seeds {args.seeds}"
+    return seeded_main(
+        argv,
+        description=__doc__.splitlines()[0],
+        script="identifiability.py",
+        name="identifiability",
+        seeds=SEEDS,
+        run=run,
+        section=section,
     )
-    text = section(rows, command)
-    print(text)
-    if not args.no_write:
-        write_section("identifiability", text)
-    return 0
 
 
 if __name__ == "__main__":

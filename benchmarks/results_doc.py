@@ -4,9 +4,11 @@ writing a section of ``docs/results.md`` between its ``<!-- NAME:start -->`` and
 
 from __future__ import annotations
 
+import argparse
 import json
 import subprocess
 import sys
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -41,3 +43,33 @@ def write_section(name: str, text: str) -> None:
     else:
         doc = doc.rstrip("\n") + "\n\n" + block + "\n"
     RESULTS.write_text(doc)
+
+
+def seeded_main(
+    argv: list[str] | None,
+    *,
+    description: str,
+    script: str,
+    name: str,
+    seeds: tuple[int, ...],
+    run: Callable[[tuple[int, ...], tuple[str, ...]], list[dict[str, Any]]],
+    section: Callable[[list[dict[str, Any]], str], str],
+) -> int:
+    """The command line of a per-hand, per-seed benchmark (``--seeds``, ``--hands``,
+    ``--no-write``): run it, print its section and write it into ``docs/results.md`` under
+    ``name``, with the command that reproduces it."""
+    parser = argparse.ArgumentParser(description=description)
+    default = ",".join(str(s) for s in seeds)
+    parser.add_argument("--seeds", default=default)
+    parser.add_argument("--hands", default="t42,model_o")
+    parser.add_argument("--no-write", action="store_true")
+    args = parser.parse_args(argv)
+    rows = run(tuple(int(s) for s in args.seeds.split(",")), tuple(args.hands.split(",")))
+    command = f"python benchmarks/{script}" + (
+        "" if args.seeds == default else f" --seeds {args.seeds}"
+    )
+    text = section(rows, command)
+    print(text)
+    if not args.no_write:
+        write_section(name, text)
+    return 0
