@@ -318,9 +318,32 @@ def test_inputs_errors(sessions: Path, tmp_path: Path) -> None:
     assert expand_inputs([str(sessions), str(sessions / "s1.mcap")]) == sorted(
         sessions.glob("*.mcap")
     )
-    code, doc = invoke("batch", "estimate", str(sessions), "--out-dir", str(tmp_path / "no"))
+    # A missing --out-dir is made (with its parents), but only once the batch is accepted:
+    # a refused one leaves nothing behind.
+    code, doc = invoke(
+        "batch", "estimate", str(tmp_path / "none.mcap"), "--out-dir", str(tmp_path / "no")
+    )
     assert code == 2
-    assert "no such folder" in doc["error"]["message"]
+    assert not (tmp_path / "no").exists()
+    (tmp_path / "file").write_text("x")
+    code, doc = invoke("batch", "estimate", str(sessions), "--out-dir", str(tmp_path / "file"))
+    assert code == 2
+    assert "--out-dir: not a folder" in doc["error"]["message"]
+    # A refused report takes back the folder the plan made.
+    code, doc = invoke(
+        "batch", "estimate", str(sessions / "s1.mcap"), "--out-dir", str(tmp_path / "gone"),
+        "--junit", str(tmp_path / "missing" / "j.xml"),
+    )  # fmt: skip
+    assert code == 2
+    assert not (tmp_path / "gone").exists()
+    made = tmp_path / "new" / "deeper"
+    code, doc = invoke(
+        "batch", "estimate", str(sessions / "s1.mcap"), "--out-dir", str(made),
+        "--particles", "100", "--no-refine", "--junit", str(made / "junit.xml"),
+    )  # fmt: skip
+    assert code == 0, doc
+    assert (made / "s1.estimate.mcap").is_file()
+    assert (made / "junit.xml").is_file()
 
 
 # -- the engines on their own ---------------------------------------------------------------

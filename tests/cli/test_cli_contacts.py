@@ -65,3 +65,29 @@ def test_rolling_reads_the_object_and_is_checked(session: Path) -> None:
     )
     assert code == 2
     assert "--object: unknown shape 'blob'" in stderr
+
+
+def test_estimate_and_hands_show_say_what_they_wrote(session: Path, tmp_path: Path) -> None:
+    out, png = tmp_path / "e.mcap", tmp_path / "e.png"
+    code, _, stderr = invoke(
+        "estimate", str(session), "--particles", "200", "--no-refine", "-o", str(out),
+        "--plot", str(png),
+    )  # fmt: skip
+    assert code == 0, stderr
+    flat = stderr.replace("\n", "")  # rich may wrap a long path at the console's width
+    assert f"wrote {out}" in flat
+    assert f"wrote {png}" in flat
+    hand_png = tmp_path / "hand.png"
+    code, _, stderr = invoke("hands", "show", "t42", "--plot", str(hand_png))
+    assert code == 0, stderr
+    assert f"wrote {hand_png}" in stderr.replace("\n", "")
+    assert hand_png.is_file()
+
+
+def test_simulate_ideal_says_so(tmp_path: Path) -> None:
+    code, _, stderr = invoke(
+        "simulate", "--ideal", "--seed", "1", "--steps", "2", "-o", str(tmp_path / "i.mcap")
+    )
+    assert code == 0, stderr
+    flat = " ".join(stderr.split())
+    assert "steps of the ideal hand (the estimator's own model, no stops) model_o" in flat

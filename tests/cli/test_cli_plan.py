@@ -341,3 +341,19 @@ def test_the_paper_size_letter_is_reported_short_on_the_shipped_sample(app: type
     assert [e["index"] for e in missed] == [
         r["index"] for r in planned["waypoint_results"] if not r["reached"]
     ]
+
+
+@pytest.mark.parametrize("plane", ["xy", "xz"])
+def test_workspace_plot_letters_are_the_size_the_legend_says_side_by_side(plane: str) -> None:
+    """``workspace --plot`` labels its letters "I (30 mm)", ...: they are drawn 30 mm high
+    (6 mm waypoints), one after the other, not on top of each other at the start."""
+    from underhand_cli.cli.workspace_cmd import plot_letters
+
+    letters = plot_letters(plane)  # type: ignore[arg-type]
+    assert [name for name, _ in letters] == ["I (30 mm)", "J (30 mm)", "R (30 mm)"]
+    up = 1 if plane == "xy" else 2
+    right_edge = -np.inf
+    for _, pts in letters:
+        assert float(np.ptp(pts[:, up])) == pytest.approx(0.03, abs=1e-9)
+        assert float(pts[:, 0].min()) > right_edge  # starts after the previous letter ends
+        right_edge = float(pts[:, 0].max())

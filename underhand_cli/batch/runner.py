@@ -147,8 +147,10 @@ def plan_jobs(
     """The batch's jobs, in input order, after every check that needs no job to run.
 
     Raises:
-        UsageError: bad options or gates, inputs that match nothing, a missing ``out_dir``.
-        OutputPathError: an output exists and neither ``force`` nor ``resume`` is given.
+        UsageError: bad options or gates, inputs that match nothing.
+        OutputPathError: an output exists and neither ``force`` nor ``resume`` is given;
+            ``out_dir`` is a file or cannot be made (a missing one is made, after every
+            other check has passed).
     """
     from underhand_cli.batch.options import check_seed
 
@@ -157,8 +159,8 @@ def plan_jobs(
     options.validate()
     gates.validate(command)
     check_seed(seed)
-    if not out_dir.is_dir():
-        raise OutputPathError("--out-dir: no such folder (create it first)", out_dir)
+    if out_dir.exists() and not out_dir.is_dir():
+        raise OutputPathError("--out-dir: not a folder", out_dir)
     settings = options.to_dict()
     jobs: list[Job] = []
     for path in expand_inputs(patterns):
@@ -189,6 +191,13 @@ def plan_jobs(
         if resume and _kept_record(job) is not None:
             job = Job(**{**job.__dict__, "resumed": True})
         jobs.append(job)
+    # Made only once every input and option has passed, so a refused batch leaves nothing.
+    try:
+        out_dir.mkdir(parents=True, exist_ok=True)
+    except OSError as err:
+        raise OutputPathError(
+            f"--out-dir: cannot make the folder: {err.strerror or err}", out_dir
+        ) from None
     return jobs
 
 

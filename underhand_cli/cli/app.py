@@ -13,6 +13,7 @@ from typing import Annotated, Any
 
 import numpy as np
 import typer
+from rich.markup import escape
 
 from underhand_cli import __version__
 from underhand_cli.atomic import check_output_path
@@ -146,6 +147,8 @@ def hands_show(
                 f"k_d {hand.k_distal} N m/rad, k_t {hand.k_tendon:g} N/m, abduction "
                 f"{np.degrees(hand.abduction):.1f} deg"
             )
+            if plot is not None:
+                console.print(f"wrote [bold]{escape(str(plot))}[/bold]")
         return d
 
     run(c, body)
@@ -318,8 +321,9 @@ def simulate(
             "render_dir": None,
         }
         if not c.json:
+            kind = "the ideal hand (the estimator's own model, no stops)" if ideal else "hand"
             console.print(
-                f"wrote [bold]{output}[/bold]: {steps} steps of hand {nominal.name}, noise "
+                f"wrote [bold]{output}[/bold]: {steps} steps of {kind} {nominal.name}, noise "
                 f"{profile.name}, seed {seed}; {sum(counts.values())} messages"
             )
             if sim.flat_along is not None and sim.obj is not None:
@@ -533,6 +537,9 @@ def estimate(
             )
         if not c.json:
             _print_estimate(summary, model_hand)
+            for written in (summary["output"], summary["plot"]):
+                if written is not None:
+                    console.print(f"wrote [bold]{escape(str(written))}[/bold]")
         return with_gates(c, "estimate", summary, gates)
 
     run(c, body)

@@ -45,6 +45,7 @@ from underhand_cli.cli.gates import (
     MinReachedOpt,
     RequireConvergedOpt,
 )
+from underhand_cli.errors import OutputPathError
 
 __all__ = ["register"]
 
@@ -56,7 +57,10 @@ batch_app = Typer(
 
 InputsArg = Annotated[list[str], typer.Argument(help="Input files, folders or globs.")]
 OutDirOpt = Annotated[
-    Path, typer.Option("--out-dir", help="Folder of the outputs DIR/<stem>.<command>.mcap.")
+    Path,
+    typer.Option(
+        "--out-dir", help="Folder of the outputs DIR/<stem>.<command>.mcap (made if missing)."
+    ),
 ]
 JobsOpt = Annotated[
     int, typer.Option("--jobs", help="Local worker processes (1: in this process).")
@@ -149,10 +153,18 @@ def _drive(
     )
 
     engine.validate()
-    for report in (csv, junit):
-        if report is not None:
-            check_output_path(report, force=True)
+    made = not out_dir.exists()
     jobs = plan_jobs(command, inputs, out_dir, options, gates, seed, force=force, resume=resume)
+    # The reports are checked once --out-dir exists (they often go into it); a refused
+    # report takes back the folder the plan just made.
+    try:
+        for report in (csv, junit):
+            if report is not None:
+                check_output_path(report, force=True)
+    except OutputPathError:
+        if made and out_dir.is_dir() and not any(out_dir.iterdir()):
+            out_dir.rmdir()
+        raise
     t0 = time.perf_counter()
     records: dict[str, dict[str, Any]] = {}
     try:

@@ -31,6 +31,24 @@ LETTER_SIZES_M = (0.006, 0.012, 0.018, 0.024, 0.03)
 TRACED_SIZES_M = (0.015, 0.03)
 
 
+def plot_letters(plane: Literal["xy", "xz"]) -> list[tuple[str, Any]]:
+    """The letters ``workspace --plot`` draws: each 30 mm high with 6 mm waypoints, as the
+    legend says, side by side from the start (each after the last one's right edge and a
+    gap of a fifth of the height), in the writing plane ``plane``."""
+    from underhand_cli.plan import letter_path
+
+    out: list[tuple[str, Any]] = []
+    offset = 0.0
+    for ch in LETTERS:
+        pts = letter_path(ch, size_m=PAPER_LETTER_SIZE_M, spacing_m=0.006, plane=plane).positions
+        axis = 0  # both planes write along palm x first
+        shifted = pts.copy()
+        shifted[:, axis] += offset - float(pts[:, axis].min())
+        offset = float(shifted[:, axis].max()) + PAPER_LETTER_SIZE_M / 5
+        out.append((f"{ch} ({PAPER_LETTER_SIZE_M * 1e3:g} mm)", shifted))
+    return out
+
+
 def register(app: typer.Typer) -> None:
     """Add ``workspace`` to ``app``."""
     app.command("workspace")(workspace)
@@ -149,13 +167,7 @@ def workspace(
         if plot is not None:
             from underhand_cli.sim.workspace_figure import plot_workspace
 
-            letters = [
-                (
-                    f"{ch} ({PAPER_LETTER_SIZE_M * 1e3:g} mm)",
-                    letter_path(ch, plane=plane_name).positions,
-                )
-                for ch in LETTERS
-            ]
+            letters = plot_letters(plane_name)
             plot_workspace(
                 plot,
                 spaces,
