@@ -178,7 +178,7 @@ def plot_plan(path: str | Path, plan: Plan, *, force: bool = False) -> None:
     title = (
         f"plan ({plan.settings.method.value}): {stats['reached_waypoints']}/"
         f"{stats['scored_waypoints']} waypoints reached\n"
-        f"mean predicted error {stats['mean_position_error_mm']:.2f} mm"
+        f"mean predicted error {stats['mean_position_error_mm']:.3f} mm"
     )
     traces = [(plan.path.t - plan.start.pom.t, COLOURS["predicted"], "predicted POM path")]
     inputs = [plan.start.source] if plan.start.source is not None else []
@@ -201,7 +201,7 @@ def plot_replay(path: str | Path, replay: Replay, *, force: bool = False) -> Non
     stats = replay.statistics()
     title = (
         f"replay, {replay.mode.replace('_', ' ')}, noise {replay.noise.name}\n"
-        f"mean error {stats['mean_position_error_mm']:.2f} mm, "
+        f"mean error {stats['mean_position_error_mm']:.3f} mm, "
         f"{stats['mean_iterations_per_waypoint']:.1f} iterations per waypoint"
     )
     inputs = [replay.plan.path] if replay.plan.path is not None else []
