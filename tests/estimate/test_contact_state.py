@@ -33,11 +33,8 @@ def _session(seed: int) -> tuple[Session, np.ndarray]:
     prof = contact_profile(hand)
     finger = prof.contact_finger
     centres = np.stack([sim.grasp.contacts[finger == f].mean(axis=0) for f in range(2)])
-    rel = centres[:, :2] - prof.pad_centre
-    angle = np.arctan2(rel[:, 0], rel[:, 1])
-    s = np.where(angle >= 0, prof.radius * angle, rel[:, 0])
     sess = session_in_memory(simulate_session(sim, 40, 0.05, rng), hand, profile)
-    return sess, np.stack([s, centres[:, 2]], axis=-1)
+    return sess, prof.coordinates(centres)
 
 
 def _run(session: Session, contact_state: bool, seed: int = 100) -> ParticleFilter:

@@ -124,6 +124,15 @@ class StepReport:
     contact_spread: FloatArray | None = None
 
 
+def _weighted_moments(W: FloatArray, x: FloatArray) -> tuple[FloatArray, FloatArray]:
+    """Weighted mean and standard deviation of the rows of ``x`` ``(N, d)`` under normalised
+    weights ``W`` ``(N,)`` (uniform where no weight is positive)."""
+    if not np.any(W > 0):
+        W = np.full(len(x), 1.0 / len(x))
+    mean = W @ x
+    return mean, np.sqrt(np.maximum(W @ (x - mean) ** 2, 0.0))
+
+
 def _temper(lw: FloatArray, ll: FloatArray, target: float) -> float:
     """Largest beta in (0, 1] with ESS(lw + beta ll) >= target * N.
 
@@ -290,6 +299,15 @@ class ParticleFilter(Iterator[StepReport]):
         """Per-particle contacts ``(N, C, 3)`` in the distal-link frames, or None."""
         return None if contacts is None else self.model.contact_locals(contacts, len(contacts))
 
+    def _roughening_scale(self, x: FloatArray, move: float | None, floor: float) -> FloatArray:
+        """``(d,)``: the roughening std of each column of ``x`` ``(N, d)`` (module
+        docstring, step 5; ``move * std_j`` between tempering stages), at least ``floor``."""
+        N = len(x)
+        dev = x - x.mean(axis=0)
+        std = np.sqrt(np.einsum("ij,ij->j", dev, dev) / N)
+        factor = self.settings.roughening * N ** (-1.0 / self.n) if move is None else move
+        return np.asarray(np.maximum(factor * std, floor), dtype=np.float64)
+
     def _roughened_contacts(
         self, contacts: FloatArray | None, move: float | None
     ) -> FloatArray | None:
@@ -299,12 +317,8 @@ class ParticleFilter(Iterator[StepReport]):
         if contacts is None:
             return None
         s = self.settings
-        N = len(contacts)
-        flat = contacts.reshape(N, -1)
-        dev = flat - flat.mean(axis=0)
-        std = np.sqrt(np.einsum("ij,ij->j", dev, dev) / N)
-        factor = s.roughening * N ** (-1.0 / self.n) if move is None else move
-        scale = np.maximum(factor * std, s.contact_roughening_floor)
+        flat = contacts.reshape(len(contacts), -1)
+        scale = self._roughening_scale(flat, move, s.contact_roughening_floor)
         out = (flat + self.rng.standard_normal(flat.shape) * scale).reshape(contacts.shape)
         prof = self.model.profile
         np.clip(out[..., 0], prof.s_range[:, 0], prof.s_range[:, 1], out=out[..., 0])
@@ -313,24 +327,20 @@ class ParticleFilter(Iterator[StepReport]):
         np.clip(out[..., 1], w0 - half, w0 + half, out=out[..., 1])
         return out
 
-    def _roll(
-        self, c_prev: FloatArray, contacts_prev: FloatArray | None, ok: npt.NDArray[np.bool_]
-    ) -> None:
+    def _roll(self, c_prev: FloatArray, ok: npt.NDArray[np.bool_]) -> None:
         """After a step from ``c_prev`` to ``self.c`` with the contacts held at
-        ``contacts_prev``: the contacts roll (``settings.rolling``), and the anchor is
+        ``self.contacts``: with ``settings.rolling`` they roll, and the anchor is
         re-expressed in the grasp frames of the new contacts (module docstring)."""
-        if contacts_prev is None:
-            self.contacts = None
+        held = self.contacts
+        if held is None or not self.settings.rolling or self.surface is None:
             return
-        if not self.settings.rolling or self.surface is None:
-            self.contacts = contacts_prev
-            return
-        rolled = self.model.roll(c_prev, self.c, contacts_prev, self.surface)
-        rolled = np.where(ok[:, None, None], rolled, contacts_prev)
+        before = self.model.grasp_frames(c_prev, held)
+        after = self.model.grasp_frames(self.c, held)
+        rolled = self.model.roll(c_prev, self.c, held, self.surface, frames=(before, after))
+        rolled = np.where(ok[:, None, None], rolled, held)
         if self.anchor is not None:
-            old = self.model.grasp_frames(self.c, contacts_prev)
             new = self.model.grasp_frames(self.c, rolled)
-            self.anchor = compose(relative(new, old), self.anchor)
+            self.anchor = compose(relative(new, after), self.anchor)
             self._next_anchor = None
         self.contacts = rolled
 
@@ -419,12 +429,7 @@ class ParticleFilter(Iterator[StepReport]):
         (:meth:`_kept_stretch`); every other finger's stretch is re-derived from the
         roughened configuration.
         """
-        s = self.settings
-        N = len(c)
-        dev = c - c.mean(axis=0)
-        std = np.sqrt(np.einsum("ij,ij->j", dev, dev) / N)
-        factor = s.roughening * N ** (-1.0 / self.n) if move is None else move
-        scale = np.maximum(factor * std, s.roughening_floor)
+        scale = self._roughening_scale(c, move, self.settings.roughening_floor)
         lo, hi = self.limits[:, 0], self.limits[:, 1]
         on_stop = (c < lo) | (c > hi)  # pressed into the stop (penalty: just past it)
         out = self.rng.standard_normal(c.shape)
@@ -439,10 +444,7 @@ class ParticleFilter(Iterator[StepReport]):
         return np.asarray(out, dtype=np.float64), kept
 
     def _summary(self, W: FloatArray) -> tuple[FloatArray, FloatArray, FloatArray]:
-        if not np.any(W > 0):
-            W = np.full(len(self.c), 1.0 / len(self.c))
-        mean = W @ self.c
-        spread = np.sqrt(np.maximum(W @ (self.c - mean) ** 2, 0.0))
+        mean, spread = _weighted_moments(W, self.c)
         # A copy: a view would keep the whole particle array of every step alive.
         return mean, self.c[int(np.argmax(W))].copy(), spread
 
@@ -450,28 +452,26 @@ class ParticleFilter(Iterator[StepReport]):
         """Weighted mean and standard deviation of the contact coordinates ``(F, 2) m``."""
         if self.contacts is None:
             return None, None
-        if not np.any(W > 0):
-            W = np.full(len(self.contacts), 1.0 / len(self.contacts))
-        flat = self.contacts.reshape(len(W), -1)
-        mean = W @ flat
-        spread = np.sqrt(np.maximum(W @ (flat - mean) ** 2, 0.0))
+        mean, spread = _weighted_moments(W, self.contacts.reshape(len(self.contacts), -1))
         shape = self.contacts.shape[1:]
         return mean.reshape(shape), spread.reshape(shape)
 
-    def _contacts(self, mean: FloatArray, W: FloatArray) -> tuple[FloatArray, FloatArray]:
+    def _contacts(
+        self, mean: FloatArray, W: FloatArray, coords_mean: FloatArray | None
+    ) -> tuple[FloatArray, FloatArray]:
+        """Contact points of the weighted mean (at ``coords_mean``, the mean contact
+        coordinates, when they are in the state) and of a subsample of particles."""
         from underhand_cli.model.kinematics import contact_points
 
         S = min(200, len(self.c))
         # A fixed generator: the drawing subsample must not consume the filter's randomness.
         pick = systematic(W, np.random.default_rng(self.k), S) if np.any(W > 0) else np.arange(S)
-        if self.contacts is None:
+        if self.contacts is None or coords_mean is None:  # the hand file's contacts
             pts = contact_points(self.model.arrays, self.c[pick])
             return contact_points(self.model.arrays, mean[None])[0], pts
         local = self.model.profile.contacts(self.contacts[pick])
         pts = contact_points(self.model.arrays, self.c[pick], local)
-        mean_local = self.model.profile.contacts(
-            (W @ self.contacts.reshape(len(W), -1)).reshape(1, -1, 2)
-        )
+        mean_local = self.model.profile.contacts(coords_mean[None])
         return contact_points(self.model.arrays, mean[None], mean_local)[0], pts
 
     # -- iteration -------------------------------------------------------------------
@@ -489,15 +489,15 @@ class ParticleFilter(Iterator[StepReport]):
         s_prev: FloatArray,
         obs: Pose,
         ll: FloatArray,
-    ) -> tuple[float, int, int, FloatArray, FloatArray | None]:
+    ) -> tuple[float, int, int, FloatArray]:
         """Tempered assimilation of observation ``k``, in stages (annealed SMC).
 
         Stage: the largest increment of beta that keeps ESS >= ``temper_target * N`` is
         applied; while beta < 1 the set is resampled, roughened at state ``k - 1`` (before
         its grasp distances and grasp frame are computed, so each hypothesis stays rigid)
         and propagated again, and the remaining likelihood is applied in the next stage.
-        Returns ``(beta, stages, extra_failed_solves, c_prev, contacts_prev)``: the last
-        two are the states ``k - 1`` the current particles were propagated from.
+        Returns ``(beta, stages, extra_failed_solves, c_prev)``: ``c_prev`` the states
+        ``k - 1`` the current particles were propagated from (with ``self.contacts``).
         """
         s = self.settings
         beta = 0.0
@@ -511,7 +511,7 @@ class ParticleFilter(Iterator[StepReport]):
             self.lw = self.lw + inc * ll
             beta += inc
             if beta >= 1.0 - 1e-12 or stages >= s.max_stages or gap:
-                return min(beta, 1.0), stages, extra_failed, c_prev, self.contacts
+                return min(beta, 1.0), stages, extra_failed, c_prev
             idx = systematic(normalise(self.lw), self.rng, len(self.lw))
             c_prev, s_prev = self._roughened(c_prev[idx], s_prev[idx], s.stage_move)
             if self.contacts is not None:
@@ -575,13 +575,13 @@ class ParticleFilter(Iterator[StepReport]):
                     events.append(f"state {k}: observation rejected ({why}); predict-only")
             else:
                 self.rejected_in_row = 0
-                beta, stages, extra, c_prev, _ = self._assimilate(k, du, c_prev, s_prev, obs, ll)
+                beta, stages, extra, c_prev = self._assimilate(k, du, c_prev, s_prev, obs, ll)
                 failed += extra
                 self.iteration += 1
                 used = True
         self.failed_solves += failed
-        if self.contacts is not None and c_prev is not self.c:
-            self._roll(c_prev, self.contacts, np.isfinite(self.lw))
+        if c_prev is not self.c:
+            self._roll(c_prev, np.isfinite(self.lw))
         W = normalise(self.lw)
         if not np.any(W > 0):  # every particle failed: re-spread (never NaN)
             events.append(f"state {k}: every particle failed; particles re-spread")
@@ -591,8 +591,8 @@ class ParticleFilter(Iterator[StepReport]):
                 self._set_anchor(k, obs)
         mean, best_particle, spread = self._summary(W)
         current_ess = ess(self.lw)
-        contacts_mean, contacts_sample = self._contacts(mean, W)
         coords_mean, coords_spread = self._contact_summary(W)
+        contacts_mean, contacts_sample = self._contacts(mean, W, coords_mean)
         phase = "track" if self.converged else "estimate"
         if used:
             if not self.converged and float(np.max(spread)) < s.convergence_spread:

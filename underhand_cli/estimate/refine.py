@@ -75,8 +75,8 @@ class RefineResult:
             distal link, towards the tip positive (None unless estimated).
         model: The motion model of the fitted hand (the input model unless contacts or
             stiffness were estimated): the one :attr:`trajectory` follows.
-        fixed_cost: The cost of the best fit with the hand file's contacts (the first
-            pass), whatever the second pass found.
+        fixed_cost: The cost of the best fit with the contacts the model's hand holds (the
+            first pass), whatever the second pass found.
         free_cost: The cost of the best fit with each finger's contact fitted too (the
             second pass), or None when it did not run.
         initial_covariance: ``(n, n) rad^2``: the covariance of the initial configuration

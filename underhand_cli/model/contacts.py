@@ -125,10 +125,6 @@ class ContactProfile:
         a = np.where(np.asarray(s) >= 0.0, np.asarray(s, dtype=np.float64) / self.radius, 0.0)
         return np.stack([np.cos(a), -np.sin(a)], axis=-1)
 
-    def curvatures(self, s: FloatArray) -> FloatArray:
-        """``(..., F) float64, 1/m``: the profile's curvature at ``s`` (0 on the flat)."""
-        return np.where(np.asarray(s) >= 0.0, 1.0 / self.radius, 0.0)
-
     def centres(self, coords: FloatArray) -> FloatArray:
         """``(N, F, 3) float64, m``: each finger's contact centre, distal-link frame."""
         coords = np.asarray(coords, dtype=np.float64)

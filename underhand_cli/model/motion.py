@@ -476,16 +476,22 @@ class MotionModel:
         return grasp_frames_numba(self.arrays, c, local)
 
     def roll(
-        self, c0: FloatArray, c1: FloatArray, contacts: FloatArray, surface: ObjectSurface
+        self,
+        c0: FloatArray,
+        c1: FloatArray,
+        contacts: FloatArray,
+        surface: ObjectSurface,
+        frames: tuple[Pose, Pose] | None = None,
     ) -> FloatArray:
         """The contacts after the step ``c0 -> c1`` taken with them held at ``contacts``
         ``(N, n_fingers, 2) m``: each rolls without slip on its finger
-        (:func:`~underhand_cli.model.contacts.roll`); returns ``(N, n_fingers, 2) m``."""
+        (:func:`~underhand_cli.model.contacts.roll`); returns ``(N, n_fingers, 2) m``.
+        ``frames``: the grasp frames at ``c0`` and ``c1`` with those contacts, when the
+        caller has them (else computed here)."""
         c0 = np.asarray(c0, dtype=np.float64)
         c1 = np.asarray(c1, dtype=np.float64)
         coords = self.profile.check(contacts, c0.shape[0])
-        g0 = self.grasp_frames(c0, coords)
-        g1 = self.grasp_frames(c1, coords)
+        g0, g1 = frames or (self.grasp_frames(c0, coords), self.grasp_frames(c1, coords))
         omega = rotvec_from_matrix(g1.R @ np.swapaxes(g0.R, -1, -2))
         return roll(self.hand, self.profile, surface, c0, c1, coords, omega)
 
