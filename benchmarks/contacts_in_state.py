@@ -101,15 +101,11 @@ def section(rows: list[dict[str, Any]], command: str) -> str:
         "mean (max) | converged | ms/it (median) |",
         "|---|---|---|---|---|---|---|",
     ]
-    keys = sorted({(r["hand"], r["simulated"], r["variant"]) for r in rows}, key=str)
     order = {name: i for i, (name, _) in enumerate(VARIANTS)}
-    keys.sort(key=lambda k: (k[0], k[1], order[k[2]]))
-    for hand, simulated, variant in keys:
-        sel = [
-            r
-            for r in rows
-            if (r["hand"], r["simulated"], r["variant"]) == (hand, simulated, variant)
-        ]
+    groups: dict[tuple[str, str, str], list[dict[str, Any]]] = {}
+    for r in sorted(rows, key=lambda r: (r["hand"], r["simulated"], order[r["variant"]])):
+        groups.setdefault((r["hand"], r["simulated"], r["variant"]), []).append(r)
+    for (hand, simulated, variant), sel in groups.items():
         fe = [r["filter_error"] for r in sel]
         er = [r["error"] for r in sel]
         conv = sum(bool(r["converged"]) for r in sel)
@@ -120,12 +116,7 @@ def section(rows: list[dict[str, Any]], command: str) -> str:
             f"{_median(ms)} |"
         )
     out += ["", "Per run (seed: filter / reported error, rad):", ""]
-    for hand, simulated, variant in keys:
-        sel = [
-            r
-            for r in rows
-            if (r["hand"], r["simulated"], r["variant"]) == (hand, simulated, variant)
-        ]
+    for (hand, simulated, variant), sel in groups.items():
         runs = ", ".join(f"{r['seed']}: {r['filter_error']:.3f} / {r['error']:.3f}" for r in sel)
         out.append(f"* {hand}, {simulated}, {variant}: {runs}")
     return "\n".join(out) + "\n"
